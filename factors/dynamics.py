@@ -1,0 +1,243 @@
+"""Dynamics models: how a ball's state moves over a time step.
+
+Every model implements one small protocol (`DynamicsModel`): `step(state, dt)` gives the
+state `dt` seconds later (dt may be negative: exact propagation backwards in time) and
+`jacobian(state, dt)` its derivative with respect to `state`. A state is a flat numpy
+vector: `[p_world]` for constant displacement, `[p_world, v_world]` for the others, in
+2D or 3D as set by the length of `gravity`. The analytic models are exact solutions of
+their ODEs (gravity, linear damping as exponential decay, instantaneous floor contact),
+so one long step equals many short ones and there is no integration error to tune.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from factors.jacobians import central_difference_jacobian
+
+
+@runtime_checkable
+class DynamicsModel(Protocol):
+    """What the factors, RANSAC and the smoothers need of a dynamics model."""
+
+    name: str
+    dim: int  # spatial dimension: 2 or 3
+    state_dim: int  # dim (position only) or 2 * dim (position and velocity)
+
+    def step(self, state: np.ndarray, dt: float) -> np.ndarray: ...
+
+    def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray: ...
+
+
+def flight_coefficients(t: float, damping: float) -> tuple[float, float, float]:
+    """(a, b, decay) with v(t) = decay*v0 + a*g and p(t) = p0 + a*v0 + b*g under
+    dv/dt = g - damping*v. Series near damping*t = 0, where the closed form cancels."""
+    ct = damping * t
+    if abs(ct) < 1e-5:
+        a = t * (1.0 - ct / 2.0 + ct * ct / 6.0)
+        b = t * t * (0.5 - ct / 6.0 + ct * ct / 24.0)
+    else:
+        a = -math.expm1(-ct) / damping
+        b = (t - a) / damping
+    return a, b, math.exp(-ct)
+
+
+class ConstantDisplacement:
+    """The paper's constant displacement dynamics: the position is expected not to change."""
+
+    name = "cd"
+
+    def __init__(self, dim: int):
+        self.dim = dim
+        self.state_dim = dim
+
+    def step(self, state: np.ndarray, dt: float) -> np.ndarray:
+        return np.array(state, dtype=float)
+
+    def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
+        return np.eye(self.state_dim)
+
+
+class LinearFlight:
+    """Free flight under constant gravity with linear damping: affine in the state.
+    With zero gravity and no damping it is the paper's constant velocity dynamics."""
+
+    def __init__(self, gravity, damping: float = 0.0, name: str = "ballistic"):
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.damping = float(damping)
+        self.dim = self.gravity.size
+        self.state_dim = 2 * self.dim
+        self.name = name
+
+    def step(self, state: np.ndarray, dt: float) -> np.ndarray:
+        d = self.dim
+        a, b, decay = flight_coefficients(dt, self.damping)
+        p, v = state[:d], state[d:]
+        return np.concatenate([p + a * v + b * self.gravity, decay * v + a * self.gravity])
+
+    def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
+        d = self.dim
+        a, _, decay = flight_coefficients(dt, self.damping)
+        jac = np.eye(2 * d)
+        jac[:d, d:] = a * np.eye(d)
+        jac[d:, d:] = decay * np.eye(d)
+        return jac
+
+
+def constant_velocity(dim: int) -> LinearFlight:
+    return LinearFlight(np.zeros(dim), 0.0, name="cv")
+
+
+class Bounce:
+    """Gravity, linear damping and event-exact contact with the floor plane.
+
+    The floor is the plane at `floor_height` along -gravity; the ball's centre touches it
+    at `floor_height + radius`. A contact reflects the normal velocity times
+    `restitution`; when the normal speed after a contact falls to `rest_speed` or below,
+    the ball stays on the floor and rolls on (damped, frictionless). Any number of
+    contacts may fall inside one step. Backwards in time the same code runs on the
+    time-reversed system (velocity negated, damping negated, restitution inverted), which
+    is exact through damping and bounces; only a ball at rest cannot be traced back to
+    when it landed, so backwards from rest it keeps rolling.
+    """
+
+    MAX_EVENTS = 10_000  # a guard, not a physical limit: rest_speed ends bounce chains
+
+    def __init__(self, gravity, floor_height: float, radius: float, restitution: float,
+                 damping: float = 0.0, rest_speed: float = 1e-3, name: str = "bounce"):
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.dim = self.gravity.size
+        self.state_dim = 2 * self.dim
+        g_norm = float(np.linalg.norm(self.gravity))
+        if g_norm <= 0.0:
+            raise ValueError("the bounce model needs non-zero gravity to know where the floor is")
+        self.g_norm = g_norm
+        self.up = -self.gravity / g_norm
+        self.contact_height = float(floor_height) + float(radius)
+        self.restitution = float(restitution)
+        self.damping = float(damping)
+        self.rest_speed = float(rest_speed)
+        self.name = name
+
+    # -- the protocol ---------------------------------------------------------------
+    def step(self, state: np.ndarray, dt: float) -> np.ndarray:
+        return self.step_with_events(state, dt)[0]
+
+    def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
+        _, events, resting = self.step_with_events(state, dt)
+        if events == 0 and not resting:
+            return LinearFlight(self.gravity, self.damping).jacobian(state, dt)
+        # Piecewise smooth through contacts: central differences, as DESIGN.md says.
+        return central_difference_jacobian(lambda x: self.step(x, dt), state)
+
+    # -- the physics ----------------------------------------------------------------
+    def step_with_events(self, state: np.ndarray, dt: float) -> tuple[np.ndarray, int, bool]:
+        """The state after dt, the number of contacts on the way, and whether it ends at rest."""
+        d = self.dim
+        p = np.asarray(state[:d], dtype=float)
+        v = np.asarray(state[d:], dtype=float)
+        if dt >= 0.0:
+            p, v, events, resting = self._advance(p, v, dt, self.damping, self.restitution)
+            return np.concatenate([p, v]), events, resting
+        e_back = 1.0 / self.restitution if self.restitution > 0.0 else 0.0
+        p, v, events, resting = self._advance(p, -v, -dt, -self.damping, e_back)
+        return np.concatenate([p, -v]), events, resting
+
+    def _advance(self, p, v, duration, damping, restitution):
+        up, g_n = self.up, -self.g_norm
+        h = float(up @ p)
+        vn = float(up @ v)
+        p_tan = p - h * up
+        v_tan = v - vn * up
+        t_left = duration
+        events = 0
+        resting = False
+        while t_left > 0.0:
+            if resting:
+                a, _, decay = flight_coefficients(t_left, damping)
+                p_tan, v_tan = p_tan + a * v_tan, decay * v_tan
+                break
+            t_hit = self._time_to_contact(h, vn, t_left, damping)
+            t_fly = t_left if t_hit is None else t_hit
+            a, b, decay = flight_coefficients(t_fly, damping)
+            h, vn = h + a * vn + b * g_n, decay * vn + a * g_n
+            p_tan, v_tan = p_tan + a * v_tan, decay * v_tan
+            if t_hit is None:
+                break
+            events += 1
+            h = self.contact_height
+            vn = -restitution * vn
+            if vn <= self.rest_speed or events >= self.MAX_EVENTS:
+                vn = 0.0
+                resting = True
+            t_left -= t_hit
+        return p_tan + h * up, v_tan + vn * up, events, resting
+
+    def _time_to_contact(self, h, vn, t_max, damping):
+        """First time in [0, t_max] at which the height reaches contact moving down, or None."""
+        gap = h - self.contact_height
+        if gap <= 0.0 and vn <= 0.0:
+            return 0.0  # on or in the floor and not leaving it: contact now
+        if gap < 0.0:
+            return None  # below the floor moving up: it will emerge, not hit
+        g = self.g_norm
+        if damping == 0.0:
+            root_d = math.sqrt(vn * vn + 2.0 * g * gap)
+            # the stable form of the positive root of gap + vn t - g t^2/2 = 0
+            t_hit = (vn + root_d) / g if vn >= 0.0 else 2.0 * gap / (root_d - vn)
+            return t_hit if t_hit <= t_max else None
+        return self._damped_contact(gap, vn, t_max, damping)
+
+    def _damped_contact(self, gap, vn, t_max, damping):
+        g_n = -self.g_norm
+
+        def height(t):
+            a, b, _ = flight_coefficients(t, damping)
+            return gap + a * vn + b * g_n
+
+        def speed(t):
+            a, _, decay = flight_coefficients(t, damping)
+            return decay * vn + a * g_n
+
+        # The height's second derivative has the fixed sign of (g_n - damping*vn), so its
+        # slope is monotone and the slope's zero (if any) splits [0, t_max] in two pieces.
+        ratio_den = g_n - damping * vn
+        t_turn = None
+        if ratio_den != 0.0:
+            ratio = g_n / ratio_den
+            if 0.0 < ratio < 1.0 or (ratio > 1.0 and damping < 0.0):
+                t_turn = -math.log(ratio) / damping
+                if not 0.0 < t_turn < t_max:
+                    t_turn = None
+        if ratio_den < 0.0:  # concave: rises to t_turn (if vn > 0), then falls for good
+            lo = t_turn if (t_turn is not None and vn > 0.0) else 0.0
+            if vn > 0.0 and t_turn is None:
+                return None  # still rising at t_max
+            hi = t_max
+        else:  # convex: falls only until the slope turns
+            if vn >= 0.0:
+                return None
+            lo, hi = 0.0, (t_turn if t_turn is not None else t_max)
+        if height(hi) > 0.0:
+            return None
+        return _bracketed_root(height, speed, lo, hi)
+
+
+def _bracketed_root(f, df, lo, hi):
+    """Root of f in [lo, hi] with f(lo) >= 0 >= f(hi): Newton steps kept inside the bracket."""
+    t = hi
+    for _ in range(200):
+        value = f(t)
+        if value > 0.0:
+            lo = t
+        else:
+            hi = t
+        if hi - lo <= 4e-16 * max(1.0, hi) or value == 0.0:
+            break
+        slope = df(t)
+        t_new = t - value / slope if slope != 0.0 else 0.5 * (lo + hi)
+        t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
+    return hi

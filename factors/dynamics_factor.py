@@ -1,0 +1,37 @@
+"""The local dynamics factor: ties the states at two consecutive times through a dynamics
+model, weighted by the paper's K1 (displacement) and K2 (velocity)."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import gtsam
+import numpy as np
+
+from factors.dynamics import DynamicsModel
+from factors.jacobians import checked
+
+
+def dynamics_noise(model: DynamicsModel, k1: float, k2: float) -> gtsam.noiseModel.Base:
+    """Diagonal weights: K1 on each position row, K2 on each velocity row."""
+    weights = [k1] * model.dim + [k2] * (model.state_dim - model.dim)
+    return gtsam.noiseModel.Diagonal.Sigmas(1.0 / np.sqrt(np.asarray(weights, dtype=float)))
+
+
+def dynamics_error(model: DynamicsModel, dt: float, this: gtsam.CustomFactor,
+                   values: gtsam.Values, H: list | None) -> np.ndarray:
+    """dyn(x_i, dt) - x_j: the predicted state at the later time minus its variable."""
+    key_i, key_j = this.keys()
+    x_i = values.atVector(key_i)
+    x_j = values.atVector(key_j)
+    n = model.state_dim
+    predicted = checked(model.step(x_i, dt), n, None, f"{model.name} step")
+    if H is not None:
+        H[0] = checked(model.jacobian(x_i, dt), n, n, f"{model.name} Jacobian")
+        H[1] = -np.eye(n)
+    return predicted - x_j
+
+
+def dynamics_factor(model: DynamicsModel, key_i: int, key_j: int, dt: float,
+                    noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    return gtsam.CustomFactor(noise, [key_i, key_j], partial(dynamics_error, model, float(dt)))

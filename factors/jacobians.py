@@ -1,0 +1,39 @@
+"""Jacobian helpers shared by the dynamics models and factors: central differences where a
+model has no analytic form, and the shape check that keeps a wrong Jacobian from reaching
+GTSAM (a wrong row count crashes the process; wrong columns silently break LM)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+DEFAULT_STEP = 1e-6
+
+
+def central_difference_jacobian(fn, x: np.ndarray, step: float = DEFAULT_STEP) -> np.ndarray:
+    """d fn / d x by central differences, the step scaled by each component's magnitude."""
+    x = np.asarray(x, dtype=float)
+    columns = []
+    for j in range(x.size):
+        h = step * max(1.0, abs(x[j]))
+        x_plus = x.copy()
+        x_minus = x.copy()
+        x_plus[j] += h
+        x_minus[j] -= h
+        columns.append((np.asarray(fn(x_plus)) - np.asarray(fn(x_minus))) / (2.0 * h))
+    return np.column_stack(columns)
+
+
+class FactorError(RuntimeError):
+    """A factor met something it cannot hand to GTSAM: a non-finite value or a bad shape."""
+
+
+def checked(matrix: np.ndarray, rows: int, cols: int | None, what: str) -> np.ndarray:
+    """`matrix` as a float array of shape (rows, cols) (a vector of `rows` if cols is None)
+    with finite entries, or FactorError."""
+    matrix = np.asarray(matrix, dtype=float)
+    shape = (rows,) if cols is None else (rows, cols)
+    if matrix.shape != shape:
+        raise FactorError(f"{what}: shape {matrix.shape}, expected {shape}")
+    if not np.all(np.isfinite(matrix)):
+        raise FactorError(f"{what}: non-finite values")
+    return matrix

@@ -1,0 +1,75 @@
+"""Global (rollout) parametrisation: the whole trajectory is a function of the state at one
+anchor time. A `Rollout` propagates the anchor through every time once per anchor value
+(with the chained Jacobians d state_k / d anchor), and every observation factor reads the
+same cached rollout, so a linearisation costs one rollout, not one per factor."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import gtsam
+import numpy as np
+
+from factors.dynamics import DynamicsModel
+from factors.jacobians import FactorError, checked
+
+
+def propagate(model: DynamicsModel, state: np.ndarray, t_s: np.ndarray, index: int,
+              with_jacobians: bool = False):
+    """States at every time in sorted `t_s` from `state` at `t_s[index]`, chained step by
+    step forwards and backwards; with the Jacobians d state_k / d state if asked."""
+    n = model.state_dim
+    count = len(t_s)
+    states = np.empty((count, n))
+    jacobians = np.empty((count, n, n)) if with_jacobians else None
+    states[index] = state
+    if with_jacobians:
+        jacobians[index] = np.eye(n)
+    for direction in (1, -1):
+        k = index + direction
+        while 0 <= k < count:
+            prev = k - direction
+            dt = float(t_s[k] - t_s[prev])
+            states[k] = model.step(states[prev], dt)
+            if with_jacobians:
+                jacobians[k] = model.jacobian(states[prev], dt) @ jacobians[prev]
+            k += direction
+    if not np.all(np.isfinite(states)) or (with_jacobians and not np.all(np.isfinite(jacobians))):
+        raise FactorError(f"{model.name} rollout produced non-finite values")
+    return states, jacobians
+
+
+class Rollout:
+    """The trajectory as a function of the anchor state, cached on the anchor's value."""
+
+    def __init__(self, model: DynamicsModel, t_s: np.ndarray, anchor_index: int = 0):
+        self.model = model
+        self.t_s = np.asarray(t_s, dtype=float)
+        self.anchor_index = anchor_index
+        self.rollouts = 0  # how many distinct anchors were propagated: reported per solve
+        self._key = None
+        self._value = None
+
+    def at(self, anchor: np.ndarray):
+        key = anchor.tobytes()
+        if key != self._key:
+            self._value = propagate(self.model, anchor, self.t_s, self.anchor_index, True)
+            self._key = key
+            self.rollouts += 1
+        return self._value
+
+
+def rollout_point_error(rollout: Rollout, k: int, z_world: np.ndarray, this: gtsam.CustomFactor,
+                        values: gtsam.Values, H: list | None) -> np.ndarray:
+    """Rolled-out position at time k minus the observed point."""
+    states, jacobians = rollout.at(values.atVector(this.keys()[0]))
+    d = z_world.size
+    if H is not None:
+        H[0] = checked(jacobians[k, :d, :], d, rollout.model.state_dim, "rollout Jacobian")
+    return states[k, :d] - z_world
+
+
+def rollout_point_factor(rollout: Rollout, anchor_key: int, k: int, z_world: np.ndarray,
+                         noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    return gtsam.CustomFactor(noise, [anchor_key],
+                              partial(rollout_point_error, rollout, k, np.asarray(z_world, float)))

@@ -1,0 +1,13 @@
+"""fgphys: physics-aware estimation of a passive object's whole trajectory from noisy
+observations, on GTSAM factor graphs (see DESIGN.md)."""
+
+from fgphys.errors import InputError
+from fgphys.scene import Scene, load_scene, parse_scene
+from fgphys.settings import EstimatorSettings
+from fgphys.observations import Observations, read_observations
+from fgphys.smoother import SmootherResult, smooth
+
+__all__ = [
+    "InputError", "Scene", "load_scene", "parse_scene", "EstimatorSettings",
+    "Observations", "read_observations", "SmootherResult", "smooth",
+]

@@ -1,0 +1,117 @@
+"""The `fgphys` command line. It only parses arguments, calls the library and maps known
+errors to exit codes: bad input (and estimates that cannot be made from it) is one line on
+stderr and exit status 2, never a traceback, never a partial output file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from fgphys.errors import InputError
+from fgphys.smoother import EstimationError
+
+LATER = {
+    "track": "the video front end",
+    "stream": "the fixed-lag smoother",
+    "smooth-batch": "batch smoothing of many files",
+    "inspect": "rerun log inspection",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line and exit 2, like every other bad input
+        raise InputError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fgphys", description="Physics-aware trajectory estimation.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    demo = sub.add_parser("demo", help="every model side by side on the paper's 3D setting")
+    demo.add_argument("--rrd", default="logs/demo.rrd", help="rerun log (default logs/demo.rrd)")
+    demo.add_argument("--trials", type=int, default=10, help="seeded sequences (default 10)")
+    demo.set_defaults(run=_demo)
+
+    smooth = sub.add_parser("smooth", help="batch-smooth one observations CSV")
+    smooth.add_argument("observations", help="OBS.csv")
+    smooth.add_argument("--config", required=True, help="SCENE.toml")
+    smooth.add_argument("--model", required=True, help="none, cd, cv, ballistic, "
+                        "bounce-local, bounce-global, bullet-local, bullet-global")
+    smooth.add_argument("--out", required=True, help="EST.csv to write")
+    smooth.add_argument("--rrd", help="rerun log to write")
+    smooth.add_argument("--params-out", help="estimated physical parameters (JSON)")
+    smooth.set_defaults(run=_smooth)
+
+    for name, what in LATER.items():
+        later = sub.add_parser(name, help=f"{what} (not available yet)")
+        later.add_argument("rest", nargs=argparse.REMAINDER)
+        later.set_defaults(run=lambda args, what=what: _later(args, what))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.run(args)
+    except (InputError, EstimationError) as exc:
+        print(f"fgphys: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fgphys: interrupted", file=sys.stderr)
+        return 130
+
+
+def _demo(args) -> int:
+    from fgphys.demo import DemoSettings, run_demo
+
+    if args.trials < 1:
+        raise InputError("--trials: must be at least 1")
+    rrd = args.rrd
+    if rrd == "logs/demo.rrd":
+        Path("logs").mkdir(exist_ok=True)
+    run_demo(rrd, DemoSettings(trials=args.trials))
+    return 0
+
+
+def _smooth(args) -> int:
+    from fgphys.estimate_io import write_estimate
+    from fgphys.observations import read_observations
+    from fgphys.scene import load_scene
+    from fgphys.smoother import smooth
+
+    scene = load_scene(args.config)
+    if args.params_out:
+        raise InputError("--params-out: estimating physical parameters is not supported yet")
+    _check_out_dir(args.out)
+    if args.rrd:
+        _check_out_dir(args.rrd)
+    obs = read_observations(args.observations, scene.dim)
+    result = smooth(obs, scene, args.model)
+    write_estimate(args.out, result)
+    if args.rrd:
+        from fgphys.rerun_log import RunLog
+
+        log = RunLog(args.rrd)
+        try:
+            log.log_observations(obs)
+            log.log_estimate(obs, result)
+            log.close()
+        except BaseException:
+            log.abandon()
+            raise
+    observed = int((result.inlier == result.inlier).sum())
+    inliers = int((result.inlier == 1.0).sum())
+    print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
+          f"inliers, sigma {result.obs_sigma:.4g} m -> {args.out}", file=sys.stderr)
+    return 0
+
+
+def _later(args, what: str) -> int:
+    raise InputError(f"fgphys {args.command}: {what} is not available yet")
+
+
+def _check_out_dir(path: str) -> None:
+    parent = Path(path).parent
+    if str(parent) and not parent.is_dir():
+        raise InputError("the output folder does not exist", path)

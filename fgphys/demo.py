@@ -1,0 +1,77 @@
+"""`fgphys demo`: the paper's 3D setting (section IV-A, Table I(a)): a sphere of radius
+0.5 m thrown over a floor, 30 steps of 0.1 s with one to four elastic bounces, 10 cm noise
+and 10% outliers. Every model is run side by side on the same seeded sequences; a table of
+RMS error against the truth is printed, with the Cramer-Rao bound of the exact global
+model, and the first sequence is logged to rerun."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fgphys.metrics import global_crb_mse, rms
+from fgphys.models import make_model
+from fgphys.rerun_log import RunLog
+from fgphys.smoother import smooth
+from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
+
+DEMO_MODELS = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global")
+
+
+@dataclass(frozen=True)
+class DemoSettings:
+    trials: int = 10
+    seed: int = 0
+    steps: int = 30
+    dt_s: float = 0.1
+    sigma_m: float = 0.10
+    outlier_rate: float = 0.10
+
+
+def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=print) -> dict:
+    scene = paper_3d_scene()
+    rng = np.random.default_rng(settings.seed)
+    t_s = np.arange(settings.steps) * settings.dt_s
+    errors = {name: [] for name in DEMO_MODELS}
+    seconds = {name: 0.0 for name in DEMO_MODELS}
+    crb = []
+    log = RunLog(rrd_path) if rrd_path else None
+    try:
+        for trial in range(settings.trials):
+            p0, v0 = paper_3d_start(rng)
+            truth = simulate(scene, p0, v0, t_s)
+            obs = observe(truth, rng, settings.sigma_m, settings.outlier_rate)
+            exact = make_model("bounce-global", scene).dynamics
+            crb.append(global_crb_mse(exact, np.r_[p0, v0], t_s,
+                                      np.ones(len(t_s)), settings.sigma_m))
+            if log and trial == 0:
+                log.log_observations(obs)
+                log.log_truth(truth.p_world)
+            for name in DEMO_MODELS:
+                start = time.perf_counter()
+                result = smooth(obs, scene, name)
+                seconds[name] += time.perf_counter() - start
+                errors[name].append(rms(result.p_world, truth.p_world))
+                if log and trial == 0:
+                    log.log_estimate(obs, result)
+        if log:
+            log.close()
+    except BaseException:
+        if log:
+            log.abandon()
+        raise
+    out(f"fgphys demo: {settings.trials} sequences of {settings.steps} steps "
+        f"({settings.dt_s} s), sigma {settings.sigma_m * 100:.0f} cm, "
+        f"{settings.outlier_rate:.0%} outliers, sphere r = 0.5 m bouncing on a floor")
+    out(f"{'model':<14} {'RMS mean (m)':>13} {'median (m)':>11} {'worst (m)':>10} {'ms/run':>8}")
+    for name in DEMO_MODELS:
+        e = np.array(errors[name])
+        out(f"{name:<14} {e.mean():>13.4f} {np.median(e):>11.4f} {e.max():>10.4f} "
+            f"{1000 * seconds[name] / settings.trials:>8.1f}")
+    out(f"{'Cramer-Rao':<14} {np.sqrt(np.mean(crb)):>13.4f}   (bound on RMS for bounce-global, "
+        "all 30 times inliers)")
+    if rrd_path:
+        out(f"rerun log: {rrd_path}  (open with: rerun {rrd_path})")
+    return errors

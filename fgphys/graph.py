@@ -1,0 +1,63 @@
+"""Factor-graph assembly for the batch smoother, in small pieces that each return a
+NonlinearFactorGraph: dynamics factors between consecutive states, observation factors on
+states (local parametrisation) or on a shared rollout (global parametrisation)."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from factors.dynamics import DynamicsModel
+from factors.dynamics_factor import dynamics_factor, dynamics_noise
+from factors.observation import observation_noise, point_factor
+from factors.rollout import Rollout, rollout_point_factor
+
+
+def state_key(k: int) -> int:
+    return gtsam.symbol("x", k)
+
+
+ANCHOR_KEY = gtsam.symbol("a", 0)
+
+
+def paper_weights(obs_sigma: float, dt: float, k1: float | None, k2: float | None):
+    """The paper's rule: displacement weighted like an observation (1/sigma^2), velocity
+    like a difference of two displacements over the step, K2 = K1 (1/(2 dt))^2."""
+    k1 = 1.0 / obs_sigma ** 2 if k1 is None else k1
+    k2 = k1 * (0.5 / dt) ** 2 if k2 is None else k2
+    return k1, k2
+
+
+def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, obs_sigma: float,
+                     k1: float | None, k2: float | None) -> gtsam.NonlinearFactorGraph:
+    graph = gtsam.NonlinearFactorGraph()
+    for k in range(len(t_s) - 1):
+        dt = float(t_s[k + 1] - t_s[k])
+        w1, w2 = paper_weights(obs_sigma, dt, k1, k2)
+        graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt,
+                                  dynamics_noise(model, w1, w2)))
+    return graph
+
+
+def _noise(dim, obs_sigma, score, kernel, kernel_scale):
+    return observation_noise(dim, obs_sigma, float(score), kernel, kernel_scale)
+
+
+def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sigma, kernel,
+                              kernel_scale) -> gtsam.NonlinearFactorGraph:
+    graph = gtsam.NonlinearFactorGraph()
+    dim = z_world.shape[1]
+    for r in rows:
+        graph.add(point_factor(state_key(int(row_time[r])), z_world[r], state_dim,
+                               _noise(dim, obs_sigma, score[r], kernel, kernel_scale)))
+    return graph
+
+
+def rollout_observation_factors(rollout: Rollout, rows, row_time, z_world, score, obs_sigma,
+                                kernel, kernel_scale) -> gtsam.NonlinearFactorGraph:
+    graph = gtsam.NonlinearFactorGraph()
+    dim = z_world.shape[1]
+    for r in rows:
+        graph.add(rollout_point_factor(rollout, ANCHOR_KEY, int(row_time[r]), z_world[r],
+                                       _noise(dim, obs_sigma, score[r], kernel, kernel_scale)))
+    return graph

@@ -1,0 +1,63 @@
+"""Model names (the CLI's MODEL) mapped to a dynamics model built from the scene and a
+parametrisation: `none` (no dynamics), `local` (a state per time, dynamics factors between
+them) or `global` (one anchor state, rollout factors). Scenes a model cannot represent are
+refused here, with the reason."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from factors.dynamics import Bounce, ConstantDisplacement, DynamicsModel, LinearFlight, constant_velocity
+from fgphys.errors import InputError
+from fgphys.scene import Scene
+
+MODEL_NAMES = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global",
+               "bullet-local", "bullet-global")
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    name: str
+    parametrisation: str  # "none", "local" or "global"
+    dynamics: DynamicsModel | None
+
+    @property
+    def min_sample(self) -> int:
+        """Observations that fix a trajectory: RANSAC's minimal sample."""
+        return 1 if self.name == "cd" else 2
+
+
+def make_model(name: str, scene: Scene) -> ModelChoice:
+    if name not in MODEL_NAMES:
+        raise InputError(f"unknown model '{name}' (one of: {', '.join(MODEL_NAMES)})")
+    if name.startswith("bullet"):
+        raise InputError(f"model '{name}' needs the pybullet dynamics, which is not built yet")
+    dim = scene.dim
+    if name == "none":
+        return ModelChoice(name, "none", None)
+    if name == "cd":
+        return ModelChoice(name, "local", ConstantDisplacement(dim))
+    if name == "cv":
+        return ModelChoice(name, "local", constant_velocity(dim))
+    _refuse_unmodelled(name, scene)
+    if name == "ballistic":
+        return ModelChoice(name, "local", LinearFlight(scene.gravity, scene.linear_damping))
+    if scene.floor_height is None:
+        raise InputError(f"model '{name}' needs a floor: set world.floor_height in the scene")
+    if scene.boxes:
+        raise InputError(f"model '{name}' knows only the floor; world.box obstacles need a "
+                         "bullet model")
+    if np.linalg.norm(scene.gravity) == 0.0:
+        raise InputError(f"model '{name}' needs non-zero world.gravity")
+    model = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
+                   scene.linear_damping, name="bounce")
+    return ModelChoice(name, "global" if name.endswith("global") else "local", model)
+
+
+def _refuse_unmodelled(name: str, scene: Scene) -> None:
+    if scene.drag != 0.0:
+        raise InputError(f"ball.drag: model '{name}' does not model air drag yet; set it to 0")
+    if scene.friction != 0.0:
+        raise InputError(f"ball.friction: model '{name}' is frictionless; set it to 0")

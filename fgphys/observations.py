@@ -1,0 +1,186 @@
+"""Observation and estimate CSV files: reading `OBS.csv` into an `Observations` value,
+checked row by row (errors name file, line and column), and writing `EST.csv` atomically
+(a temporary file renamed into place, so a failure never leaves half a file)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fgphys.errors import InputError
+
+AXES = ("x", "y", "z")
+QUAT = ("qw", "qx", "qy", "qz")
+OPTIONAL = set(QUAT) | {"score", "frame"}
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Rows of one track. Rows sharing a time are alternative candidates; a row with NaN
+    coordinates marks a time with no observation, where an estimate is still wanted."""
+
+    t_s: np.ndarray  # (N,) seconds, non-decreasing
+    p_world: np.ndarray  # (N, dim) metres; NaN rows are unobserved times
+    score: np.ndarray  # (N,) weight in (0, 1]
+    frame: np.ndarray | None = None  # (N,) ints, when the file has a frame column
+
+    @property
+    def dim(self) -> int:
+        return self.p_world.shape[1]
+
+    @property
+    def observed(self) -> np.ndarray:
+        return ~np.isnan(self.p_world[:, 0])
+
+    def times(self) -> tuple[np.ndarray, np.ndarray]:
+        """The distinct times, and for each row the index of its time."""
+        times, row_time = np.unique(self.t_s, return_inverse=True)
+        return times, row_time
+
+
+def from_arrays(t_s, p_world, score=None, frame=None) -> Observations:
+    t_s = np.asarray(t_s, dtype=float)
+    p_world = np.asarray(p_world, dtype=float)
+    score = np.ones(len(t_s)) if score is None else np.asarray(score, dtype=float)
+    return Observations(t_s, p_world, score, None if frame is None else np.asarray(frame))
+
+
+def read_observations(path: str | Path, dim: int) -> Observations:
+    """Read and check OBS.csv for a scene of dimension `dim`."""
+    source = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError("no such file", source) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a CSV file", source) from None
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", source) from None
+    if b"\x00" in raw:
+        raise InputError("not a text CSV file (binary data)", source)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError("not a text CSV file (not UTF-8)", source) from None
+    return parse_observations(text, dim, source)
+
+
+def parse_observations(text: str, dim: int, source: str = "observations") -> Observations:
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise InputError("empty file: expected a header line", source) from None
+    except csv.Error as exc:
+        raise InputError(f"malformed CSV: {exc}", source, 1) from None
+    header = [h.strip() for h in header]
+    axes = AXES[:dim]
+    needed = ("t",) + axes
+    known = set(needed) | OPTIONAL
+    for name in header:
+        if name not in known:
+            if name == "z" and dim == 2:
+                raise InputError("column 'z' in a 2D scene (gravity has 2 numbers)", source, 1)
+            raise InputError(f"unknown column '{name}' (known: {', '.join(sorted(known))})", source, 1)
+    if len(set(header)) != len(header):
+        raise InputError("a column name appears twice in the header", source, 1)
+    missing = [n for n in needed if n not in header]
+    if missing:
+        raise InputError(f"missing column{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(repr(m) for m in missing)} for a {dim}D scene", source, 1)
+    if any(q in header for q in QUAT):
+        raise InputError("orientation columns qw,qx,qy,qz are not supported yet "
+                         "(pose estimation is a later issue)", source, 1)
+    col = {name: i for i, name in enumerate(header)}
+    t_rows, p_rows, s_rows, f_rows = [], [], [], []
+    last_t = -math.inf
+    line = 1
+    try:
+        for fields in reader:
+            line += 1
+            if not fields or all(not f.strip() for f in fields):
+                continue  # blank line
+            if len(fields) != len(header):
+                raise InputError(f"{len(fields)} fields, the header has {len(header)}", source, line)
+            t = _finite(fields[col["t"]], "t", source, line)
+            if t < last_t:
+                raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
+                                 "(time must not go backwards)", source, line)
+            last_t = t
+            coords = [fields[col[a]].strip() for a in axes]
+            if all(not c for c in coords):
+                p = [math.nan] * dim
+            elif any(not c for c in coords):
+                empty = [a for a, c in zip(axes, coords) if not c]
+                raise InputError(f"column '{empty[0]}' is empty but other coordinates are not",
+                                 source, line)
+            else:
+                p = [_finite(c, a, source, line) for a, c in zip(axes, coords)]
+            score = 1.0
+            if "score" in col and fields[col["score"]].strip():
+                score = _finite(fields[col["score"]], "score", source, line)
+                if not 0.0 < score <= 1.0:
+                    raise InputError(f"column 'score': {score!r} is outside (0, 1]", source, line)
+            if "frame" in col:
+                f_rows.append(_integer(fields[col["frame"]], source, line))
+            t_rows.append(t)
+            p_rows.append(p)
+            s_rows.append(score)
+    except csv.Error as exc:
+        raise InputError(f"malformed CSV: {exc}", source, line) from None
+    if not t_rows:
+        raise InputError("no data rows after the header", source)
+    p_world = np.array(p_rows, dtype=float).reshape(len(p_rows), dim)
+    if np.all(np.isnan(p_world[:, 0])):
+        raise InputError("no row has coordinates: nothing was observed", source)
+    frame = np.array(f_rows, dtype=np.int64) if "frame" in col else None
+    return Observations(np.array(t_rows), p_world, np.array(s_rows), frame)
+
+
+def _finite(text: str, name: str, source: str, line: int) -> float:
+    text = text.strip()
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"column '{name}': {text!r} is not a number", source, line) from None
+    if not math.isfinite(value):
+        raise InputError(f"column '{name}': {text!r} is not a finite number", source, line)
+    return value
+
+
+def _integer(text: str, source: str, line: int) -> int:
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise InputError(f"column 'frame': {text.strip()!r} is not a whole number", source, line) from None
+
+
+def format_number(value: float) -> str:
+    """Shortest text that reads back to the same float: output is bit-for-bit reproducible."""
+    return "" if value is None or (isinstance(value, float) and math.isnan(value)) else repr(float(value))
+
+
+def write_csv_atomic(path: str | Path, header: list[str], rows: list[list[str]]) -> None:
+    """Write a CSV to a temporary file beside `path`, then rename it into place."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise InputError("the output folder does not exist", str(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", newline="") as handle:
+            writer = csv.writer(handle, lineterminator="\n")
+            writer.writerow(header)
+            writer.writerows(rows)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

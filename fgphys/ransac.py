@@ -1,0 +1,145 @@
+"""RANSAC, driven by the dynamics model: sample a minimal set of observations, solve the
+model's trajectory through them (shooting, for models without a closed form), score every
+observed time against it (MSAC: truncated squared distance, the threshold scaled by each
+observation's weight, one candidate per time) and keep the best. Its trajectory seeds
+Levenberg-Marquardt and its inliers pick the observations the smoother starts from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from factors.rollout import propagate
+from fgphys.errors import InputError
+from fgphys.models import ModelChoice
+from fgphys.observations import Observations
+from fgphys.settings import EstimatorSettings
+
+PAPER_THRESHOLD_FRACTION = 0.14  # Table I(a, c): a 140 cm threshold over 1000 cm sequences
+
+
+@dataclass(frozen=True)
+class RansacResult:
+    states: np.ndarray  # (T, state_dim): the best hypothesis at every distinct time
+    inlier_rows: np.ndarray  # (N,) bool: at most one per time
+    sample_rows: tuple[int, ...]  # the minimal sample behind the best hypothesis
+    threshold: float  # metres, for a weight-1 observation
+    min_inliers: int
+    iterations: int
+
+
+def default_threshold(obs: Observations) -> float:
+    p = obs.p_world[obs.observed]
+    extent = np.linalg.norm(np.percentile(p, 95, axis=0) - np.percentile(p, 5, axis=0))
+    return PAPER_THRESHOLD_FRACTION * max(extent, np.finfo(float).tiny)
+
+
+def default_min_inliers(times: np.ndarray, model: ModelChoice) -> int:
+    """(t_f - t_i) / (5 t_s) with t_s the median step, and never below a determined fit."""
+    if len(times) < 2:
+        return model.min_sample
+    t_step = float(np.median(np.diff(times)))
+    paper = int((times[-1] - times[0]) / (5.0 * t_step)) if t_step > 0 else 0
+    return max(paper, model.min_sample + 1)
+
+
+def ransac(obs: Observations, model: ModelChoice, settings: EstimatorSettings) -> RansacResult:
+    times, row_time = obs.times()
+    rows = np.flatnonzero(obs.observed)
+    threshold = settings.ransac_threshold or default_threshold(obs)
+    min_inliers = settings.ransac_min_inliers or default_min_inliers(times, model)
+    observed_times = np.unique(row_time[rows])
+    if len(observed_times) < model.min_sample:
+        raise InputError(f"model '{model.name}' needs observations at {model.min_sample} or "
+                         f"more times; there are {len(observed_times)}")
+    rng = np.random.default_rng(settings.seed)
+    z = obs.p_world[rows]
+    weight = obs.score[rows]
+    best = None
+    for _ in range(settings.ransac_iterations):
+        sample = _draw(rng, rows, row_time, model.min_sample)
+        if sample is None:
+            continue
+        states = _hypothesis(model, obs, times, row_time, sample, settings.fd_step)
+        if states is None:
+            continue
+        sq = weight * np.sum((states[row_time[rows], :obs.dim] - z) ** 2, axis=1) / threshold ** 2
+        cost, chosen = _per_time_best(np.minimum(sq, 1.0), row_time[rows], len(times))
+        if best is None or cost < best[0]:
+            best = (cost, states, sample, chosen, sq)
+    if best is None:
+        raise InputError(f"RANSAC could not solve model '{model.name}' through any sample")
+    _, states, sample, chosen, sq = best
+    inliers = np.zeros(len(obs.t_s), dtype=bool)
+    inlier_local = chosen[chosen >= 0]
+    inlier_local = inlier_local[sq[inlier_local] < 1.0]
+    inliers[rows[inlier_local]] = True
+    if inliers.sum() < min_inliers:
+        raise InputError(f"RANSAC: the best '{model.name}' trajectory has {int(inliers.sum())} "
+                         f"inliers, fewer than the {min_inliers} needed (threshold "
+                         f"{threshold:.3g} m; see estimator.ransac_threshold and ransac_min_inliers)")
+    return RansacResult(states, inliers, tuple(int(s) for s in sample), threshold, min_inliers,
+                        settings.ransac_iterations)
+
+
+def _draw(rng, rows, row_time, size):
+    picked = rng.choice(rows, size=size, replace=False) if len(rows) >= size else None
+    if picked is None or len(np.unique(row_time[picked])) < size:
+        return None  # candidates at one time do not determine a motion
+    return np.sort(picked)
+
+
+def _per_time_best(cost_rows, row_time_rows, n_times):
+    """MSAC cost with one candidate per time: the cheapest; and which local row it was."""
+    order = np.lexsort((cost_rows, row_time_rows))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = row_time_rows[order][1:] != row_time_rows[order][:-1]
+    chosen_local = order[first]
+    chosen = np.full(n_times, -1)
+    chosen[row_time_rows[chosen_local]] = chosen_local
+    return float(cost_rows[chosen_local].sum()), chosen
+
+
+def _hypothesis(model, obs, times, row_time, sample, fd_step):
+    """The model's trajectory through the sampled observations, at every distinct time."""
+    dyn = model.dynamics
+    d = obs.dim
+    a = sample[0]
+    z_a = obs.p_world[a]
+    if model.min_sample == 1:
+        state = z_a.copy()
+    else:
+        b = sample[1]
+        state = solve_two_points(dyn, z_a, obs.p_world[b], float(obs.t_s[b] - obs.t_s[a]))
+        if state is None:
+            return None
+    try:
+        states, _ = propagate(dyn, state, times, int(row_time[a]))
+    except Exception:  # a wild sample can overflow a model; it is just a bad hypothesis
+        return None
+    return states
+
+
+def solve_two_points(dyn, z_a, z_b, dt, iterations: int = 30):
+    """The state at z_a whose trajectory reaches z_b after dt: Gauss-Newton shooting on the
+    velocity, from the closed-form free-flight solution (exact for the linear models)."""
+    d = z_a.size
+    gravity = getattr(dyn, "gravity", np.zeros(d))
+    v = (z_b - z_a) / dt - 0.5 * gravity * dt
+    scale = max(1.0, float(np.linalg.norm(z_b - z_a)))
+    for _ in range(iterations):
+        state = np.concatenate([z_a, v])
+        miss = dyn.step(state, dt)[:d] - z_b
+        if not np.all(np.isfinite(miss)):
+            return None
+        if np.linalg.norm(miss) <= 1e-10 * scale:
+            return state
+        jac_v = dyn.jacobian(state, dt)[:d, d:]
+        try:
+            v = v - np.linalg.solve(jac_v, miss)
+        except np.linalg.LinAlgError:
+            return None
+    state = np.concatenate([z_a, v])
+    miss = dyn.step(state, dt)[:d] - z_b
+    return state if np.linalg.norm(miss) <= 1e-6 * scale else None

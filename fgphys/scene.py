@@ -1,0 +1,192 @@
+"""The scene file (TOML): world, ball, camera, track and estimator settings, read into
+frozen dataclasses and checked once, here. Unknown keys, wrong types and impossible values
+are InputErrors that name the file and the key."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fgphys.errors import InputError
+from fgphys.settings import KERNELS, EstimatorSettings, settings_keys
+
+
+@dataclass(frozen=True)
+class Box:
+    center: tuple[float, ...]
+    half_extents: tuple[float, ...]
+    restitution: float | None = None
+
+
+@dataclass(frozen=True)
+class Scene:
+    gravity: tuple[float, ...] = (0.0, 0.0, -9.81)
+    floor_height: float | None = None  # None: no floor
+    radius: float = 0.5
+    mass: float = 1.0
+    restitution: float = 1.0
+    linear_damping: float = 0.0
+    friction: float = 0.0
+    drag: float = 0.0
+    boxes: tuple[Box, ...] = ()
+    camera: dict = field(default_factory=dict)
+    track: dict = field(default_factory=dict)
+    estimator: EstimatorSettings = EstimatorSettings()
+
+    @property
+    def dim(self) -> int:
+        return len(self.gravity)
+
+
+_WORLD_KEYS = {"gravity", "floor_height", "box"}
+_BALL_KEYS = {"radius", "mass", "restitution", "linear_damping", "friction", "drag"}
+_BOX_KEYS = {"center", "half_extents", "restitution"}
+_CAMERA_KEYS = {"kind", "px_per_m", "origin_px", "fps"}
+_TRACK_KEYS = {"first_bbox"}
+_TOP_KEYS = {"world", "ball", "camera", "track", "estimator"}
+
+
+def load_scene(path: str | Path) -> Scene:
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise InputError("no such file", str(path)) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a scene file", str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file (not UTF-8)", str(path)) from None
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"malformed TOML: {exc}", str(path)) from None
+    return parse_scene(data, str(path))
+
+
+def parse_scene(data: dict, source: str = "scene") -> Scene:
+    _no_unknown(data, _TOP_KEYS, "", source)
+    world = _table(data, "world", source)
+    ball = _table(data, "ball", source)
+    _no_unknown(world, _WORLD_KEYS, "world.", source)
+    _no_unknown(ball, _BALL_KEYS, "ball.", source)
+    defaults = Scene()
+
+    gravity = _vector(world.get("gravity", list(defaults.gravity)), "world.gravity", source)
+    if len(gravity) not in (2, 3):
+        raise InputError(f"world.gravity: {len(gravity)} numbers; give 2 (2D) or 3 (3D)", source)
+    floor = world.get("floor_height")
+    floor = None if floor is None else _number(floor, "world.floor_height", source)
+
+    radius = _number(ball.get("radius", defaults.radius), "ball.radius", source)
+    mass = _number(ball.get("mass", defaults.mass), "ball.mass", source)
+    if radius < 0:
+        raise InputError(f"ball.radius: {radius} is negative", source)
+    if mass <= 0:
+        raise InputError(f"ball.mass: {mass} must be positive", source)
+    restitution = _number(ball.get("restitution", defaults.restitution), "ball.restitution", source)
+    if not 0.0 <= restitution <= 1.0:
+        raise InputError(f"ball.restitution: {restitution} is outside [0, 1]", source)
+    damping = _number(ball.get("linear_damping", 0.0), "ball.linear_damping", source)
+    friction = _number(ball.get("friction", 0.0), "ball.friction", source)
+    drag = _number(ball.get("drag", 0.0), "ball.drag", source)
+    for name, value in (("linear_damping", damping), ("friction", friction), ("drag", drag)):
+        if value < 0:
+            raise InputError(f"ball.{name}: {value} is negative", source)
+
+    boxes = []
+    raw_boxes = world.get("box", [])
+    if not isinstance(raw_boxes, list):
+        raise InputError("world.box: expected [[world.box]] tables", source)
+    for i, raw in enumerate(raw_boxes):
+        key = f"world.box[{i}]"
+        if not isinstance(raw, dict):
+            raise InputError(f"{key}: expected a table", source)
+        _no_unknown(raw, _BOX_KEYS, key + ".", source)
+        for needed in ("center", "half_extents"):
+            if needed not in raw:
+                raise InputError(f"{key}: missing '{needed}'", source)
+        center = _vector(raw["center"], key + ".center", source)
+        half = _vector(raw["half_extents"], key + ".half_extents", source)
+        if len(center) != len(gravity) or len(half) != len(gravity):
+            raise InputError(f"{key}: center and half_extents need {len(gravity)} numbers", source)
+        if min(half) <= 0:
+            raise InputError(f"{key}.half_extents: must be positive", source)
+        box_e = raw.get("restitution")
+        box_e = None if box_e is None else _number(box_e, key + ".restitution", source)
+        boxes.append(Box(center, half, box_e))
+
+    camera = _table(data, "camera", source)
+    _no_unknown(camera, _CAMERA_KEYS, "camera.", source)
+    track = _table(data, "track", source)
+    _no_unknown(track, _TRACK_KEYS, "track.", source)
+
+    return Scene(
+        gravity=gravity, floor_height=floor, radius=radius, mass=mass,
+        restitution=restitution, linear_damping=damping, friction=friction, drag=drag,
+        boxes=tuple(boxes), camera=dict(camera), track=dict(track),
+        estimator=_estimator(_table(data, "estimator", source), source),
+    )
+
+
+_INT_SETTINGS = {"ransac_iterations", "ransac_min_inliers", "seed", "max_iterations"}
+_POSITIVE_SETTINGS = {"obs_sigma", "k1", "k2", "kernel_scale", "ransac_threshold",
+                      "gate_sigmas", "relative_tolerance", "fd_step", "ransac_iterations",
+                      "ransac_min_inliers", "max_iterations"}
+
+
+def _estimator(table: dict, source: str) -> EstimatorSettings:
+    _no_unknown(table, settings_keys(), "estimator.", source)
+    values = {}
+    for key, raw in table.items():
+        name = f"estimator.{key}"
+        if key == "kernel":
+            if raw not in KERNELS:
+                raise InputError(f"{name}: '{raw}' is not one of {', '.join(KERNELS)}", source)
+            values[key] = raw
+        elif key == "estimate":
+            if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+                raise InputError(f"{name}: expected a list of parameter names", source)
+            if raw:
+                raise InputError(f"{name}: estimating physical parameters is not supported yet", source)
+            values[key] = tuple(raw)
+        elif key in _INT_SETTINGS:
+            if isinstance(raw, bool) or not isinstance(raw, int):
+                raise InputError(f"{name}: expected a whole number, got {raw!r}", source)
+            values[key] = raw
+        else:
+            values[key] = _number(raw, name, source)
+        if key in _POSITIVE_SETTINGS and values[key] <= 0:
+            raise InputError(f"{name}: {values[key]} must be positive", source)
+    return EstimatorSettings(**values)
+
+
+def _table(data: dict, key: str, source: str) -> dict:
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise InputError(f"'{key}' must be a table ([{key}])", source)
+    return value
+
+
+def _no_unknown(table: dict, known: set[str], prefix: str, source: str) -> None:
+    for key in table:
+        if key not in known:
+            raise InputError(f"unknown key '{prefix}{key}' (known: {', '.join(sorted(known))})", source)
+
+
+def _number(value, name: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{name}: expected a number, got {value!r}", source)
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{name}: {value} is not finite", source)
+    return value
+
+
+def _vector(value, name: str, source: str) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise InputError(f"{name}: expected a list of numbers, got {value!r}", source)
+    return tuple(_number(x, name, source) for x in value)

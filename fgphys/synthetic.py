@@ -1,0 +1,131 @@
+"""Synthetic tracks for tests, the demo and the benchmarks: a true trajectory simulated
+from a scene (exactly with the analytic bounce model, or with quadratic air drag by fine
+RK4 steps with bisected floor contacts), then observations with Gaussian or heavy-tailed
+noise, uniform outliers, gaps and jittered timestamps, all from one seeded generator."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from factors.dynamics import Bounce, LinearFlight
+from fgphys.observations import Observations
+from fgphys.scene import Scene
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    t_s: np.ndarray
+    p_world: np.ndarray
+    v_world: np.ndarray
+
+
+def simulate(scene: Scene, p0, v0, t_s, drag: float = 0.0, substep: float = 2e-4) -> Trajectory:
+    """The true trajectory from (p0, v0) at t_s[0] through sorted t_s."""
+    t_s = np.asarray(t_s, dtype=float)
+    state = np.concatenate([np.asarray(p0, float), np.asarray(v0, float)])
+    if drag == 0.0:
+        model = _exact_model(scene)
+        states = [state]
+        for dt in np.diff(t_s):
+            states.append(model.step(states[-1], float(dt)))
+        states = np.array(states)
+    else:
+        states = _integrate_with_drag(scene, state, t_s, drag, substep)
+    d = len(scene.gravity)
+    return Trajectory(t_s, states[:, :d], states[:, d:])
+
+
+def _exact_model(scene):
+    if scene.floor_height is None:
+        return LinearFlight(scene.gravity, scene.linear_damping)
+    return Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
+                  scene.linear_damping)
+
+
+def _integrate_with_drag(scene, state, t_s, drag, substep):
+    g = np.asarray(scene.gravity, float)
+    d = g.size
+    up = -g / np.linalg.norm(g)
+    contact = None if scene.floor_height is None else scene.floor_height + scene.radius
+    c = scene.linear_damping
+
+    def deriv(x):
+        v = x[d:]
+        return np.concatenate([v, g - c * v - drag * np.linalg.norm(v) * v])
+
+    def rk4(x, h):
+        k1 = deriv(x)
+        k2 = deriv(x + 0.5 * h * k1)
+        k3 = deriv(x + 0.5 * h * k2)
+        k4 = deriv(x + h * k3)
+        return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    out = [state.copy()]
+    x = state.copy()
+    for dt in np.diff(t_s):
+        left = float(dt)
+        while left > 0:
+            h = min(substep, left)
+            nxt = rk4(x, h)
+            if contact is not None and up @ nxt[:d] < contact and up @ x[d:] < 0:
+                lo, hi = 0.0, h  # bisect the contact time inside this substep
+                for _ in range(50):
+                    mid = 0.5 * (lo + hi)
+                    if up @ rk4(x, mid)[:d] < contact:
+                        hi = mid
+                    else:
+                        lo = mid
+                x = rk4(x, lo)
+                vn = up @ x[d:]
+                x[d:] -= (1.0 + scene.restitution) * vn * up
+                x[:d] += (contact - up @ x[:d]) * up
+                left -= lo
+                if abs(up @ x[d:]) < 1e-3:  # rest: roll on the floor
+                    x[d:] -= (up @ x[d:]) * up
+                continue
+            x = nxt
+            left -= h
+        out.append(x.copy())
+    return np.array(out)
+
+
+def observe(truth: Trajectory, rng: np.random.Generator, sigma: float,
+            outlier_rate: float = 0.0, gaps: tuple[tuple[float, float], ...] = (),
+            heavy_tail_dof: float | None = None, outlier_margin: float = 1.0) -> Observations:
+    """Noisy observations of `truth`: Gaussian (or Student-t scaled to sigma) noise, each
+    time an outlier with probability `outlier_rate` (uniform over the track's bounding box
+    grown by `outlier_margin` metres), and times inside `gaps` left unobserved."""
+    n, d = truth.p_world.shape
+    if heavy_tail_dof is None:
+        noise = rng.normal(0.0, sigma, size=(n, d))
+    else:
+        scale = sigma * np.sqrt((heavy_tail_dof - 2.0) / heavy_tail_dof)
+        noise = scale * rng.standard_t(heavy_tail_dof, size=(n, d))
+    z = truth.p_world + noise
+    lo = truth.p_world.min(axis=0) - outlier_margin
+    hi = truth.p_world.max(axis=0) + outlier_margin
+    outlier = rng.random(n) < outlier_rate
+    z[outlier] = rng.uniform(lo, hi, size=(int(outlier.sum()), d))
+    for start, end in gaps:
+        z[(truth.t_s >= start) & (truth.t_s <= end)] = np.nan
+    return Observations(truth.t_s.copy(), z, np.ones(n))
+
+
+def jittered_times(n: int, dt: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
+    """n increasing timestamps about dt apart, each off by up to +-jitter*dt."""
+    return np.arange(n) * dt + rng.uniform(-jitter, jitter, size=n) * dt
+
+
+def paper_3d_scene(restitution: float = 1.0) -> Scene:
+    """The paper's section IV-A: a sphere of radius 0.5 m over a floor at height 0."""
+    return Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, radius=0.5,
+                 restitution=restitution)
+
+
+def paper_3d_start(rng: np.random.Generator):
+    """A throw that stays within about 10 m and bounces one to four times in 3 s."""
+    p0 = np.array([rng.uniform(-4, -2), rng.uniform(-1, 1), rng.uniform(1.5, 5.0)])
+    v0 = np.array([rng.uniform(1.5, 3.0), rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0)])
+    return p0, v0

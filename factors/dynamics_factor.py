@@ -18,6 +18,21 @@ def dynamics_noise(model: DynamicsModel, k1: float, k2: float) -> gtsam.noiseMod
     return gtsam.noiseModel.Diagonal.Sigmas(1.0 / np.sqrt(np.asarray(weights, dtype=float)))
 
 
+def white_acceleration_covariance(model: DynamicsModel, dt: float, q: float) -> np.ndarray:
+    """Covariance of the state change over dt driven by white-noise acceleration of
+    intensity q (m^2 s^-3): q [[dt^3/3, dt^2/2], [dt^2/2, dt]] per axis. For a
+    position-only state (constant displacement) it is white-noise velocity, q dt."""
+    d = model.dim
+    if model.state_dim == d:
+        return q * dt * np.eye(d)
+    block = q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
+    return np.kron(block, np.eye(d))
+
+
+def white_acceleration_noise(model: DynamicsModel, dt: float, q: float) -> gtsam.noiseModel.Base:
+    return gtsam.noiseModel.Gaussian.Covariance(white_acceleration_covariance(model, dt, q))
+
+
 def dynamics_error(model: DynamicsModel, dt: float, this: gtsam.CustomFactor,
                    values: gtsam.Values, H: list | None) -> np.ndarray:
     """dyn(x_i, dt) - x_j: the predicted state at the later time minus its variable."""

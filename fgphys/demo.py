@@ -42,10 +42,9 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
         for trial in range(settings.trials):
             p0, v0 = paper_3d_start(rng)
             truth = simulate(scene, p0, v0, t_s)
-            obs = observe(truth, rng, settings.sigma_m, settings.outlier_rate)
+            obs, outlier = observe(truth, rng, settings.sigma_m, settings.outlier_rate)
             exact = make_model("bounce-global", scene).dynamics
-            crb.append(global_crb_mse(exact, np.r_[p0, v0], t_s,
-                                      np.ones(len(t_s)), settings.sigma_m))
+            crb.append(global_crb_mse(exact, np.r_[p0, v0], t_s, ~outlier, settings.sigma_m))
             if log and trial == 0:
                 log.log_observations(obs)
                 log.log_truth(truth.p_world)
@@ -70,8 +69,8 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
         e = np.array(errors[name])
         out(f"{name:<14} {e.mean():>13.4f} {np.median(e):>11.4f} {e.max():>10.4f} "
             f"{1000 * seconds[name] / settings.trials:>8.1f}")
-    out(f"{'Cramer-Rao':<14} {np.sqrt(np.mean(crb)):>13.4f}   (bound on RMS for bounce-global, "
-        "all 30 times inliers)")
+    out(f"{'Cramer-Rao':<14} {np.sqrt(np.mean(crb)):>13.4f}   (bound on the RMS of bounce-global, "
+        "from the true inliers)")
     if rrd_path:
         out(f"rerun log: {rrd_path}  (open with: rerun {rrd_path})")
     return errors

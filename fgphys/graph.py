@@ -8,7 +8,7 @@ import gtsam
 import numpy as np
 
 from factors.dynamics import DynamicsModel
-from factors.dynamics_factor import dynamics_factor, dynamics_noise
+from factors.dynamics_factor import dynamics_factor, dynamics_noise, white_acceleration_noise
 from factors.observation import observation_noise, point_factor
 from factors.rollout import Rollout, rollout_point_factor
 
@@ -28,14 +28,21 @@ def paper_weights(obs_sigma: float, dt: float, k1: float | None, k2: float | Non
     return k1, k2
 
 
-def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, obs_sigma: float,
-                     k1: float | None, k2: float | None) -> gtsam.NonlinearFactorGraph:
+def paper_noise(model: DynamicsModel, obs_sigma: float, k1: float | None, k2: float | None):
+    """dt -> the noise model of the paper's rule."""
+    return lambda dt: dynamics_noise(model, *paper_weights(obs_sigma, dt, k1, k2))
+
+
+def adaptive_noise(model: DynamicsModel, q: float):
+    """dt -> the white-noise-acceleration noise model of intensity q."""
+    return lambda dt: white_acceleration_noise(model, dt, q)
+
+
+def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt) -> gtsam.NonlinearFactorGraph:
     graph = gtsam.NonlinearFactorGraph()
     for k in range(len(t_s) - 1):
         dt = float(t_s[k + 1] - t_s[k])
-        w1, w2 = paper_weights(obs_sigma, dt, k1, k2)
-        graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt,
-                                  dynamics_noise(model, w1, w2)))
+        graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise_for_dt(dt)))
     return graph
 
 

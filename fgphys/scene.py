@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fgphys.errors import InputError
-from fgphys.settings import KERNELS, EstimatorSettings, settings_keys
+from fgphys.settings import DYNAMICS_NOISE, KERNELS, EstimatorSettings, settings_keys
 
 
 @dataclass(frozen=True)
@@ -133,7 +133,7 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
 
 
 _INT_SETTINGS = {"ransac_iterations", "ransac_min_inliers", "seed", "max_iterations"}
-_POSITIVE_SETTINGS = {"obs_sigma", "k1", "k2", "kernel_scale", "ransac_threshold",
+_POSITIVE_SETTINGS = {"obs_sigma", "k1", "k2", "process_noise", "kernel_scale", "ransac_threshold",
                       "gate_sigmas", "relative_tolerance", "fd_step", "ransac_iterations",
                       "ransac_min_inliers", "max_iterations"}
 
@@ -146,6 +146,10 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
         if key == "kernel":
             if raw not in KERNELS:
                 raise InputError(f"{name}: '{raw}' is not one of {', '.join(KERNELS)}", source)
+            values[key] = raw
+        elif key == "dynamics_noise":
+            if raw not in DYNAMICS_NOISE:
+                raise InputError(f"{name}: '{raw}' is not one of {', '.join(DYNAMICS_NOISE)}", source)
             values[key] = raw
         elif key == "estimate":
             if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
@@ -161,6 +165,12 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
             values[key] = _number(raw, name, source)
         if key in _POSITIVE_SETTINGS and values[key] <= 0:
             raise InputError(f"{name}: {values[key]} must be positive", source)
+    paper_only = [k for k in ("k1", "k2") if k in values]
+    if paper_only and values.get("dynamics_noise", "adaptive") != "paper":
+        raise InputError(f"estimator.{paper_only[0]}: the paper's weights go with "
+                         "dynamics_noise = \"paper\"", source)
+    if "process_noise" in values and values.get("dynamics_noise", "adaptive") != "adaptive":
+        raise InputError("estimator.process_noise: goes with dynamics_noise = \"adaptive\"", source)
     return EstimatorSettings(**values)
 
 

@@ -6,14 +6,22 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 KERNELS = ("none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs")
+DYNAMICS_NOISE = ("adaptive", "paper")
 
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    # observation noise (m); None: estimated from the data (third differences of inliers)
+    # observation noise (m); None: estimated from the data (third differences of the
+    # inliers to start, then variance component estimation against the fit)
     obs_sigma: float | None = None
-    # dynamics weights of the local factors; None: the paper's rule, K1 = 1/obs_sigma^2
-    # (displacement weighted like an observation) and K2 = K1 * (1/(2 dt))^2
+    # Local dynamics noise. "adaptive": white-noise acceleration (the unmodelled part of
+    # the motion), covariance q [[dt^3/3, dt^2/2], [dt^2/2, dt]] per step, intensity q
+    # estimated from the data with the observation noise (variance component estimation)
+    # unless `process_noise` (sqrt q, m s^-1.5) fixes it. "paper": the paper's diagonal
+    # weights, K1 = 1/obs_sigma^2 (displacement weighted like an observation) and
+    # K2 = K1 (1/(2 dt))^2, each overridable by `k1` (m^-2) and `k2` ((m/s)^-2).
+    dynamics_noise: str = "adaptive"
+    process_noise: float | None = None
     k1: float | None = None
     k2: float | None = None
     kernel: str = "huber"  # robust kernel of the observation factors

@@ -6,11 +6,12 @@ estimate at every distinct input time, observed or not."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
 
+from factors.dynamics_factor import white_acceleration_covariance
 from factors.jacobians import FactorError
 from factors.rollout import Rollout
 from fgphys import graph as graphs
@@ -24,7 +25,9 @@ from fgphys.settings import EstimatorSettings
 
 # sqrt of the chi-square 0.999 quantile for 2 and 3 degrees of freedom: the final gate
 CHI_GATE = {2: 3.7169, 3: 4.0331}
-MAX_REGATING_PASSES = 4
+MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
+VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
+Q_FLOOR = 1e-8  # lowest dynamics intensity, relative to the initial one
 
 
 class EstimationError(RuntimeError):
@@ -41,6 +44,7 @@ class SmootherResult:
     inlier: np.ndarray  # (T,) 1.0 used, 0.0 rejected, NaN nothing observed
     chosen_row: np.ndarray  # (T,) the observation row used at each time, -1 for none
     obs_sigma: float  # the observation sigma used (m)
+    process_noise: float | None = None  # white-noise acceleration intensity q (m^2 s^-3)
     costs: tuple[float, ...] = ()  # graph error per LM iteration, last pass
     passes: int = 0
     rollouts: int | None = None  # global models: rollouts over the whole solve
@@ -66,24 +70,25 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     times, row_time = obs.times()
     seed = ransac(obs, model, settings)
     rows = np.flatnonzero(seed.inlier_rows)
-    sigma = _sigma(obs, rows, settings, seed.threshold)
+    noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
     estimate = seed.states
     solve = None
-    for passes in range(1, MAX_REGATING_PASSES + 1):
-        solve = _solve(obs, model, settings, times, row_time, rows, sigma, estimate)
+    for passes in range(1, MAX_PASSES + 1):
+        solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate)
         estimate = solve.states
-        chosen, new_rows = _gate(obs, row_time, len(times), estimate, sigma, gate)
-        if len(new_rows) < model.min_sample:
+        cov = _covariances(solve)
+        updated = _variance_components(obs, model, settings, times, row_time, rows, noise,
+                                       solve, cov)
+        _, new_rows = _gate(obs, row_time, len(times), estimate, cov, updated.sigma, gate, rows)
+        settled = np.array_equal(new_rows, rows) and updated.settled(noise)
+        noise = updated
+        if len(new_rows) <= model.min_sample or settled:
             break
-        sigma_new = _sigma(obs, new_rows, settings, seed.threshold)
-        if np.array_equal(new_rows, rows) and sigma_new == sigma:
-            break
-        rows, sigma = new_rows, sigma_new
-    chosen, rows = _gate(obs, row_time, len(times), estimate, sigma, gate)
+        rows = new_rows
+    chosen, rows = _gate(obs, row_time, len(times), estimate, cov, noise.sigma, gate, rows)
     inlier = np.full(len(times), np.nan)
-    observed_times = np.unique(row_time[obs.observed])
-    inlier[observed_times] = 0.0
+    inlier[np.unique(row_time[obs.observed])] = 0.0
     inlier[row_time[rows]] = 1.0
     chosen_row = np.where(np.isnan(inlier), -1, chosen)
     d = obs.dim
@@ -91,10 +96,39 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     velocities = estimate[:, d:] if model.dynamics.state_dim > d else _gradient(times, positions)
     return SmootherResult(
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
-        chosen_row=chosen_row, obs_sigma=sigma, costs=solve.costs, passes=passes,
-        rollouts=solve.rollouts, ransac=seed,
-        covariance=_covariances(solve, model) if covariances else None,
+        chosen_row=chosen_row, obs_sigma=noise.sigma, process_noise=noise.q, costs=solve.costs,
+        passes=passes, rollouts=solve.rollouts, ransac=seed,
+        covariance=cov if covariances else None,
     )
+
+
+@dataclass(frozen=True)
+class _Noise:
+    """The current noise levels: observation sigma (m) and, for the adaptive local
+    dynamics, the white-noise acceleration intensity q (m^2 s^-3)."""
+
+    sigma: float
+    q: float | None = None
+    q_floor: float = 0.0
+    sigma_floor: float = 0.0
+
+    def settled(self, before: "_Noise") -> bool:
+        close = lambda a, b: a is None or abs(np.log(a / b)) < VCE_TOLERANCE
+        return close(self.sigma, before.sigma) and (
+            close(self.q, before.q) or self.q <= self.q_floor)
+
+
+def _initial_noise(obs, model, settings, times, rows, threshold) -> _Noise:
+    """Sigma from third differences of RANSAC's inliers (or the scene); q such that one
+    step's displacement noise equals sigma, as loose as the paper's rule."""
+    sigma, floor = _sigma(obs, rows, settings, threshold)
+    if model.parametrisation != "local" or settings.dynamics_noise != "adaptive":
+        return _Noise(sigma, sigma_floor=floor)
+    if settings.process_noise is not None:
+        return _Noise(sigma, settings.process_noise ** 2, sigma_floor=floor)
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+    q0 = 3.0 * sigma ** 2 / dt ** 3 if model.dynamics.state_dim > obs.dim else sigma ** 2 / dt
+    return _Noise(sigma, q0, q_floor=Q_FLOOR * q0, sigma_floor=floor)
 
 
 @dataclass(frozen=True)
@@ -105,9 +139,10 @@ class _Solve:
     costs: tuple[float, ...]
     rollout: Rollout | None
     rollouts: int | None
+    n_observation_factors: int
 
 
-def _solve(obs, model, settings, times, row_time, rows, sigma, initial_states) -> _Solve:
+def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_states) -> _Solve:
     dyn = model.dynamics
     kernel, scale = settings.kernel, settings.kernel_scale
     initial = gtsam.Values()
@@ -115,12 +150,14 @@ def _solve(obs, model, settings, times, row_time, rows, sigma, initial_states) -
     if model.parametrisation == "global":
         rollout = Rollout(dyn, times, anchor_index=0)
         graph = graphs.rollout_observation_factors(rollout, rows, row_time, obs.p_world,
-                                                   obs.score, sigma, kernel, scale)
+                                                   obs.score, noise.sigma, kernel, scale)
         initial.insert(graphs.ANCHOR_KEY, np.asarray(initial_states[0], dtype=float))
     else:
-        graph = graphs.dynamics_factors(dyn, times, sigma, settings.k1, settings.k2)
-        graph.push_back(graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
-                                                         dyn.state_dim, sigma, kernel, scale))
+        graph = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
+                                                 dyn.state_dim, noise.sigma, kernel, scale)
+        noise_for_dt = (graphs.adaptive_noise(dyn, noise.q) if noise.q is not None else
+                        graphs.paper_noise(dyn, noise.sigma, settings.k1, settings.k2))
+        graph.push_back(graphs.dynamics_factors(dyn, times, noise_for_dt))
         for k, state in enumerate(initial_states):
             initial.insert(graphs.state_key(k), np.asarray(state, dtype=float))
     params = gtsam.LevenbergMarquardtParams()
@@ -137,37 +174,97 @@ def _solve(obs, model, settings, times, row_time, rows, sigma, initial_states) -
     if not np.all(np.isfinite(states)):
         raise FactorError("the optimiser produced non-finite states")
     return _Solve(states, graph, values, tuple(costs), rollout,
-                  None if rollout is None else rollout.rollouts)
+                  None if rollout is None else rollout.rollouts, len(rows))
 
 
-def _gate(obs, row_time, n_times, states, sigma, gate):
-    """Per time, the candidate nearest the trajectory; an inlier if within the gate."""
+def _variance_components(obs, model, settings, times, row_time, rows, noise: _Noise,
+                         solve: _Solve, cov: np.ndarray) -> _Noise:
+    """Helmert's variance component estimation: each group's (observations, dynamics)
+    weighted squared residuals over its redundancy, the redundancy from the marginal
+    covariances. Scales sigma and q by their factors, for what the scene does not fix."""
+    d = obs.dim
+    n = model.dynamics.state_dim
+    w = obs.score[rows]
+    k_rows = row_time[rows]
+    obs_sq = float(np.sum(w * np.sum((solve.states[k_rows, :d] - obs.p_world[rows]) ** 2,
+                                     axis=1))) / noise.sigma ** 2
+    redundancy_total = d * len(rows) - n
+    if redundancy_total <= 0:
+        return noise
+    if model.parametrisation == "global" or noise.q is None:
+        # One group: the dynamics weights (if any) move with sigma, as the paper's rule has it.
+        dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings)
+        factor = (obs_sq + dyn_sq) / redundancy_total
+        sigma = noise.sigma if settings.obs_sigma else noise.sigma * np.sqrt(_clamp(factor))
+        return replace(noise, sigma=max(sigma, noise.sigma_floor))
+    obs_redundancy = d * len(rows) - float(np.sum(w * np.trace(cov[k_rows, :d, :d], axis1=1,
+                                                                   axis2=2))) / noise.sigma ** 2
+    dyn_redundancy = redundancy_total - obs_redundancy
+    dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings)
+    sigma, q = noise.sigma, noise.q
+    if settings.obs_sigma is None and obs_redundancy > 0.5:
+        sigma = sigma * np.sqrt(_clamp(obs_sq / obs_redundancy))
+    if settings.process_noise is None and dyn_redundancy > 0.5:
+        q = max(q * _clamp(dyn_sq / dyn_redundancy), noise.q_floor)
+    return replace(noise, sigma=max(sigma, noise.sigma_floor), q=q)
+
+
+def _dynamics_sq(dyn, times, states, noise: _Noise, settings) -> float:
+    """Sum over steps of the dynamics residuals squared, whitened by their noise."""
+    total = 0.0
+    for k in range(len(times) - 1):
+        dt = float(times[k + 1] - times[k])
+        residual = dyn.step(states[k], dt) - states[k + 1]
+        if noise.q is not None:
+            cov = white_acceleration_covariance(dyn, dt, noise.q)
+            total += float(residual @ np.linalg.solve(cov, residual))
+        else:
+            k1, k2 = graphs.paper_weights(noise.sigma, dt, settings.k1, settings.k2)
+            weights = np.r_[np.full(dyn.dim, k1), np.full(dyn.state_dim - dyn.dim, k2)]
+            total += float(np.sum(weights * residual ** 2))
+    return total
+
+
+def _clamp(factor: float) -> float:
+    return float(np.clip(factor, 1e-4, 1e4))
+
+
+def _gate(obs, row_time, n_times, states, cov, sigma, gate, in_graph):
+    """Per time, the candidate nearest the trajectory, and whether it passes the gate on
+    its studentized residual: the residual's variance is sigma^2/w minus the estimate's
+    (position) variance for a row the fit used, plus it for a row the fit left out."""
     rows = np.flatnonzero(obs.observed)
     d = obs.dim
-    sq = obs.score[rows] * np.sum((states[row_time[rows], :d] - obs.p_world[rows]) ** 2, axis=1)
-    order = np.lexsort((sq, row_time[rows]))
+    k_rows = row_time[rows]
+    sq = np.sum((states[k_rows, :d] - obs.p_world[rows]) ** 2, axis=1)
+    order = np.lexsort((sq, k_rows))
     first = np.ones(len(order), dtype=bool)
-    first[1:] = row_time[rows][order][1:] != row_time[rows][order][:-1]
+    first[1:] = k_rows[order][1:] != k_rows[order][:-1]
     best = order[first]
     chosen = np.full(n_times, -1)
-    chosen[row_time[rows[best]]] = rows[best]
-    keep = best[sq[best] < (gate * sigma) ** 2]
+    chosen[k_rows[best]] = rows[best]
+    obs_var = sigma ** 2 / obs.score[rows[best]]
+    est_var = np.trace(cov[k_rows[best], :d, :d], axis1=1, axis2=2) / d
+    used = np.isin(rows[best], in_graph)
+    resid_var = np.where(used, np.maximum(obs_var - est_var, 0.05 * obs_var), obs_var + est_var)
+    keep = best[sq[best] / resid_var < gate ** 2]
     return chosen, np.sort(rows[keep])
 
 
-def _sigma(obs, rows, settings, threshold) -> float:
+def _sigma(obs, rows, settings, threshold) -> tuple[float, float]:
+    """The starting observation sigma, and the floor it is never let below."""
     if settings.obs_sigma is not None:
-        return settings.obs_sigma
+        return settings.obs_sigma, 0.0
     observed = obs.p_world[obs.observed]
     extent = float(np.max(np.ptp(observed, axis=0))) if len(observed) else 0.0
-    floor = max(1e-9 * extent, 1e-12)  # noiseless data: keep the weights finite
+    floor = max(1e-7 * extent, 1e-12)  # noiseless data: weights finite, above round-off
     estimate = third_difference_sigma(obs.t_s[rows], obs.p_world[rows])
     if estimate is None:
         estimate = threshold / 3.0
-    return max(estimate, floor)
+    return max(estimate, floor), floor
 
 
-def _covariances(solve: _Solve, model: ModelChoice) -> np.ndarray:
+def _covariances(solve: _Solve) -> np.ndarray:
     marginals = gtsam.Marginals(solve.graph, solve.values)
     if solve.rollout is not None:
         anchor_cov = marginals.marginalCovariance(graphs.ANCHOR_KEY)

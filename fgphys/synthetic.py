@@ -93,10 +93,12 @@ def _integrate_with_drag(scene, state, t_s, drag, substep):
 
 def observe(truth: Trajectory, rng: np.random.Generator, sigma: float,
             outlier_rate: float = 0.0, gaps: tuple[tuple[float, float], ...] = (),
-            heavy_tail_dof: float | None = None, outlier_margin: float = 1.0) -> Observations:
-    """Noisy observations of `truth`: Gaussian (or Student-t scaled to sigma) noise, each
-    time an outlier with probability `outlier_rate` (uniform over the track's bounding box
-    grown by `outlier_margin` metres), and times inside `gaps` left unobserved."""
+            heavy_tail_dof: float | None = None,
+            outlier_margin: float = 1.0) -> tuple[Observations, np.ndarray]:
+    """Noisy observations of `truth` and which rows are outliers: Gaussian (or Student-t
+    scaled to sigma) noise, each time an outlier with probability `outlier_rate` (uniform
+    over the track's bounding box grown by `outlier_margin` metres), and times inside
+    `gaps` left unobserved."""
     n, d = truth.p_world.shape
     if heavy_tail_dof is None:
         noise = rng.normal(0.0, sigma, size=(n, d))
@@ -109,8 +111,10 @@ def observe(truth: Trajectory, rng: np.random.Generator, sigma: float,
     outlier = rng.random(n) < outlier_rate
     z[outlier] = rng.uniform(lo, hi, size=(int(outlier.sum()), d))
     for start, end in gaps:
-        z[(truth.t_s >= start) & (truth.t_s <= end)] = np.nan
-    return Observations(truth.t_s.copy(), z, np.ones(n))
+        hidden = (truth.t_s >= start) & (truth.t_s <= end)
+        z[hidden] = np.nan
+        outlier[hidden] = False
+    return Observations(truth.t_s.copy(), z, np.ones(n)), outlier
 
 
 def jittered_times(n: int, dt: float, jitter: float, rng: np.random.Generator) -> np.ndarray:

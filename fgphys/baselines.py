@@ -1,0 +1,74 @@
+"""Reference smoothers to measure fgphys against: a constant-velocity Kalman filter with
+an RTS smoother (white-noise acceleration, irregular steps, optional innovation gating),
+and its "tuned to its best" version that picks the process noise and gate by the error
+against a known truth (an oracle no real user has, which makes it a demanding baseline)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+GATES = (None, 3.0, 4.0, 6.0)  # innovation gates in sigmas tried by the tuned smoother
+Q_GRID = np.logspace(-3, 5, 33)  # white acceleration spectral densities (m^2/s^3)
+
+
+def first_candidate(t_s, p_world):
+    """Distinct times and the first observed candidate at each (NaN where none)."""
+    times, inverse = np.unique(t_s, return_inverse=True)
+    z = np.full((len(times), p_world.shape[1]), np.nan)
+    for row in range(len(t_s) - 1, -1, -1):
+        if not np.isnan(p_world[row, 0]):
+            z[inverse[row]] = p_world[row]
+    return times, z
+
+
+def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
+           gate: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity RTS smoother per axis; z rows of NaN are skipped. Returns the
+    smoothed positions and velocities (T, d)."""
+    t_s = np.asarray(t_s, float)
+    n, d = z_world.shape
+    observed = np.flatnonzero(~np.isnan(z_world[:, 0]))
+    x = np.zeros((2, d))
+    x[0] = z_world[observed[0]]
+    spread = np.nanmax(z_world, axis=0) - np.nanmin(z_world, axis=0)
+    big = (10.0 * float(np.max(spread)) + 10.0 * sigma) ** 2
+    P = np.diag([big, big / max(t_s[-1] - t_s[0], 1e-9) ** 2])
+    R = sigma ** 2
+    xs_f, Ps_f, xs_p, Ps_p, Fs = [], [], [], [], []
+    for k in range(n):
+        dt = t_s[k] - t_s[k - 1] if k else 0.0
+        F = np.array([[1.0, dt], [0.0, 1.0]])
+        Q = q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+        x = F @ x
+        P = F @ P @ F.T + Q
+        xs_p.append(x.copy())
+        Ps_p.append(P.copy())
+        Fs.append(F)
+        if not np.isnan(z_world[k, 0]):
+            S = P[0, 0] + R
+            innovation = z_world[k] - x[0]
+            if gate is None or np.sum(innovation ** 2) / S <= gate ** 2 * d:
+                K = P[:, 0] / S
+                x = x + np.outer(K, innovation)
+                P = P - np.outer(K, P[0, :])
+        xs_f.append(x.copy())
+        Ps_f.append(P.copy())
+    xs = [xs_f[-1]]
+    for k in range(n - 2, -1, -1):
+        C = Ps_f[k] @ Fs[k + 1].T @ np.linalg.inv(Ps_p[k + 1])
+        xs.append(xs_f[k] + C @ (xs[-1] - xs_p[k + 1]))
+    xs = np.array(xs[::-1])
+    return xs[:, 0, :], xs[:, 1, :]
+
+
+def tuned_cv_rts(t_s, z_world, sigma, score_fn):
+    """The CV RTS smoother with the (q, gate) that minimises `score_fn(positions)`;
+    returns (positions, q, gate)."""
+    best = None
+    for gate in GATES:
+        for q in Q_GRID:
+            positions, _ = cv_rts(t_s, z_world, sigma, q, gate)
+            score = score_fn(positions)
+            if best is None or score < best[0]:
+                best = (score, positions, q, gate)
+    return best[1], best[2], best[3]

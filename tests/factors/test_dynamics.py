@@ -1,0 +1,104 @@
+import numpy as np
+import pytest
+
+from factors.dynamics import Bounce, LinearFlight, flight_coefficients
+from tests.jacobian_check import assert_model_jacobian
+from tests.models_under_test import G2, G3, MODEL_CASES, MODEL_IDS
+
+
+@pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
+def test_jacobian_matches_numerical_derivative(name, model, state, dt):
+    assert_model_jacobian(model, state, dt, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
+def test_zero_step_is_identity(name, model, state, dt):
+    np.testing.assert_array_equal(model.step(state, 0.0), state)
+
+
+@pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
+def test_two_steps_equal_one(name, model, state, dt):
+    one = model.step(state, dt)
+    two = model.step(model.step(state, 0.37 * dt), 0.63 * dt)
+    np.testing.assert_allclose(two, one, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
+def test_backwards_undoes_forwards(name, model, state, dt):
+    np.testing.assert_allclose(model.step(model.step(state, dt), -dt), state, rtol=1e-9, atol=1e-9)
+
+
+def test_flight_coefficients_series_meets_closed_form():
+    for t in (0.1, 1.0):
+        below = flight_coefficients(t, 0.99e-5 / t)
+        above = flight_coefficients(t, 1.01e-5 / t)
+        np.testing.assert_allclose(below, above, rtol=1e-6)
+
+
+def test_ballistic_matches_closed_form():
+    state = np.array([0.0, 1.0, 2.0, 3.0])
+    out = LinearFlight(G2).step(state, 0.5)
+    np.testing.assert_allclose(out, [1.0, 1.0 + 1.5 - 0.5 * 9.81 * 0.25, 2.0, 3.0 - 9.81 * 0.5])
+
+
+def test_damping_is_exponential_decay():
+    state = np.array([0.0, 0.0, 2.0, -1.0])
+    out = LinearFlight((0.0, 0.0), damping=0.7).step(state, 1.5)
+    np.testing.assert_allclose(out[2:], state[2:] * np.exp(-0.7 * 1.5), rtol=1e-12)
+    np.testing.assert_allclose(out[:2], state[2:] * (1 - np.exp(-1.05)) / 0.7, rtol=1e-12)
+
+
+def test_elastic_bounce_keeps_energy_over_many_bounces():
+    model = Bounce(G3, 0.0, 0.5, 1.0)
+    state = np.array([0.0, 0.0, 3.0, 1.0, -0.5, 1.0])
+
+    def energy(x):
+        return 0.5 * x[3:] @ x[3:] + 9.81 * x[2]
+
+    later, events, _ = model.step_with_events(state, 20.0)
+    assert events >= 10
+    assert energy(later) == pytest.approx(energy(state), rel=1e-10)
+
+
+def test_restitution_scales_normal_speed_at_contact():
+    e = 0.6
+    model = Bounce(G2, 0.0, 0.1, e)
+    state = np.array([0.0, 2.1, 0.5, 0.0])  # 2 m above contact, falling from rest
+    t_hit = np.sqrt(2 * 2.0 / 9.81)
+    before = model.step(state, t_hit - 1e-9)
+    after = model.step(state, t_hit + 1e-9)
+    assert after[3] == pytest.approx(-e * before[3], rel=1e-6)
+    assert after[2] == before[2]  # tangential velocity untouched (frictionless)
+
+
+def test_several_bounces_inside_one_step():
+    model = Bounce(G2, 0.0, 0.0, 0.9)
+    _, events, _ = model.step_with_events(np.array([0.0, 0.5, 1.0, 0.0]), 3.0)
+    assert events >= 3
+
+
+def test_ball_comes_to_rest_and_rolls_on():
+    model = Bounce(G3, 0.0, 0.5, 0.5, rest_speed=1e-3)
+    state = np.array([0.0, 0.0, 2.0, 1.0, 0.0, 0.0])
+    later, events, resting = model.step_with_events(state, 10.0)
+    assert resting and events > 3
+    assert later[2] == pytest.approx(0.5)  # centre at floor + radius
+    assert later[5] == 0.0
+    np.testing.assert_allclose(later[3:5], [1.0, 0.0])  # rolling at the same speed
+    np.testing.assert_allclose(later[0], 10.0)
+
+
+def test_starting_below_the_floor_moving_down_reflects_at_once():
+    model = Bounce(G2, 0.0, 0.0, 1.0)
+    out = model.step(np.array([0.0, -0.01, 0.0, -2.0]), 1e-3)
+    assert out[3] > 0.0
+
+
+def test_damped_contact_time_is_exact():
+    model = Bounce(G2, 0.0, 0.0, 1.0, damping=0.5)
+    state = np.array([0.0, 3.0, 0.0, 4.0])
+    free = LinearFlight(G2, damping=0.5)
+    t_hit = next(t for t in np.linspace(0, 5, 500001) if free.step(state, t)[1] < 0)
+    before = model.step(state, t_hit - 2e-5)
+    after = model.step(state, t_hit + 2e-5)
+    assert before[3] < 0 < after[3]

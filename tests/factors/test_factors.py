@@ -1,0 +1,109 @@
+import gtsam
+import numpy as np
+import pytest
+
+from factors.dynamics import Bounce, LinearFlight
+from factors.dynamics_factor import dynamics_factor, white_acceleration_noise
+from factors.jacobians import FactorError
+from factors.observation import DEFAULT_KERNEL_SCALE, observation_noise, point_factor
+from factors.rollout import Rollout, rollout_point_factor
+from tests.jacobian_check import assert_factor_jacobians
+from tests.models_under_test import G3, MODEL_CASES, MODEL_IDS
+
+
+def _values(**states):
+    values = gtsam.Values()
+    for i, state in enumerate(states.values()):
+        values.insert(i, np.asarray(state, float))
+    return values
+
+
+@pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
+def test_dynamics_factor_jacobians(name, model, state, dt):
+    factor = dynamics_factor(model, 0, 1, dt, gtsam.noiseModel.Unit.Create(model.state_dim))
+    other = np.asarray(state) + 0.1
+    assert_factor_jacobians(factor, _values(a=state, b=other), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("state_dim", [2, 4])
+def test_point_factor_jacobian(state_dim):
+    factor = point_factor(0, np.array([0.5, -1.0]), state_dim, gtsam.noiseModel.Unit.Create(2))
+    assert_factor_jacobians(factor, _values(a=np.arange(state_dim, dtype=float)))
+    np.testing.assert_allclose(factor.unwhitenedError(_values(a=np.arange(state_dim, dtype=float))),
+                               [-0.5, 2.0])
+
+
+@pytest.mark.parametrize("model", [LinearFlight(G3), Bounce(G3, 0.0, 0.5, 0.8, damping=0.1)],
+                         ids=["ballistic", "bounce"])
+def test_rollout_factor_jacobians_through_bounces(model):
+    times = np.linspace(0.0, 2.5, 26)
+    rollout = Rollout(model, times)
+    anchor = np.array([0.0, 0.0, 2.0, 1.0, 0.5, 1.0])
+    for k in (0, 7, 25):
+        factor = rollout_point_factor(rollout, 0, k, np.zeros(3), gtsam.noiseModel.Unit.Create(3))
+        assert_factor_jacobians(factor, _values(a=anchor), rtol=1e-4, atol=1e-5)
+
+
+def test_one_rollout_per_linearisation_shared_by_all_factors():
+    model = Bounce(G3, 0.0, 0.5, 0.8)
+    times = np.linspace(0.0, 3.0, 31)
+    rollout = Rollout(model, times)
+    graph = gtsam.NonlinearFactorGraph()
+    for k in range(len(times)):
+        graph.add(rollout_point_factor(rollout, 0, k, np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
+    values = _values(a=np.array([0.0, 0.0, 2.0, 1.0, 0.5, 1.0]))
+    graph.linearize(values)
+    assert rollout.rollouts == 1
+
+
+def test_white_acceleration_noise_matches_its_covariance():
+    model = LinearFlight(G3)
+    noise = white_acceleration_noise(model, 0.1, 2.0)
+    cov = np.linalg.inv(noise.R().T @ noise.R())
+    assert cov[0, 0] == pytest.approx(2.0 * 0.1 ** 3 / 3)
+    assert cov[0, 3] == pytest.approx(2.0 * 0.1 ** 2 / 2)
+    assert cov[3, 3] == pytest.approx(2.0 * 0.1)
+
+
+@pytest.mark.parametrize("kernel", sorted(DEFAULT_KERNEL_SCALE))
+def test_robust_kernels_give_way_on_large_residuals(kernel):
+    noise = observation_noise(2, 0.1, 1.0, kernel)
+    small = noise.loss(0.5 ** 2) if kernel != "none" else None
+    big_weight = noise.robust().weight(50.0) if kernel != "none" else 1.0
+    if kernel == "none":
+        assert isinstance(noise, gtsam.noiseModel.Isotropic)
+    else:
+        assert small is not None
+        assert big_weight < 0.05
+
+
+def test_score_weights_the_observation():
+    strong = observation_noise(2, 0.1, 1.0)
+    weak = observation_noise(2, 0.1, 0.25)
+    assert weak.sigma() == pytest.approx(2 * strong.sigma())
+
+
+class _WrongShapeModel(LinearFlight):
+    def jacobian(self, state, dt):
+        return np.eye(self.state_dim + 1)  # a row too many: GTSAM would crash on it
+
+
+def test_wrong_jacobian_shape_is_an_error_not_a_crash():
+    model = _WrongShapeModel(G3)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(dynamics_factor(model, 0, 1, 0.1, gtsam.noiseModel.Unit.Create(6)))
+    values = _values(a=np.zeros(6), b=np.ones(6))
+    with pytest.raises(FactorError, match="shape"):
+        gtsam.LevenbergMarquardtOptimizer(graph, values, gtsam.LevenbergMarquardtParams()).optimize()
+
+
+class _NanModel(LinearFlight):
+    def step(self, state, dt):
+        return np.full(self.state_dim, np.nan)
+
+
+def test_non_finite_model_output_is_an_error():
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(dynamics_factor(_NanModel(G3), 0, 1, 0.1, gtsam.noiseModel.Unit.Create(6)))
+    with pytest.raises(FactorError, match="non-finite"):
+        graph.error(_values(a=np.zeros(6), b=np.ones(6)))

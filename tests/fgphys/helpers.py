@@ -1,0 +1,16 @@
+"""Seeded synthetic cases shared by the estimator tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
+
+
+def paper_case(seed: int, sigma=0.1, outlier_rate=0.1, steps=30, dt=0.1, restitution=1.0, **kw):
+    rng = np.random.default_rng(seed)
+    scene = paper_3d_scene(restitution)
+    p0, v0 = paper_3d_start(rng)
+    truth = simulate(scene, p0, v0, np.arange(steps) * dt)
+    obs, outlier = observe(truth, rng, sigma, outlier_rate, **kw)
+    return scene, truth, obs, outlier, np.r_[p0, v0]

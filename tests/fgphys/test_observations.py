@@ -1,0 +1,46 @@
+import numpy as np
+import pytest
+
+from fgphys.errors import InputError
+from fgphys.observations import parse_observations, read_observations
+
+
+def test_reads_candidates_gaps_and_scores():
+    text = "t,x,y,score\n0.0,1,2,0.5\n0.0,3,4,1\n0.1,,,\n0.2,5,6,\n"
+    obs = parse_observations(text, 2, "obs.csv")
+    assert obs.p_world.shape == (4, 2)
+    assert np.isnan(obs.p_world[2]).all()
+    np.testing.assert_allclose(obs.score, [0.5, 1.0, 1.0, 1.0])
+    times, row_time = obs.times()
+    np.testing.assert_allclose(times, [0.0, 0.1, 0.2])
+    np.testing.assert_array_equal(row_time, [0, 0, 1, 2])
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "empty file"),
+    ("t,x,y\n", "no data rows"),
+    ("t,x\n0,1\n", "obs.csv:1: missing column 'y'"),
+    ("t,x,y\n0,1,abc\n", "obs.csv:2: column 'y': 'abc' is not a number"),
+    ("t,x,y\n0,1,2\n0,1,nan\n", "obs.csv:3: column 'y': 'nan' is not a finite number"),
+    ("t,x,y\n0,1,inf\n", "not a finite number"),
+    ("t,x,y\n1,1,2\n0.5,1,2\n", "obs.csv:3: column 't'.*backwards"),
+    ("t,x,y,score\n0,1,2,1.5\n", "outside \\(0, 1\\]"),
+    ("t,x,y,score\n0,1,2,0\n", "outside \\(0, 1\\]"),
+    ("t,x,y\n0,,\n", "nothing was observed"),
+    ("t,x,y\n0,1,\n", "column 'y' is empty"),
+    ("t,x,y\n0,1,2,3\n", "4 fields"),
+    ("t,x,y,w\n0,1,2,3\n", "unknown column 'w'"),
+    ("t,x,y,z\n0,1,2,3\n", "column 'z' in a 2D scene"),
+])
+def test_bad_rows_name_file_line_and_column(text, message):
+    with pytest.raises(InputError, match=message):
+        parse_observations(text, 2, "obs.csv")
+
+
+def test_binary_and_missing_files(tmp_path):
+    junk = tmp_path / "junk.csv"
+    junk.write_bytes(b"\x00\x01\x02\xff")
+    with pytest.raises(InputError, match="binary"):
+        read_observations(junk, 3)
+    with pytest.raises(InputError, match="no such file"):
+        read_observations(tmp_path / "none.csv", 3)

@@ -1,0 +1,27 @@
+import numpy as np
+
+from fgphys.models import make_model
+from fgphys.observations import Observations
+from fgphys.ransac import ransac
+from tests.fgphys.helpers import paper_case
+
+
+def test_finds_the_inliers_and_is_deterministic():
+    scene, truth, obs, outlier, _ = paper_case(3, outlier_rate=0.25)
+    model = make_model("bounce-global", scene)
+    first = ransac(obs, model, scene.estimator)
+    again = ransac(obs, model, scene.estimator)
+    np.testing.assert_array_equal(first.states, again.states)
+    # every true inlier lies within the threshold of a good hypothesis; outliers rarely do
+    assert first.inlier_rows[~outlier].mean() > 0.9
+    assert first.inlier_rows[outlier].mean() < 0.5
+
+
+def test_picks_among_candidates_at_one_time():
+    scene, truth, obs, _, _ = paper_case(5, outlier_rate=0.0)
+    rng = np.random.default_rng(0)
+    decoys = truth.p_world + rng.uniform(2.0, 4.0, truth.p_world.shape)
+    both = Observations(np.repeat(obs.t_s, 2), np.stack([decoys, obs.p_world], 1).reshape(-1, 3),
+                        np.ones(2 * len(obs.t_s)))
+    result = ransac(both, make_model("bounce-local", scene), scene.estimator)
+    assert result.inlier_rows[1::2].sum() >= 28 and result.inlier_rows[0::2].sum() == 0

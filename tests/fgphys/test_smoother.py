@@ -1,0 +1,110 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fgphys.metrics import global_crb_mse, rms
+from fgphys.models import make_model
+from fgphys.observations import Observations
+from fgphys.scene import Scene
+from fgphys.smoother import smooth
+from fgphys.synthetic import simulate
+from tests.fgphys.helpers import paper_case
+
+EXACT = {  # model -> a scene in which its dynamics is the truth
+    "cv": Scene(gravity=(0.0, 0.0, 0.0)),
+    "ballistic": Scene(gravity=(0.0, 0.0, -9.81)),
+    "bounce-local": Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, radius=0.5, restitution=0.8),
+    "bounce-global": Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, radius=0.5, restitution=0.8),
+}
+
+
+@pytest.mark.parametrize("model", sorted(EXACT))
+def test_noiseless_data_recovered_to_numerical_precision(model):
+    scene = EXACT[model]
+    truth = simulate(scene, [0.0, 0.0, 3.0], [1.0, 0.5, 2.0], np.arange(30) * 0.1)
+    obs = Observations(truth.t_s, truth.p_world, np.ones(30))
+    result = smooth(obs, scene, model)
+    assert rms(result.p_world, truth.p_world) < 1e-7
+    np.testing.assert_allclose(result.v_world, truth.v_world, atol=1e-6)
+    assert np.all(result.inlier == 1.0)
+
+
+def test_bounce_global_within_1_5x_cramer_rao():
+    mse, bound = [], []
+    for seed in range(20):
+        scene, truth, obs, outlier, anchor = paper_case(seed)
+        result = smooth(obs, scene, "bounce-global")
+        mse.append(rms(result.p_world, truth.p_world) ** 2)
+        model = make_model("bounce-global", scene).dynamics
+        bound.append(global_crb_mse(model, anchor, truth.t_s, ~outlier, 0.1))
+    ratio = np.sqrt(np.mean(mse) / np.mean(bound))
+    assert ratio < 1.5, ratio
+
+
+@pytest.mark.parametrize("model", ["bounce-local", "bounce-global"])
+def test_outliers_rejected(model):
+    scene, truth, obs, outlier, _ = paper_case(11, outlier_rate=0.25)
+    result = smooth(obs, scene, model)
+    flags = result.inlier  # one row per time here
+    assert np.all(flags[outlier] == 0.0)
+    assert np.mean(flags[~outlier] == 1.0) > 0.9
+    assert rms(result.p_world, truth.p_world) < 0.1
+
+
+@pytest.mark.parametrize("model", ["bounce-local", "bounce-global"])
+def test_estimates_at_unobserved_times(model):
+    scene, truth, obs, _, _ = paper_case(4, outlier_rate=0.0)
+    low = 3 + int(np.argmin(truth.p_world[3:-3, 2]))  # a bounce, away from the ends
+    assert np.any(np.diff(np.sign(truth.v_world[low - 3:low + 4, 2])) > 0)  # it bounces there
+    gaps = ((truth.t_s[low - 3], truth.t_s[low + 3]),)
+    scene, truth, obs, _, _ = paper_case(4, outlier_rate=0.0, gaps=gaps)
+    result = smooth(obs, scene, model)
+    hidden = np.isnan(obs.p_world[:, 0])
+    assert hidden.sum() == 7 and np.all(np.isnan(result.inlier[hidden]))
+    # the bounce behind the gap is found: error there within a few sigma of 0.1 m
+    assert rms(result.p_world[hidden], truth.p_world[hidden]) < 0.2
+
+
+def test_irregular_time_steps():
+    rng = np.random.default_rng(2)
+    scene = EXACT["bounce-local"]
+    t_s = np.sort(np.arange(40) * 0.08 + rng.uniform(-0.02, 0.02, 40))
+    truth = simulate(scene, [0.0, 0.0, 3.0], [1.0, 0.5, 2.0], t_s)
+    obs = Observations(t_s, truth.p_world + rng.normal(0, 0.05, truth.p_world.shape), np.ones(40))
+    for model in ("bounce-local", "bounce-global"):
+        assert rms(smooth(obs, scene, model).p_world, truth.p_world) < 0.05
+
+
+def test_same_input_same_output_bit_for_bit():
+    scene, _, obs, _, _ = paper_case(8)
+    a = smooth(obs, scene, "bounce-local")
+    b = smooth(obs, scene, "bounce-local")
+    assert a.p_world.tobytes() == b.p_world.tobytes()
+    assert a.v_world.tobytes() == b.v_world.tobytes()
+
+
+def test_covariance_on_request_is_consistent():
+    scene, truth, obs, _, _ = paper_case(9, outlier_rate=0.0)
+    for model in ("bounce-local", "bounce-global"):
+        result = smooth(obs, scene, model, covariances=True)
+        d = 3
+        err = result.p_world - truth.p_world
+        chi2 = [e @ np.linalg.solve(c[:d, :d], e) for e, c in zip(err, result.covariance)]
+        assert 0.5 * d < np.mean(chi2) < 2.5 * d  # about d when the covariance is honest
+
+
+def test_known_sigma_from_the_scene_is_used():
+    scene, _, obs, _, _ = paper_case(1)
+    scene = dataclasses.replace(scene, estimator=dataclasses.replace(scene.estimator, obs_sigma=0.1))
+    assert smooth(obs, scene, "bounce-global").obs_sigma == 0.1
+
+
+def test_none_takes_best_scored_candidate_and_fills_gaps():
+    obs = Observations(np.array([0.0, 0.0, 1.0, 2.0]),
+                       np.array([[0.0, 0.0], [5.0, 5.0], [np.nan, np.nan], [2.0, 2.0]]),
+                       np.array([0.4, 0.9, 1.0, 1.0]))
+    result = smooth(obs, Scene(gravity=(0.0, -9.81)), "none")
+    np.testing.assert_allclose(result.p_world, [[5.0, 5.0], [3.5, 3.5], [2.0, 2.0]])
+    np.testing.assert_array_equal(result.inlier[[0, 2]], [1.0, 1.0])
+    assert np.isnan(result.inlier[1])

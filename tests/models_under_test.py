@@ -1,0 +1,33 @@
+"""Every dynamics model, each with states to test it at: parametrise a test over
+`MODEL_CASES` and a new model is checked for free."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from factors.dynamics import Bounce, ConstantDisplacement, LinearFlight, constant_velocity
+
+G3 = (0.0, 0.0, -9.81)
+G2 = (0.0, -9.81)
+
+
+def _cases():
+    # (id, model, state, dt): dt chosen for flight only, through bounces, and backwards
+    flying3 = np.array([0.3, -0.2, 3.0, 1.5, 0.4, 2.0])
+    flying2 = np.array([0.3, 2.0, 1.5, 1.0])
+    return [
+        ("cd-3d", ConstantDisplacement(3), np.array([1.0, 2.0, 3.0]), 0.1),
+        ("cv-2d", constant_velocity(2), flying2, 0.1),
+        ("cv-3d", constant_velocity(3), flying3, -0.2),
+        ("ballistic-3d", LinearFlight(G3), flying3, 0.1),
+        ("ballistic-damped-2d", LinearFlight(G2, damping=0.3), flying2, 0.25),
+        ("bounce-flight-3d", Bounce(G3, 0.0, 0.5, 0.8), flying3, 0.05),
+        ("bounce-contact-3d", Bounce(G3, 0.0, 0.5, 0.8), flying3, 1.2),
+        ("bounce-two-contacts-2d", Bounce(G2, 0.0, 0.2, 0.9), flying2, 2.0),
+        ("bounce-backwards-3d", Bounce(G3, 0.0, 0.5, 0.8, damping=0.2), flying3, -0.9),
+        ("bounce-damped-contact-2d", Bounce(G2, 0.0, 0.2, 0.7, damping=0.4), flying2, 1.3),
+    ]
+
+
+MODEL_CASES = _cases()
+MODEL_IDS = [case[0] for case in MODEL_CASES]

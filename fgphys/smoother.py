@@ -27,7 +27,7 @@ from fgphys.settings import EstimatorSettings
 CHI_GATE = {2: 3.7169, 3: 4.0331}
 MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
-Q_FLOOR = 1e-8  # lowest dynamics intensity, relative to the initial one
+Q_FLOOR = 1e-6  # lowest dynamics intensity, relative to the initial (paper-like) one
 
 
 class EstimationError(RuntimeError):
@@ -72,7 +72,7 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     rows = np.flatnonzero(seed.inlier_rows)
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
-    estimate = seed.states
+    estimate = _refined_seed(obs, model, settings, times, row_time, rows, noise, seed.states)
     solve = None
     for passes in range(1, MAX_PASSES + 1):
         solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate)
@@ -98,8 +98,15 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
         chosen_row=chosen_row, obs_sigma=noise.sigma, process_noise=noise.q, costs=solve.costs,
         passes=passes, rollouts=solve.rollouts, ransac=seed,
-        covariance=cov if covariances else None,
+        covariance=_requested(cov) if covariances else None,
     )
+
+
+def _requested(cov):
+    if cov is None:
+        raise EstimationError("covariances unavailable: the linearised system is too poorly "
+                              "conditioned to invert")
+    return cov
 
 
 @dataclass(frozen=True)
@@ -129,6 +136,20 @@ def _initial_noise(obs, model, settings, times, rows, threshold) -> _Noise:
     dt = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
     q0 = 3.0 * sigma ** 2 / dt ** 3 if model.dynamics.state_dim > obs.dim else sigma ** 2 / dt
     return _Noise(sigma, q0, q_floor=Q_FLOOR * q0, sigma_floor=floor)
+
+
+def _refined_seed(obs, model, settings, times, row_time, rows, noise, states):
+    """RANSAC's two-point trajectory refitted, as the model's exact (global) trajectory,
+    to all of RANSAC's inliers: the local optimisation step of LO-RANSAC. It gives the
+    local smoother a start that already obeys the dynamics through every bounce."""
+    if model.parametrisation != "local" or model.dynamics.state_dim == obs.dim:
+        return states
+    global_model = replace(model, parametrisation="global")
+    try:
+        return _solve(obs, global_model, settings, times, row_time, rows, _Noise(noise.sigma),
+                      states).states
+    except (FactorError, RuntimeError):
+        return states  # keep the hypothesis RANSAC found
 
 
 @dataclass(frozen=True)
@@ -191,7 +212,7 @@ def _variance_components(obs, model, settings, times, row_time, rows, noise: _No
     redundancy_total = d * len(rows) - n
     if redundancy_total <= 0:
         return noise
-    if model.parametrisation == "global" or noise.q is None:
+    if model.parametrisation == "global" or noise.q is None or cov is None:
         # One group: the dynamics weights (if any) move with sigma, as the paper's rule has it.
         dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings)
         factor = (obs_sq + dyn_sq) / redundancy_total
@@ -244,7 +265,7 @@ def _gate(obs, row_time, n_times, states, cov, sigma, gate, in_graph):
     chosen = np.full(n_times, -1)
     chosen[k_rows[best]] = rows[best]
     obs_var = sigma ** 2 / obs.score[rows[best]]
-    est_var = np.trace(cov[k_rows[best], :d, :d], axis1=1, axis2=2) / d
+    est_var = 0.0 if cov is None else np.trace(cov[k_rows[best], :d, :d], axis1=1, axis2=2) / d
     used = np.isin(rows[best], in_graph)
     resid_var = np.where(used, np.maximum(obs_var - est_var, 0.05 * obs_var), obs_var + est_var)
     keep = best[sq[best] / resid_var < gate ** 2]
@@ -264,8 +285,13 @@ def _sigma(obs, rows, settings, threshold) -> tuple[float, float]:
     return max(estimate, floor), floor
 
 
-def _covariances(solve: _Solve) -> np.ndarray:
-    marginals = gtsam.Marginals(solve.graph, solve.values)
+def _covariances(solve: _Solve) -> np.ndarray | None:
+    """Marginal state covariances, or None where GTSAM finds the system too poorly
+    conditioned to factor (a stiff dynamics at its floor next to a contact can be)."""
+    try:
+        marginals = gtsam.Marginals(solve.graph, solve.values)
+    except RuntimeError:
+        return None
     if solve.rollout is not None:
         anchor_cov = marginals.marginalCovariance(graphs.ANCHOR_KEY)
         _, jacobians = solve.rollout.at(solve.values.atVector(graphs.ANCHOR_KEY))

@@ -24,6 +24,9 @@ from fgphys.smoother import smooth
 from fgphys.synthetic import jittered_times, observe, paper_3d_scene, paper_3d_start, simulate
 
 MODELS = ("bounce-local", "bounce-global")
+# Frames 0 and 77 of the basketball track repeat a neighbour's y (the second difference
+# jumps by about 19 px): tracker errors, kept in the input as outliers, not used as truth.
+TRACKER_ERRORS = (0, 77)
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "basketball-throw-60fps.csv"
 
 
@@ -96,11 +99,13 @@ def main(argv=None) -> int:
               f" {e['cv-rts'].mean():13.4f} {np.sum(e['bounce-local'] < e['cv-rts']):>5}/{args.seeds:<4}"
               f" {np.sum(e['bounce-global'] < e['cv-rts']):>6}/{args.seeds:<4}")
     if REAL.exists():
-        for name, hold in (("real: frames 20-29", slice(20, 30)), ("real: frames 45-54", slice(45, 55)),
-                           ("real: every 3rd", slice(2, None, 3))):
+        holdouts = [(f"real: {a}-{a + 9}", slice(a, a + 10)) for a in (8, 20, 34, 45, 58)]
+        holdouts.append(("real: every 3rd", slice(2, None, 3)))
+        for name, hold in holdouts:
             scene, t, p, obs = real_flight(hold)
             held = np.zeros(len(t), dtype=bool)
             held[hold] = True
+            held[list(TRACKER_ERRORS)] = False  # no truth there: the tracker's own errors
             out = {m: rms(smooth(obs, scene, m).p_world[held], p[held]) for m in MODELS}
             cv, _, _ = tuned_cv_rts(t, obs.p_world, 0.002, lambda q: rms(q[held], p[held]))
             print(f"{name:<16} {'-':>7} {out['bounce-local']:13.4f} {out['bounce-global']:14.4f}"

@@ -1,0 +1,35 @@
+import numpy as np
+from filterpy.kalman import KalmanFilter, rts_smoother
+
+from fgphys.baselines import cv_rts
+
+
+def test_cv_rts_matches_filterpy():
+    rng = np.random.default_rng(0)
+    t = np.arange(40) * 0.1
+    z = np.column_stack([np.sin(t), 0.5 * t]) + rng.normal(0, 0.05, (40, 2))
+    z[10:14] = np.nan
+    sigma, q = 0.05, 2.0
+    ours, _ = cv_rts(t, z, sigma, q)
+    for axis in range(2):
+        kf = KalmanFilter(dim_x=2, dim_z=1)
+        first = z[0, axis]
+        spread = np.nanmax(z, 0) - np.nanmin(z, 0)
+        big = (10.0 * float(np.max(spread)) + 10.0 * sigma) ** 2
+        kf.x = np.array([[first], [0.0]])
+        kf.P = np.diag([big, big / (t[-1] - t[0]) ** 2])
+        kf.H = np.array([[1.0, 0.0]])
+        kf.R = np.array([[sigma ** 2]])
+        Fs = [np.array([[1.0, dt], [0.0, 1.0]]) for dt in np.r_[0.0, np.diff(t)]]
+        Qs = [q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]]) for dt in np.r_[0.0, np.diff(t)]]
+        xs, Ps = [], []
+        for k in range(len(t)):
+            kf.predict(F=Fs[k], Q=Qs[k])
+            if not np.isnan(z[k, axis]):
+                kf.update(np.array([[z[k, axis]]]))
+            xs.append(kf.x.copy())
+            Ps.append(kf.P.copy())
+        # filterpy's F[k] is the step leaving time k; ours arrives at k
+        smoothed, _, _, _ = rts_smoother(np.array(xs), np.array(Ps), Fs[1:] + [np.eye(2)],
+                                         Qs[1:] + [np.zeros((2, 2))])
+        np.testing.assert_allclose(ours[:, axis], smoothed[:, 0, 0], rtol=1e-9, atol=1e-9)

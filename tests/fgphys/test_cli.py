@@ -1,0 +1,145 @@
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.fgphys.helpers import paper_case
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENE = """[world]
+gravity = [0.0, 0.0, -9.81]
+floor_height = 0.0
+
+[ball]
+radius = 0.5
+restitution = 1.0
+"""
+
+
+def run(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "fgphys", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=300)
+
+
+@pytest.fixture
+def files(tmp_path):
+    scene, truth, obs, outlier, _ = paper_case(21)
+    obs_path = tmp_path / "obs.csv"
+    with open(obs_path, "w") as handle:
+        handle.write("t,x,y,z\n")
+        for t, p in zip(obs.t_s, obs.p_world):
+            handle.write(",".join(repr(float(v)) for v in (t, *p)) + "\n")
+        handle.write(f"{float(obs.t_s[-1]) + 0.1!r},,,\n")  # a time wanted but not observed
+    (tmp_path / "scene.toml").write_text(SCENE)
+    return tmp_path, truth, outlier
+
+
+@pytest.mark.parametrize("model", ["none", "cd", "cv", "ballistic", "bounce-local", "bounce-global"])
+def test_smooth_round_trip(files, model):
+    tmp, truth, outlier = files
+    out = tmp / f"{model}.csv"
+    done = run("smooth", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model", model,
+               "--out", out)
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(out)))
+    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "inlier"]
+    assert len(rows) == 31 and rows[-1]["inlier"] == ""
+    estimate = np.array([[float(r[a]) for a in "xyz"] for r in rows[:30]])
+    if model.startswith("bounce"):
+        assert np.sqrt(np.mean(np.sum((estimate - truth.p_world) ** 2, 1))) < 0.1
+        flags = np.array([int(r["inlier"]) for r in rows[:30]])
+        assert np.all(flags[outlier] == 0)
+
+
+def test_output_is_byte_identical_across_runs(files):
+    tmp, _, _ = files
+    outputs = []
+    for i in range(2):
+        out = tmp / f"est{i}.csv"
+        assert run("smooth", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model",
+                   "bounce-local", "--out", out).returncode == 0
+        outputs.append(out.read_bytes())
+    assert outputs[0] == outputs[1]
+
+
+def test_rrd_written_with_the_run(files):
+    tmp, _, _ = files
+    done = run("smooth", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model",
+               "bounce-global", "--out", tmp / "e.csv", "--rrd", tmp / "run.rrd")
+    assert done.returncode == 0, done.stderr
+    assert (tmp / "run.rrd").stat().st_size > 1000
+    assert not list(tmp.glob(".*.tmp"))
+
+
+BAD = [
+    ("empty.csv", "", "empty file"),
+    ("header.csv", "t,x,y,z\n", "no data rows"),
+    ("twod.csv", "t,x,y\n0,1,2\n", "missing column 'z'"),
+    ("nan.csv", "t,x,y,z\n0,1,2,nan\n", "not a finite number"),
+    ("text.csv", "t,x,y,z\n0,1,2,3\n0.1,abc,2,3\n", "text.csv:3: column 'x': 'abc' is not a number"),
+    ("back.csv", "t,x,y,z\n1,1,2,3\n0,1,2,3\n", "backwards"),
+    ("score.csv", "t,x,y,z,score\n0,1,2,3,2\n", "outside"),
+    ("garbage.csv", "\x00\x01\x02garbage", "binary"),
+    ("few.csv", "t,x,y,z\n0,1,2,3\n", "needs observations at 2 or more times"),
+]
+
+
+@pytest.mark.parametrize("name, text, message", BAD, ids=[b[0] for b in BAD])
+def test_bad_observations_exit_2_with_one_line(tmp_path, name, text, message):
+    (tmp_path / name).write_text(text)
+    (tmp_path / "scene.toml").write_text(SCENE)
+    out = tmp_path / "est.csv"
+    done = run("smooth", tmp_path / name, "--config", tmp_path / "scene.toml", "--model",
+               "bounce-local", "--out", out)
+    assert done.returncode == 2
+    assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in done.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("scene, model, message", [
+    ("[world]\ngravity = [0.0, -9.81, 0.0, 1.0]\n", "cv", "world.gravity"),
+    ("[world]\ncolour = 1\n", "cv", "unknown key 'world.colour'"),
+    ("[ball\n", "cv", "malformed TOML"),
+    (SCENE, "bullet-local", "pybullet"),
+    (SCENE, "kalman", "unknown model 'kalman'"),
+    ("[world]\ngravity = [0.0, 0.0, -9.81]\n", "bounce-local", "needs a floor"),
+    (SCENE + "drag = 0.1\n", "bounce-global", "ball.drag"),
+])
+def test_bad_scene_or_model_exit_2(files, scene, model, message):
+    tmp, _, _ = files
+    (tmp / "bad.toml").write_text(scene)
+    done = run("smooth", tmp / "obs.csv", "--config", tmp / "bad.toml", "--model", model,
+               "--out", tmp / "est.csv")
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp / "est.csv").exists()
+
+
+def test_missing_files_and_arguments_exit_2(tmp_path):
+    done = run("smooth", tmp_path / "nope.csv", "--config", tmp_path / "nope.toml", "--model",
+               "cv", "--out", tmp_path / "e.csv")
+    assert done.returncode == 2 and "no such file" in done.stderr
+    done = run("smooth", "x.csv")
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+    done = run("stream", "x.csv")
+    assert done.returncode == 2 and "not available yet" in done.stderr
+
+
+def test_demo_prints_every_model_and_writes_its_log(tmp_path):
+    done = run("demo", "--trials", "2", "--rrd", tmp_path / "demo.rrd")
+    assert done.returncode == 0, done.stderr
+    for model in ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global", "Cramer-Rao"):
+        assert model in done.stdout
+    assert (tmp_path / "demo.rrd").stat().st_size > 1000
+
+
+def test_demo_default_log_goes_to_logs(tmp_path):
+    done = run("demo", "--trials", "1", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "logs" / "demo.rrd").exists()

@@ -102,8 +102,9 @@ def _smooth(args) -> int:
             raise
     observed = int((result.inlier == result.inlier).sum())
     inliers = int((result.inlier == 1.0).sum())
+    noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
-          f"inliers, sigma {result.obs_sigma:.4g} m -> {args.out}", file=sys.stderr)
+          f"inliers{noise} -> {args.out}", file=sys.stderr)
     return 0
 
 

@@ -64,12 +64,13 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
     out(f"fgphys demo: {settings.trials} sequences of {settings.steps} steps "
         f"({settings.dt_s} s), sigma {settings.sigma_m * 100:.0f} cm, "
         f"{settings.outlier_rate:.0%} outliers, sphere r = 0.5 m bouncing on a floor")
-    out(f"{'model':<14} {'RMS mean (m)':>13} {'median (m)':>11} {'worst (m)':>10} {'ms/run':>8}")
+    out(f"{'model':<14} {'RMS (m)':>9} {'median (m)':>11} {'worst (m)':>10} {'ms/run':>8}")
     for name in DEMO_MODELS:
         e = np.array(errors[name])
-        out(f"{name:<14} {e.mean():>13.4f} {np.median(e):>11.4f} {e.max():>10.4f} "
+        # RMS over every time of every sequence, comparable with the bound below
+        out(f"{name:<14} {np.sqrt(np.mean(e ** 2)):>9.4f} {np.median(e):>11.4f} {e.max():>10.4f} "
             f"{1000 * seconds[name] / settings.trials:>8.1f}")
-    out(f"{'Cramer-Rao':<14} {np.sqrt(np.mean(crb)):>13.4f}   (bound on the RMS of bounce-global, "
+    out(f"{'Cramer-Rao':<14} {np.sqrt(np.mean(crb)):>9.4f}   (bound on the RMS of bounce-global, "
         "from the true inliers)")
     if rrd_path:
         out(f"rerun log: {rrd_path}  (open with: rerun {rrd_path})")

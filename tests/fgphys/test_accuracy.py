@@ -1,0 +1,105 @@
+"""Accuracy against truth on seeded cases the evaluation script does not use (seeds
+2000+): bounce-global against the Cramer-Rao bound where its model is exact, and both bounce
+models against a constant-velocity RTS smoother tuned to its best by an oracle (process
+noise and gate chosen by the error against the truth). Known shortfalls are strict xfails:
+they document what does not hold yet and fail loudly the day it does."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fgphys.baselines import first_candidate, tuned_cv_rts
+from fgphys.cases import BASKETBALL_HOLDOUTS, SIGMA_M, SYNTHETIC_CASES, basketball, synthetic_case
+from fgphys.metrics import global_crb_mse, rms
+from fgphys.models import make_model
+from fgphys.smoother import smooth
+
+pytestmark = pytest.mark.slow
+SEEDS = range(2000, 2006)
+REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real" / "basketball-throw-60fps.csv"
+# Unmodelled drag (0.05/m, about 13% of g at these speeds) biases a trajectory that must obey
+# the drag-free model exactly; estimating drag is the physical-parameters issue.
+GLOBAL_SHORTFALL = {"drag": "bounce-global cannot follow unmodelled drag"}
+
+
+def _errors(name, model):
+    ours, reference = [], []
+    for seed in SEEDS:
+        case = synthetic_case(name, np.random.default_rng(seed))
+        ours.append(rms(smooth(case.obs, case.scene, model).p_world, case.truth.p_world))
+        times, z = first_candidate(case.obs.t_s, case.obs.p_world)
+        cv, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda p: rms(p, case.truth.p_world))
+        reference.append(rms(cv, case.truth.p_world))
+    return np.array(ours), np.array(reference)
+
+
+def _params():
+    out = []
+    for model in ("bounce-local", "bounce-global"):
+        for name in SYNTHETIC_CASES:
+            marks = []
+            if model == "bounce-global" and name in GLOBAL_SHORTFALL:
+                marks = [pytest.mark.xfail(strict=True, reason=GLOBAL_SHORTFALL[name])]
+            out.append(pytest.param(model, name, marks=marks, id=f"{model}-{name}"))
+    return out
+
+
+@pytest.mark.parametrize("model, name", _params())
+def test_beats_tuned_constant_velocity_rts(model, name):
+    ours, reference = _errors(name, model)
+    assert np.sqrt(np.mean(ours ** 2)) < np.sqrt(np.mean(reference ** 2))
+    assert np.mean(ours < reference) >= 5 / 6, (ours, reference)
+
+
+@pytest.mark.parametrize("name", [c for c in SYNTHETIC_CASES if synthetic_case(c, np.random.default_rng(0)).exact])
+def test_bounce_global_within_1_5x_cramer_rao(name):
+    mse, bound = [], []
+    for seed in SEEDS:
+        case = synthetic_case(name, np.random.default_rng(seed))
+        mse.append(rms(smooth(case.obs, case.scene, "bounce-global").p_world, case.truth.p_world) ** 2)
+        dyn = make_model("bounce-global", case.scene).dynamics
+        bound.append(global_crb_mse(dyn, case.anchor, case.truth.t_s,
+                                    case.obs.observed & ~case.outlier, SIGMA_M))
+    assert np.sqrt(np.mean(mse) / np.mean(bound)) < 1.5
+
+
+def _real_path():
+    if not REAL.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"the real recordings are missing: {REAL}")
+        pytest.skip("shared/data/real is not beside this checkout")
+    return REAL
+
+
+def _real_errors(model):
+    ours, reference = [], []
+    for _, hold in BASKETBALL_HOLDOUTS:
+        scene, t, p, obs, held = basketball(_real_path(), hold)
+        ours.append(rms(smooth(obs, scene, model).p_world[held], p[held]))
+        cv, _, _ = tuned_cv_rts(t, obs.p_world, 0.002, lambda q: rms(q[held], p[held]))
+        reference.append(rms(cv[held], p[held]))
+    return np.array(ours), np.array(reference)
+
+
+def test_bounce_local_on_the_real_flight_is_within_a_pixel_of_the_oracle():
+    # Measured: level with, or up to 2x, an RTS tuned on the very frames it is scored on,
+    # and all held-out errors under a pixel (5.1 mm at the source's scale).
+    ours, reference = _real_errors("bounce-local")
+    assert np.all(ours < 0.0051), ours
+    assert np.all(ours - reference < 0.0051), (ours, reference)
+
+
+@pytest.mark.xfail(strict=True, reason="the real flight's drag and scale error are unmodelled: "
+                   "the local model only ties the oracle-tuned RTS")
+def test_bounce_local_beats_tuned_rts_on_the_real_flight():
+    ours, reference = _real_errors("bounce-local")
+    assert np.all(ours < reference), (ours, reference)
+
+
+@pytest.mark.xfail(strict=True, reason="a drag-free global trajectory cannot follow the real "
+                   "flight's drag and scale error")
+def test_bounce_global_beats_tuned_rts_on_the_real_flight():
+    ours, reference = _real_errors("bounce-global")
+    assert np.all(ours < reference), (ours, reference)

@@ -7,13 +7,12 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from fgphys.atomic import commit, discard, temporary_beside
 from fgphys.errors import InputError
 
 AXES = ("x", "y", "z")
@@ -169,18 +168,13 @@ def format_number(value: float) -> str:
 
 def write_csv_atomic(path: str | Path, header: list[str], rows: list[list[str]]) -> None:
     """Write a CSV to a temporary file beside `path`, then rename it into place."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError("the output folder does not exist", str(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    tmp = temporary_beside(path)
     try:
-        with os.fdopen(fd, "w", newline="") as handle:
+        with open(tmp, "w", newline="") as handle:
             writer = csv.writer(handle, lineterminator="\n")
             writer.writerow(header)
             writer.writerows(rows)
-        os.replace(tmp, path)
+        commit(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        discard(tmp)
         raise

@@ -14,14 +14,12 @@ Entity layout:
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 
-from fgphys.errors import InputError
+from fgphys.atomic import commit, discard, temporary_beside
 
 TRUTH_COLOR = (40, 200, 80)
 OBS_COLOR = (160, 160, 160)
@@ -36,12 +34,7 @@ MODEL_COLORS = {
 class RunLog:
     def __init__(self, path: str | Path, application_id: str = "fgphys"):
         self.path = Path(path)
-        directory = self.path.parent if str(self.path.parent) else Path(".")
-        if not directory.is_dir():
-            raise InputError("the folder for the rerun log does not exist", str(self.path))
-        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                         dir=directory)
-        os.close(fd)
+        self._tmp = temporary_beside(self.path)
         self.rec = rr.RecordingStream(application_id, recording_id="fgphys-run")
         self.rec.save(self._tmp)
 
@@ -86,9 +79,8 @@ class RunLog:
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
-        os.replace(self._tmp, self.path)
+        commit(self._tmp, self.path)
 
     def abandon(self) -> None:
         self.rec.disconnect()
-        if os.path.exists(self._tmp):
-            os.unlink(self._tmp)
+        discard(self._tmp)

@@ -108,3 +108,15 @@ def test_none_takes_best_scored_candidate_and_fills_gaps():
     np.testing.assert_allclose(result.p_world, [[5.0, 5.0], [3.5, 3.5], [2.0, 2.0]])
     np.testing.assert_array_equal(result.inlier[[0, 2]], [1.0, 1.0])
     assert np.isnan(result.inlier[1])
+
+
+@pytest.mark.parametrize("model", ["bounce-local", "bounce-global"])
+def test_two_dimensional_bounces_with_outliers(model):
+    from fgphys.synthetic import observe
+
+    scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, radius=0.1, restitution=0.8)
+    truth = simulate(scene, [0.0, 2.0], [1.5, 1.0], np.arange(40) / 20.0)
+    obs, outlier = observe(truth, np.random.default_rng(3), 0.03, 0.15)
+    result = smooth(obs, scene, model)
+    assert rms(result.p_world, truth.p_world) < 0.03
+    assert np.all(result.inlier[outlier] == 0.0)

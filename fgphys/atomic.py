@@ -1,0 +1,33 @@
+"""Atomic output files: work goes to a temporary file beside the target, renamed into
+place only when complete, so a failure never leaves half a file. The result gets the
+permissions a plain open() would have given it (mkstemp's are owner-only)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from fgphys.errors import InputError
+
+
+def temporary_beside(path: str | Path) -> str:
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise InputError("the output folder does not exist", str(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return tmp
+
+
+def commit(tmp: str, path: str | Path) -> None:
+    os.replace(tmp, path)
+
+
+def discard(tmp: str) -> None:
+    if os.path.exists(tmp):
+        os.unlink(tmp)

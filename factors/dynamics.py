@@ -16,7 +16,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from factors.jacobians import central_difference_jacobian
+from factors.jacobians import DEFAULT_STEP
 
 
 @runtime_checkable
@@ -127,26 +127,81 @@ class Bounce:
         return self.step_with_events(state, dt)[0]
 
     def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
-        _, events, resting = self.step_with_events(state, dt)
-        if events == 0 and not resting:
-            return LinearFlight(self.gravity, self.damping).jacobian(state, dt)
-        # Piecewise smooth through contacts: central differences, as DESIGN.md says.
-        return central_difference_jacobian(lambda x: self.step(x, dt), state)
+        record = []
+        nominal, events, resting = self.step_with_events(state, dt, record)
+        if not resting:
+            return self._saltation_jacobian(record, dt)
+        return self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal, events, resting)
+
+    def _saltation_jacobian(self, record, dt):
+        """Exact Jacobian through contacts: free-flight maps chained with a saltation
+        matrix S = R + (f+ - R f-) grad(g)^T / (grad(g) . f-) at each contact, g the height
+        above contact, f the vector field just before and after, R the reflection."""
+        d, n = self.dim, self.up
+        damping = self.damping if dt >= 0.0 else -self.damping
+        flip = np.diag(np.r_[np.ones(d), -np.ones(d)])
+
+        def flow(duration):
+            a, _, decay = flight_coefficients(duration, damping)
+            m = np.eye(2 * d)
+            m[:d, d:] = a * np.eye(d)
+            m[d:, d:] = decay * np.eye(d)
+            return m
+
+        jac = np.eye(2 * d)
+        for kind, value in record:
+            if kind == "fly":
+                jac = flow(value) @ jac
+                continue
+            v_minus, e = value
+            reflect = np.eye(2 * d)
+            reflect[d:, d:] -= (1.0 + e) * np.outer(n, n)
+            v_plus = v_minus - (1.0 + e) * (n @ v_minus) * n
+            f_minus = np.r_[v_minus, self.gravity - damping * v_minus]
+            f_plus = np.r_[v_plus, self.gravity - damping * v_plus]
+            grad = np.r_[n, np.zeros(d)]
+            jump = np.outer(f_plus - reflect @ f_minus, grad) / (n @ v_minus)
+            jac = (reflect + jump) @ jac
+        return jac if dt >= 0.0 else flip @ jac @ flip
+
+    def _contact_jacobian(self, state, dt, nominal, events, resting, step=DEFAULT_STEP):
+        """Central differences through contacts (piecewise smooth, as DESIGN.md says), but a
+        perturbation that adds or removes a contact is a jump, not a slope: there the
+        one-sided difference that keeps the nominal contacts is used."""
+        columns = []
+        for j in range(state.size):
+            h = step * max(1.0, abs(state[j]))
+            sides = []
+            for sign in (1.0, -1.0):
+                x = state.copy()
+                x[j] += sign * h
+                out, n, rest = self.step_with_events(x, dt)
+                sides.append((out, n == events and rest == resting))
+            (plus, plus_ok), (minus, minus_ok) = sides
+            if plus_ok == minus_ok:
+                columns.append((plus - minus) / (2.0 * h))
+            elif plus_ok:
+                columns.append((plus - nominal) / h)
+            else:
+                columns.append((nominal - minus) / h)
+        return np.column_stack(columns)
 
     # -- the physics ----------------------------------------------------------------
-    def step_with_events(self, state: np.ndarray, dt: float) -> tuple[np.ndarray, int, bool]:
-        """The state after dt, the number of contacts on the way, and whether it ends at rest."""
+    def step_with_events(self, state: np.ndarray, dt: float,
+                         record: list | None = None) -> tuple[np.ndarray, int, bool]:
+        """The state after dt, the number of contacts on the way, and whether it ends at
+        rest; `record`, if given, receives the flights and contacts (for the Jacobian)."""
         d = self.dim
         p = np.asarray(state[:d], dtype=float)
         v = np.asarray(state[d:], dtype=float)
         if dt >= 0.0:
-            p, v, events, resting = self._advance(p, v, dt, self.damping, self.restitution)
+            p, v, events, resting = self._advance(p, v, dt, self.damping, self.restitution, record)
             return np.concatenate([p, v]), events, resting
         e_back = 1.0 / self.restitution if self.restitution > 0.0 else 0.0
-        p, v, events, resting = self._advance(p, -v, -dt, -self.damping, e_back)
+        p, v, events, resting = self._advance(p, -v, -dt, -self.damping, e_back, record)
         return np.concatenate([p, -v]), events, resting
 
-    def _advance(self, p, v, duration, damping, restitution):
+    def _advance(self, p, v, duration, damping, restitution, record=None):
         up, g_n = self.up, -self.g_norm
         h = float(up @ p)
         vn = float(up @ v)
@@ -165,8 +220,12 @@ class Bounce:
             a, b, decay = flight_coefficients(t_fly, damping)
             h, vn = h + a * vn + b * g_n, decay * vn + a * g_n
             p_tan, v_tan = p_tan + a * v_tan, decay * v_tan
+            if record is not None:
+                record.append(("fly", t_fly))
             if t_hit is None:
                 break
+            if record is not None:
+                record.append(("contact", (v_tan + vn * up, restitution)))
             events += 1
             h = self.contact_height
             vn = -restitution * vn

@@ -22,9 +22,9 @@ def first_candidate(t_s, p_world):
 
 
 def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
-           gate: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+           gate: float | None = None, causal: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Constant-velocity RTS smoother per axis; z rows of NaN are skipped. Returns the
-    smoothed positions and velocities (T, d)."""
+    smoothed positions and velocities (T, d), or the forward filter's with `causal`."""
     t_s = np.asarray(t_s, float)
     n, d = z_world.shape
     observed = np.flatnonzero(~np.isnan(z_world[:, 0]))
@@ -53,6 +53,9 @@ def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
                 P = P - np.outer(K, P[0, :])
         xs_f.append(x.copy())
         Ps_f.append(P.copy())
+    if causal:
+        filtered = np.array(xs_f)
+        return filtered[:, 0, :], filtered[:, 1, :]
     xs = [xs_f[-1]]
     for k in range(n - 2, -1, -1):
         C = Ps_f[k] @ Fs[k + 1].T @ np.linalg.inv(Ps_p[k + 1])
@@ -61,13 +64,13 @@ def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
     return xs[:, 0, :], xs[:, 1, :]
 
 
-def tuned_cv_rts(t_s, z_world, sigma, score_fn):
-    """The CV RTS smoother with the (q, gate) that minimises `score_fn(positions)`;
-    returns (positions, q, gate)."""
+def tuned_cv_rts(t_s, z_world, sigma, score_fn, causal: bool = False):
+    """The CV RTS smoother (or, with `causal`, the forward Kalman filter) with the
+    (q, gate) that minimises `score_fn(positions)`; returns (positions, q, gate)."""
     best = None
     for gate in GATES:
         for q in Q_GRID:
-            positions, _ = cv_rts(t_s, z_world, sigma, q, gate)
+            positions, _ = cv_rts(t_s, z_world, sigma, q, gate, causal)
             score = score_fn(positions)
             if best is None or score < best[0]:
                 best = (score, positions, q, gate)

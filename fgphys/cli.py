@@ -13,7 +13,6 @@ from fgphys.smoother import EstimationError
 
 LATER = {
     "track": "the video front end",
-    "stream": "the fixed-lag smoother",
     "smooth-batch": "batch smoothing of many files",
     "inspect": "rerun log inspection",
 }
@@ -42,6 +41,15 @@ def build_parser() -> argparse.ArgumentParser:
     smooth.add_argument("--rrd", help="rerun log to write")
     smooth.add_argument("--params-out", help="estimated physical parameters (JSON)")
     smooth.set_defaults(run=_smooth)
+
+    stream = sub.add_parser("stream", help="the fixed-lag smoother over one observations CSV")
+    stream.add_argument("observations", help="OBS.csv")
+    stream.add_argument("--config", required=True, help="SCENE.toml")
+    stream.add_argument("--model", required=True, help="cd, cv, ballistic, bounce-local")
+    stream.add_argument("--lag", required=True, type=float, help="smoother lag (seconds)")
+    stream.add_argument("--out", required=True, help="EST.csv to write: the causal estimates")
+    stream.add_argument("--backend", default="isam2", help="isam2 (default) or batch")
+    stream.set_defaults(run=_stream)
 
     for name, what in LATER.items():
         later = sub.add_parser(name, help=f"{what} (not available yet)")
@@ -105,6 +113,20 @@ def _smooth(args) -> int:
     noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
           f"inliers{noise} -> {args.out}", file=sys.stderr)
+    return 0
+
+
+def _stream(args) -> int:
+    from fgphys.estimate_io import stream_to_csv
+    from fgphys.observations import read_observations
+    from fgphys.scene import load_scene
+
+    scene = load_scene(args.config)
+    _check_out_dir(args.out)
+    obs = read_observations(args.observations, scene.dim)
+    count, inliers = stream_to_csv(obs, scene, args.model, args.lag, args.out, args.backend)
+    print(f"{args.model}: {count} times streamed with a {args.lag:g} s lag, {inliers} inliers "
+          f"-> {args.out}", file=sys.stderr)
     return 0
 
 

@@ -1,11 +1,16 @@
 """The estimate CSV (`EST.csv`): one row per distinct input time, `t`, position, velocity
-and `inlier` (1 used, 0 rejected, empty where nothing was observed), written atomically."""
+and `inlier` (1 used, 0 rejected, empty where nothing was observed), written atomically:
+whole from a batch result, or row by row from a stream."""
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
+import numpy as np
+
+from fgphys.atomic import commit, discard, temporary_beside
 from fgphys.observations import AXES, format_number, write_csv_atomic
 
 
@@ -24,3 +29,38 @@ def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
 def write_estimate(path: str | Path, result) -> None:
     header, rows = estimate_rows(result)
     write_csv_atomic(path, header, rows)
+
+
+def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,
+                  backend: str = "isam2") -> tuple[int, int]:
+    """Feed `obs` time by time to a FixedLagSmoother and write each causal estimate as it
+    was when its time arrived, row by row into a temporary file renamed at the end (so
+    memory stays constant). Returns (times, inlier times)."""
+    from fgphys.fixed_lag import FixedLagSmoother
+
+    smoother = FixedLagSmoother(scene, model, lag_s, backend)
+    dim = obs.dim
+    header = ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), "inlier"]
+    times, row_time = obs.times()
+    starts = np.searchsorted(row_time, np.arange(len(times)))
+    ends = np.r_[starts[1:], len(row_time)]
+    tmp = temporary_beside(path)
+    count = inliers = 0
+    try:
+        with open(tmp, "w", newline="") as handle:
+            writer = csv.writer(handle, lineterminator="\n")
+            writer.writerow(header)
+            for k, t in enumerate(times):
+                rows = np.arange(starts[k], ends[k])
+                rows = rows[obs.observed[rows]]
+                est = smoother.add(t, obs.p_world[rows], obs.score[rows])
+                writer.writerow([format_number(t), *(format_number(x) for x in est.p_world),
+                                 *(format_number(v) for v in est.v_world),
+                                 "" if est.inlier is None else str(int(est.inlier))])
+                count += 1
+                inliers += bool(est.inlier)
+        commit(tmp, path)
+    except BaseException:
+        discard(tmp)
+        raise
+    return count, inliers

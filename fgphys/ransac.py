@@ -47,12 +47,12 @@ def default_min_inliers(times: np.ndarray, model: ModelChoice) -> int:
 def ransac(obs: Observations, model: ModelChoice, settings: EstimatorSettings) -> RansacResult:
     times, row_time = obs.times()
     rows = np.flatnonzero(obs.observed)
-    threshold = settings.ransac_threshold or default_threshold(obs)
-    min_inliers = settings.ransac_min_inliers or default_min_inliers(times, model)
     observed_times = np.unique(row_time[rows])
     if len(observed_times) < model.min_sample:
         raise InputError(f"model '{model.name}' needs observations at {model.min_sample} or "
                          f"more times; there are {len(observed_times)}")
+    threshold = settings.ransac_threshold or default_threshold(obs)
+    min_inliers = settings.ransac_min_inliers or default_min_inliers(times, model)
     rng = np.random.default_rng(settings.seed)
     z = obs.p_world[rows]
     weight = obs.score[rows]

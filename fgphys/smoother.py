@@ -28,6 +28,7 @@ CHI_GATE = {2: 3.7169, 3: 4.0331}
 MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
 Q_FLOOR = 1e-6  # lowest dynamics intensity, relative to the initial (paper-like) one
+MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as it is
 
 
 class EstimationError(RuntimeError):
@@ -87,6 +88,9 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
             break
         rows = new_rows
     chosen, rows = _gate(obs, row_time, len(times), estimate, cov, noise.sigma, gate, rows)
+    if len(np.unique(row_time[rows])) <= model.min_sample:
+        raise EstimationError(f"model '{model.name}': only {len(rows)} observations are "
+                              "consistent with any one trajectory; too few to estimate it")
     inlier = np.full(len(times), np.nan)
     inlier[np.unique(row_time[obs.observed])] = 0.0
     inlier[row_time[rows]] = 1.0
@@ -210,7 +214,7 @@ def _variance_components(obs, model, settings, times, row_time, rows, noise: _No
     obs_sq = float(np.sum(w * np.sum((solve.states[k_rows, :d] - obs.p_world[rows]) ** 2,
                                      axis=1))) / noise.sigma ** 2
     redundancy_total = d * len(rows) - n
-    if redundancy_total <= 0:
+    if redundancy_total < MIN_REDUNDANCY:
         return noise
     if model.parametrisation == "global" or noise.q is None or cov is None:
         # One group: the dynamics weights (if any) move with sigma, as the paper's rule has it.
@@ -223,9 +227,9 @@ def _variance_components(obs, model, settings, times, row_time, rows, noise: _No
     dyn_redundancy = redundancy_total - obs_redundancy
     dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings)
     sigma, q = noise.sigma, noise.q
-    if settings.obs_sigma is None and obs_redundancy > 0.5:
+    if settings.obs_sigma is None and obs_redundancy >= MIN_REDUNDANCY:
         sigma = sigma * np.sqrt(_clamp(obs_sq / obs_redundancy))
-    if settings.process_noise is None and dyn_redundancy > 0.5:
+    if settings.process_noise is None and dyn_redundancy >= MIN_REDUNDANCY:
         q = max(q * _clamp(dyn_sq / dyn_redundancy), noise.q_floor)
     return replace(noise, sigma=max(sigma, noise.sigma_floor), q=q)
 

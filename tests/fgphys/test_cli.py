@@ -127,7 +127,7 @@ def test_missing_files_and_arguments_exit_2(tmp_path):
     assert done.returncode == 2 and "no such file" in done.stderr
     done = run("smooth", "x.csv")
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
-    done = run("stream", "x.csv")
+    done = run("track", "x.mp4")
     assert done.returncode == 2 and "not available yet" in done.stderr
 
 
@@ -143,3 +143,32 @@ def test_demo_default_log_goes_to_logs(tmp_path):
     done = run("demo", "--trials", "1", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "logs" / "demo.rrd").exists()
+
+
+def test_stream_round_trip(files):
+    tmp, truth, outlier = files
+    out = tmp / "stream.csv"
+    done = run("stream", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model",
+               "bounce-local", "--lag", "0.5", "--out", out)
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(out)))
+    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "inlier"]
+    assert len(rows) == 31 and rows[-1]["inlier"] == ""
+    estimate = np.array([[float(r[a]) for a in "xyz"] for r in rows[10:30]])
+    assert np.sqrt(np.mean(np.sum((estimate - truth.p_world[10:]) ** 2, 1))) < 0.2
+    flags = np.array([r["inlier"] for r in rows[10:30]])
+    assert np.all(flags[outlier[10:]] == "0")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--lag", "-1"], "lag"),
+    (["--lag", "0.5", "--model", "bounce-global"], "locally parametrised"),
+])
+def test_stream_bad_arguments_exit_2(files, args, message):
+    tmp, _, _ = files
+    base = ["stream", tmp / "obs.csv", "--config", tmp / "scene.toml", "--out", tmp / "s.csv"]
+    if "--model" not in args:
+        base += ["--model", "cv"]
+    done = run(*base, *args)
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert not (tmp / "s.csv").exists()

@@ -1,0 +1,339 @@
+"""The streaming API: a fixed-lag smoother fed one time at a time, for users' own code and
+`fgphys stream`. Observations are buffered until a batch solve (RANSAC, Levenberg-Marquardt,
+noise estimation) can seed the track; from then on each time adds one dynamics factor and,
+when a candidate passes the gate on the predicted covariance, one robust observation
+factor, and GTSAM's fixed-lag smoother (iSAM2 by default) marginalises what falls out of the
+window. The seed is redone from a buffer of the last observations on a doubling schedule
+until the buffer is full (so the noise estimates firm up), and whenever the track is lost.
+Memory is bounded by the lag and that buffer, whatever the length of the stream."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from factors.dynamics_factor import white_acceleration_covariance
+from fgphys import graph as graphs
+from fgphys.errors import InputError
+from fgphys.models import make_model
+from fgphys.observations import Observations
+from fgphys.scene import Scene
+from fgphys.smoother import CHI_GATE, EstimationError, smooth
+
+BACKENDS = ("isam2", "batch")
+SEED_MIN_TIMES = 4  # observed times before the first seed
+SEED_WINDOW = 40  # observed times kept for seeding and noise estimation (bounded memory)
+RELINEARIZE_SIGMAS = 0.1  # iSAM2's relinearisation threshold, in observation sigmas
+LOST_AFTER = 3  # consecutive observed times rejected before the track counts as lost
+# The stream's dynamics intensity, relative to the batch's paper-like start (3 sigma^2/dt^3),
+# is kept within [floor, cap]: the floor so that it can still follow what its seed did not
+# see (and iSAM2's factorisation stays well conditioned), the cap because a seed from a few
+# observations cannot tell a loose dynamics from outliers, and the physics is the better bet.
+STREAM_Q_FLOOR = 1e-4
+STREAM_Q_CAP = 0.1
+
+
+@dataclass(frozen=True)
+class StreamEstimate:
+    t_s: float
+    p_world: np.ndarray  # NaN before anything was observed
+    v_world: np.ndarray  # NaN until the track is seeded
+    covariance: np.ndarray | None  # state covariance, once seeded
+    inlier: bool | None  # None: nothing observed at t_s
+    chosen: int | None  # index of the candidate used at t_s
+    seeded: bool
+
+
+class FixedLagSmoother:
+    """add(t, candidates) -> the current (causal) estimate at t; smoothed() -> the window."""
+
+    def __init__(self, scene: Scene, model: str, lag_s: float, backend: str = "isam2"):
+        choice = make_model(model, scene)
+        if choice.parametrisation != "local":
+            raise InputError(f"model '{model}': the fixed-lag smoother needs a locally "
+                             "parametrised model (cd, cv, ballistic, bounce-local)")
+        if not lag_s > 0 or not math.isfinite(lag_s):
+            raise InputError(f"lag: {lag_s} must be a positive number of seconds")
+        if backend not in BACKENDS:
+            raise InputError(f"backend '{backend}' is not one of {', '.join(BACKENDS)}")
+        self.scene, self.model, self.lag_s, self.backend = scene, choice, float(lag_s), backend
+        self.dyn = choice.dynamics
+        self.dim = scene.dim
+        self.gate = scene.estimator.gate_sigmas or CHI_GATE[self.dim]
+        self._buffer = deque()  # (t, candidates (k, d), scores (k,)): the last SEED_WINDOW observed
+        self._observed_in_buffer = 0
+        self._smoother = None
+        self._next_seed = SEED_MIN_TIMES
+        self._rejected_run = 0
+        self._run_start_t = -math.inf
+        self._key = -1
+        self._t_last = -math.inf
+        self._x_last = None
+        self.sigma = self.q = None
+
+    # -- the API ---------------------------------------------------------------------
+    def add(self, t_s: float, p_candidates=None, scores=None) -> StreamEstimate:
+        t_s = float(t_s)
+        if not t_s > self._t_last:
+            raise InputError(f"time {t_s!r} does not come after {self._t_last!r}")
+        z, w = self._candidates(p_candidates, scores)
+        self._buffer.append((t_s, z, w))
+        if len(z):
+            self._observed_in_buffer += 1
+        while self._observed_in_buffer > SEED_WINDOW or not len(self._buffer[0][1]):
+            if len(self._buffer.popleft()[1]):
+                self._observed_in_buffer -= 1
+            if not self._buffer:
+                break
+        if self._smoother is None or (self._observed_in_buffer >= self._next_seed
+                                      and self._next_seed <= SEED_WINDOW):
+            estimate = self._seed(t_s)
+            if estimate is not None:
+                self._t_last = t_s
+                return estimate
+            self._t_last = t_s
+            return self._unseeded(t_s, z, w)
+        try:
+            estimate = self._step(t_s, z, w)
+        except RuntimeError:
+            # GTSAM could not factor the window (or a factor failed): start again from the
+            # buffer rather than let one bad step end the stream
+            self._smoother = None
+            self._next_seed = SEED_MIN_TIMES
+            self._key += 1
+            estimate = self._seed(t_s) or self._unseeded(t_s, z, w)
+        self._t_last = t_s
+        if self._rejected_run >= LOST_AFTER:
+            # Lost: what was rejected is the new evidence. Seed again, at the next time, from
+            # the buffer without what came before the run of rejections.
+            while self._buffer and self._buffer[0][0] < self._run_start_t:
+                if len(self._buffer.popleft()[1]):
+                    self._observed_in_buffer -= 1
+            self._smoother = None
+            self._next_seed = SEED_MIN_TIMES
+        return estimate
+
+    def smoothed(self):
+        """(t_s, p_world, v_world) of the states inside the window, oldest first."""
+        if self._smoother is None:
+            return np.empty(0), np.empty((0, self.dim)), np.empty((0, self.dim))
+        values = self._converged()
+        stamps = self._smoother.timestamps()
+        keys = sorted(stamps.keys(), key=lambda k: stamps[k])
+        states = np.array([values.atVector(k) for k in keys])
+        t = np.array([stamps[k] for k in keys])
+        return t, states[:, :self.dim], self._velocity(t, states)
+
+    # -- inside ----------------------------------------------------------------------
+    def _converged(self):
+        """The window's graph (its marginal prior included) solved to convergence by
+        Levenberg-Marquardt from the smoother's estimate; the smoother itself is untouched
+        (iSAM2 takes one step per update and relinearises only what moved enough)."""
+        graph = self._window_graph()
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.scene.estimator.max_iterations)
+        params.setRelativeErrorTol(self.scene.estimator.relative_tolerance)
+        params.setAbsoluteErrorTol(0.0)
+        return gtsam.LevenbergMarquardtOptimizer(graph, self._smoother.calculateEstimate(),
+                                                 params).optimize()
+
+    def _window_graph(self):
+        graph = gtsam.NonlinearFactorGraph()
+        factors = self._smoother.getFactors()
+        for i in range(factors.size()):
+            if factors.at(i) is not None:  # slots of removed factors are empty
+                graph.add(factors.at(i))
+        return graph
+
+    def _candidates(self, p_candidates, scores):
+        if p_candidates is None:
+            return np.empty((0, self.dim)), np.empty(0)
+        z = np.atleast_2d(np.asarray(p_candidates, dtype=float))
+        if z.size == 0:
+            return np.empty((0, self.dim)), np.empty(0)
+        if z.ndim != 2 or z.shape[1] != self.dim:
+            raise InputError(f"candidates have {z.shape[1]} coordinates; the scene is {self.dim}D")
+        if not np.all(np.isfinite(z)):
+            raise InputError("candidate coordinates must be finite")
+        w = np.ones(len(z)) if scores is None else np.asarray(scores, dtype=float).reshape(-1)
+        if len(w) != len(z) or np.any(~(w > 0)) or np.any(w > 1):
+            raise InputError("scores: one per candidate, each in (0, 1]")
+        return z, w
+
+    def _velocity(self, t, states):
+        if self.dyn.state_dim > self.dim:
+            return states[:, self.dim:]
+        if len(t) < 2:
+            return np.full((len(t), self.dim), np.nan)
+        return np.gradient(states[:, :self.dim], t, axis=0)
+
+    def _unseeded(self, t_s, z, w):
+        p = z[int(np.argmax(w))] if len(z) else np.full(self.dim, np.nan)
+        return StreamEstimate(t_s, p.copy(), np.full(self.dim, np.nan), None,
+                              True if len(z) else None, int(np.argmax(w)) if len(z) else None, False)
+
+    def _seed(self, t_s):
+        """Batch-solve the buffer and start a new fixed-lag smoother from its solution."""
+        rows_t, rows_p, rows_w = [], [], []
+        for t, z, w in self._buffer:
+            if len(z):
+                rows_t += [t] * len(z)
+                rows_p += list(z)
+                rows_w += list(w)
+            else:
+                rows_t.append(t)
+                rows_p.append(np.full(self.dim, np.nan))
+                rows_w.append(1.0)
+        obs = Observations(np.array(rows_t), np.array(rows_p).reshape(-1, self.dim), np.array(rows_w))
+        if len(np.unique(obs.t_s[obs.observed])) < SEED_MIN_TIMES:
+            return None
+        try:
+            result = smooth(obs, self.scene, self.model.name)
+        except (InputError, EstimationError):
+            self._next_seed += 1  # try again at the next observed time
+            return None
+        self._next_seed = 2 * int(np.unique(obs.t_s[obs.observed]).size)
+        self.sigma = result.obs_sigma
+        self.q = result.process_noise
+        if self.q is not None and self.scene.estimator.process_noise is None:
+            dt = float(np.median(np.diff(result.t_s)))
+            q0 = 3.0 * self.sigma ** 2 / dt ** 3 if self.dyn.state_dim > self.dim else self.sigma ** 2 / dt
+            self.q = float(np.clip(self.q, STREAM_Q_FLOOR * q0, STREAM_Q_CAP * q0))
+        states = (np.hstack([result.p_world, result.v_world]) if self.dyn.state_dim > self.dim
+                  else result.p_world.copy())
+        try:
+            self._start(result.t_s, states, obs, result)
+        except RuntimeError:  # GTSAM could not factor the seed: wait for more data
+            self._smoother = None
+            return None
+        self._rejected_run = 0
+        return self._estimate(t_s, result.inlier[-1], result.chosen_row[-1], obs)
+
+    def _start(self, times, states, obs, result):
+        if self.backend == "isam2":
+            params = gtsam.ISAM2Params()
+            # Gauss-Newton (iSAM2's Dogleg was seen to return wild steps after a contact);
+            # a step that lands on another branch of a bounce is caught by _check_update
+            params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams())
+            # relinearise a state only when it moved by a tenth of the noise or more
+            params.setRelinearizeThreshold(RELINEARIZE_SIGMAS * self.sigma)
+            params.relinearizeSkip = 1
+            smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
+        else:
+            smoother = gtsam.BatchFixedLagSmoother(self.lag_s)
+        base = self._key + 1
+        factors = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        stamps = {}
+        for i, (t, x) in enumerate(zip(times, states)):
+            values.insert(graphs.state_key(base + i), x)
+            stamps[graphs.state_key(base + i)] = float(t)
+            if i:
+                factors.add(self._dynamics_factor(base + i - 1, base + i, float(t - times[i - 1])))
+        rows = result.chosen_row[result.inlier == 1.0]
+        _, row_time = obs.times()
+        for r in rows:
+            factors.add(self._observation_factor(base + int(row_time[r]), obs.p_world[r], obs.score[r]))
+        smoother.update(factors, values, stamps)
+        self._smoother = smoother
+        self._key = base + len(times) - 1
+        self._x_last = states[-1]
+
+    def _dynamics_factor(self, i, j, dt):
+        noise = (graphs.adaptive_noise(self.dyn, self.q) if self.q is not None else
+                 graphs.paper_noise(self.dyn, self.sigma, self.scene.estimator.k1,
+                                    self.scene.estimator.k2))(dt)
+        return graphs.dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt, noise)
+
+    def _observation_factor(self, k, z, w):
+        settings = self.scene.estimator
+        noise = graphs.observation_noise(self.dim, self.sigma, float(w), settings.kernel,
+                                         settings.kernel_scale)
+        return graphs.point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
+
+    def _step(self, t_s, z, w):
+        dt = t_s - self._t_last
+        x_pred = self.dyn.step(self._x_last, dt)
+        jac = self.dyn.jacobian(self._x_last, dt)
+        cov_prev = self._cov_last  # the marginal computed at the last time: nothing new since
+        cov_pred = jac @ cov_prev @ jac.T + self._process_cov(dt)
+        self._key += 1
+        key = graphs.state_key(self._key)
+        factors = gtsam.NonlinearFactorGraph()
+        factors.add(self._dynamics_factor(self._key - 1, self._key, dt))
+        inlier, chosen = None, None
+        if len(z):
+            d = self.dim
+            innovation = z - x_pred[:d]
+            m2 = np.array([e @ np.linalg.solve(cov_pred[:d, :d] + self.sigma ** 2 / wi * np.eye(d), e)
+                           for e, wi in zip(innovation, w)])
+            chosen = int(np.argmin(m2))
+            inlier = bool(m2[chosen] < self.gate ** 2)
+            if inlier:
+                factors.add(self._observation_factor(self._key, z[chosen], w[chosen]))
+            if not inlier and self._rejected_run == 0:
+                self._run_start_t = t_s
+            self._rejected_run = 0 if inlier else self._rejected_run + 1
+        values = gtsam.Values()
+        values.insert(key, x_pred)
+        self._smoother.update(factors, values, {key: t_s})
+        estimate = self._estimate(t_s, inlier, chosen, None)
+        used = (z[chosen], w[chosen]) if inlier else None
+        self._check_update(x_pred, cov_pred, used)
+        return estimate
+
+    def _check_update(self, x_pred, cov_pred, used):
+        """One Gauss-Newton step on a bounce can land on another branch of the contact. A
+        Kalman update moves the state, in the prediction's metric, by no more than the
+        innovation that passed the gate; re-smoothing the window may add a little. Twice
+        the gate (or a non-finite state) is a failed step."""
+        shift = self._x_last - x_pred
+        if not np.all(np.isfinite(shift)):
+            raise RuntimeError("non-finite state after the update")
+        m2 = float(shift @ np.linalg.lstsq(cov_pred, shift, rcond=None)[0])
+        if m2 > 4.0 * self.gate ** 2:
+            raise RuntimeError(f"the update moved the state {np.sqrt(m2):.0f} sigmas")
+        if used is not None:  # and it brings the state nearer the observation it used
+            z, w = used
+            before = float(np.linalg.norm(x_pred[:self.dim] - z))
+            after = float(np.linalg.norm(self._x_last[:self.dim] - z))
+            if after > max(before, self.gate * self.sigma / np.sqrt(w)):
+                raise RuntimeError("the update moved the state away from its observation")
+
+    def _marginal(self, key):
+        if self.backend == "isam2":
+            return self._smoother.marginalCovariance(key)
+        return gtsam.Marginals(self._window_graph(),
+                               self._smoother.calculateEstimate()).marginalCovariance(key)
+
+    def _process_cov(self, dt):
+        if self.q is not None:
+            return white_acceleration_covariance(self.dyn, dt, self.q)
+        k1, k2 = graphs.paper_weights(self.sigma, dt, self.scene.estimator.k1, self.scene.estimator.k2)
+        return np.diag(np.r_[np.full(self.dim, 1 / k1), np.full(self.dyn.state_dim - self.dim, 1 / k2)])
+
+    def _estimate(self, t_s, inlier, chosen, obs):
+        key = graphs.state_key(self._key)
+        x = self._smoother.calculateEstimateVector(key)
+        self._x_last = x
+        cov = self._marginal(key)
+        self._cov_last = cov
+        if obs is not None:  # from a seed: the flags of the batch solve at its last time
+            inlier = None if inlier != inlier else bool(inlier == 1.0)
+            chosen = None if chosen < 0 else int(chosen - np.flatnonzero(obs.t_s == t_s)[0])
+        v = x[self.dim:] if self.dyn.state_dim > self.dim else self._cd_velocity(t_s)
+        return StreamEstimate(t_s, x[:self.dim].copy(), v, cov, inlier, chosen, True)
+
+    def _cd_velocity(self, t_s):
+        if self._key < 1:
+            return np.full(self.dim, np.nan)
+        values = self._smoother.calculateEstimate()
+        prev = graphs.state_key(self._key - 1)
+        if not values.exists(prev):
+            return np.full(self.dim, np.nan)
+        dt = t_s - self._smoother.timestamps()[prev]
+        return (values.atVector(graphs.state_key(self._key)) - values.atVector(prev)) / dt

@@ -1,0 +1,125 @@
+import dataclasses
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from fgphys.baselines import first_candidate, tuned_cv_rts
+from fgphys.cases import SIGMA_M, synthetic_case
+from fgphys.errors import InputError
+from fgphys.fixed_lag import FixedLagSmoother
+from fgphys.metrics import rms
+from fgphys.scene import Scene
+from fgphys.smoother import smooth
+from fgphys.synthetic import observe, simulate
+from tests.fgphys.helpers import paper_case
+
+
+def _stream(smoother, obs):
+    estimates = []
+    for t, z in zip(obs.t_s, obs.p_world):
+        estimates.append(smoother.add(t, None if np.isnan(z[0]) else z[None]))
+    return estimates
+
+
+@pytest.mark.parametrize("backend", ["isam2", "batch"])
+def test_lag_longer_than_the_sequence_equals_the_batch_result(backend):
+    scene, truth, obs, outlier, _ = paper_case(31, outlier_rate=0.1)
+    # the same noise levels for both, so that the two graphs are the same graph
+    fixed = dataclasses.replace(scene.estimator, obs_sigma=0.1, process_noise=0.3,
+                                relative_tolerance=1e-14)  # both converged in full
+    scene = dataclasses.replace(scene, estimator=fixed)
+    smoother = FixedLagSmoother(scene, "bounce-local", lag_s=100.0, backend=backend)
+    _stream(smoother, obs)
+    t, p, v = smoother.smoothed()
+    batch = smooth(obs, scene, "bounce-local")
+    np.testing.assert_allclose(t, batch.t_s)
+    np.testing.assert_allclose(p, batch.p_world, atol=1e-6)
+    np.testing.assert_allclose(v, batch.v_world, atol=1e-5)
+
+
+def test_causal_estimate_predicts_missing_frames_and_rejects_outliers():
+    scene, truth, obs, outlier, _ = paper_case(32, outlier_rate=0.15, gaps=((1.45, 1.75),))
+    estimates = _stream(FixedLagSmoother(scene, "bounce-local", 0.5), obs)
+    hidden = np.isnan(obs.p_world[:, 0])
+    assert hidden.sum() == 3 and all(estimates[k].inlier is None for k in np.flatnonzero(hidden))
+    p = np.array([e.p_world for e in estimates])
+    assert rms(p[hidden], truth.p_world[hidden]) < 0.3
+    seeded = np.array([e.seeded for e in estimates])
+    flags = np.array([e.inlier for e in estimates])
+    assert all(flags[k] is False for k in np.flatnonzero(outlier & seeded))
+
+
+def test_several_candidates_at_a_time():
+    scene, truth, obs, _, _ = paper_case(33, outlier_rate=0.0)
+    smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
+    decoy = np.array([10.0, 10.0, 10.0])
+    chosen = [smoother.add(t, np.stack([decoy, z]), [1.0, 0.8]).chosen
+              for t, z in zip(obs.t_s, obs.p_world)]
+    assert all(c == 1 for c in chosen[5:])
+
+
+def test_track_lost_and_seeded_again():
+    scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, radius=0.1, restitution=0.8)
+    rng = np.random.default_rng(4)
+    a = simulate(scene, [0.0, 2.0], [1.0, 2.0], np.arange(30) / 30.0)
+    b = simulate(scene, [5.0, 3.0], [-1.0, 0.0], np.arange(30, 60) / 30.0)  # a new throw
+    smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
+    estimates = []
+    for traj in (a, b):
+        obs, _ = observe(traj, rng, 0.01)
+        estimates += _stream(smoother, obs)
+    p = np.array([e.p_world for e in estimates])
+    truth = np.vstack([a.p_world, b.p_world])
+    assert rms(p[-10:], truth[-10:]) < 0.05  # following the new throw
+
+
+def test_memory_and_window_stay_bounded_on_a_long_stream():
+    scene = Scene(gravity=(0.0, 0.0, 0.0))
+    smoother = FixedLagSmoother(scene, "cv", 0.5)
+    rng = np.random.default_rng(0)
+
+    def feed(start, count):
+        for k in range(start, start + count):
+            t = k / 30.0
+            smoother.add(t, np.array([[t, 2 * t, 0.0]]) + rng.normal(0, 0.01, 3))
+
+    feed(0, 300)
+    tracemalloc.start()
+    feed(300, 300)
+    first, _ = tracemalloc.get_traced_memory()
+    feed(600, 1500)
+    second, _ = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert len(smoother.smoothed()[0]) <= 0.5 * 30 + 2
+    assert second - first < 200_000, (first, second)  # bytes: no growth with stream length
+
+
+def test_times_must_increase_and_models_must_be_local():
+    scene, _, obs, _, _ = paper_case(1)
+    smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
+    smoother.add(0.0, obs.p_world[:1])
+    with pytest.raises(InputError, match="does not come after"):
+        smoother.add(0.0, obs.p_world[:1])
+    with pytest.raises(InputError, match="locally"):
+        FixedLagSmoother(scene, "bounce-global", 0.5)
+    with pytest.raises(InputError, match="lag"):
+        FixedLagSmoother(scene, "cv", -1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["bounces", "outliers-25", "gap-over-bounce", "heavy-tails", "drag"])
+def test_causal_estimate_beats_tuned_forward_kalman_filter(name):
+    ours, reference = [], []
+    for seed in range(2000, 2006):
+        case = synthetic_case(name, np.random.default_rng(seed))
+        estimates = _stream(FixedLagSmoother(case.scene, "bounce-local", 0.5), case.obs)
+        p = np.array([e.p_world for e in estimates])
+        p = np.where(np.isnan(p), 0.0, p)  # an unseeded gap counts as a miss, not a skip
+        ours.append(rms(p, case.truth.p_world))
+        times, z = first_candidate(case.obs.t_s, case.obs.p_world)
+        kf, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda q: rms(q, case.truth.p_world), causal=True)
+        reference.append(rms(kf, case.truth.p_world))
+    ours, reference = np.array(ours), np.array(reference)
+    assert np.sqrt(np.mean(ours ** 2)) < np.sqrt(np.mean(reference ** 2)), (ours, reference)
+    assert np.mean(ours < reference) >= 5 / 6, (ours, reference)

@@ -6,8 +6,10 @@ from fgphys.scene import Scene, load_scene, parse_scene
 from fgphys.settings import EstimatorSettings
 from fgphys.observations import Observations, read_observations
 from fgphys.smoother import SmootherResult, smooth
+from fgphys.fixed_lag import FixedLagSmoother, StreamEstimate
 
 __all__ = [
     "InputError", "Scene", "load_scene", "parse_scene", "EstimatorSettings",
     "Observations", "read_observations", "SmootherResult", "smooth",
+    "FixedLagSmoother", "StreamEstimate",
 ]

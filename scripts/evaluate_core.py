@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from fgphys.baselines import first_candidate, tuned_cv_rts
+from fgphys.fixed_lag import FixedLagSmoother
 from fgphys.cases import BASKETBALL_HOLDOUTS, SIGMA_M, SYNTHETIC_CASES, basketball, synthetic_case
 from fgphys.metrics import global_crb_mse, rms
 from fgphys.models import make_model
@@ -54,6 +55,24 @@ def main(argv=None) -> int:
         print(f"{name:<20} {crb} {r['bounce-local']:13.4f} {r['bounce-global']:14.4f}"
               f" {r['cv-rts']:13.4f} {np.sum(e['bounce-local'] < e['cv-rts']):>5}/{args.seeds:<4}"
               f" {np.sum(e['bounce-global'] < e['cv-rts']):>6}/{args.seeds:<4}")
+    print()
+    print(f"{'causal (stream)':<20} {'bounce-local 0.5 s lag':>23} {'tuned CV Kalman filter':>23} {'wins':>6}")
+    for name in ("bounces", "outliers-25", "gap-over-bounce", "heavy-tails", "drag"):
+        ours, reference = [], []
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            case = synthetic_case(name, np.random.default_rng(seed))
+            smoother = FixedLagSmoother(case.scene, "bounce-local", 0.5)
+            p = np.array([smoother.add(t, None if np.isnan(z[0]) else z[None]).p_world
+                          for t, z in zip(case.obs.t_s, case.obs.p_world)])
+            ours.append(rms(np.where(np.isnan(p), 0.0, p), case.truth.p_world))
+            times, z = first_candidate(case.obs.t_s, case.obs.p_world)
+            kf, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda q: rms(q, case.truth.p_world),
+                                    causal=True)
+            reference.append(rms(kf, case.truth.p_world))
+        o, r = np.array(ours), np.array(reference)
+        print(f"{name:<20} {np.sqrt(np.mean(o ** 2)):>23.4f} {np.sqrt(np.mean(r ** 2)):>23.4f}"
+              f" {np.sum(o < r):>3}/{args.seeds}")
+    print()
     if Path(args.real).exists():
         for name, hold in BASKETBALL_HOLDOUTS:
             scene, t, p, obs, held = basketball(args.real, hold)

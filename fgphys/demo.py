@@ -14,7 +14,8 @@ import numpy as np
 from fgphys.metrics import global_crb_mse, rms
 from fgphys.models import make_model
 from fgphys.rerun_log import RunLog
-from fgphys.smoother import smooth
+from fgphys.errors import InputError
+from fgphys.smoother import EstimationError, smooth
 from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
 
 DEMO_MODELS = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global")
@@ -36,6 +37,7 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
     t_s = np.arange(settings.steps) * settings.dt_s
     errors = {name: [] for name in DEMO_MODELS}
     seconds = {name: 0.0 for name in DEMO_MODELS}
+    failures = {name: 0 for name in DEMO_MODELS}
     crb = []
     log = RunLog(rrd_path) if rrd_path else None
     try:
@@ -50,8 +52,13 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
                 log.log_truth(truth.p_world)
             for name in DEMO_MODELS:
                 start = time.perf_counter()
-                result = smooth(obs, scene, name)
-                seconds[name] += time.perf_counter() - start
+                try:
+                    result = smooth(obs, scene, name)
+                except (InputError, EstimationError):  # counted as failed in the table
+                    failures[name] += 1
+                    continue
+                finally:
+                    seconds[name] += time.perf_counter() - start
                 errors[name].append(rms(result.p_world, truth.p_world))
                 if log and trial == 0:
                     log.log_estimate(obs, result)
@@ -67,9 +74,14 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
     out(f"{'model':<14} {'RMS (m)':>9} {'median (m)':>11} {'worst (m)':>10} {'ms/run':>8}")
     for name in DEMO_MODELS:
         e = np.array(errors[name])
+        failed = f"   failed on {failures[name]} of {settings.trials}" if failures[name] else ""
+        if not len(e):
+            out(f"{name:<14} {'-':>9} {'-':>11} {'-':>10} "
+                f"{1000 * seconds[name] / settings.trials:>8.1f}{failed}")
+            continue
         # RMS over every time of every sequence, comparable with the bound below
         out(f"{name:<14} {np.sqrt(np.mean(e ** 2)):>9.4f} {np.median(e):>11.4f} {e.max():>10.4f} "
-            f"{1000 * seconds[name] / settings.trials:>8.1f}")
+            f"{1000 * seconds[name] / settings.trials:>8.1f}{failed}")
     out(f"{'Cramer-Rao':<14} {np.sqrt(np.mean(crb)):>9.4f}   (bound on the RMS of bounce-global, "
         "from the true inliers)")
     if rrd_path:

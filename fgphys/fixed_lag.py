@@ -26,6 +26,7 @@ from fgphys.smoother import CHI_GATE, EstimationError, smooth
 
 BACKENDS = ("isam2", "batch")
 SEED_MIN_TIMES = 4  # observed times before the first seed
+RESEED_MIN_TIMES = 8  # after a loss: enough for gravity to tell a throw from a distractor
 SEED_WINDOW = 40  # observed times kept for seeding and noise estimation (bounded memory)
 RELINEARIZE_SIGMAS = 0.1  # iSAM2's relinearisation threshold, in observation sigmas
 LOST_AFTER = 3  # consecutive observed times rejected before the track counts as lost
@@ -67,7 +68,8 @@ class FixedLagSmoother:
         self._buffer = deque()  # (t, candidates (k, d), scores (k,)): the last SEED_WINDOW observed
         self._observed_in_buffer = 0
         self._smoother = None
-        self._next_seed = SEED_MIN_TIMES
+        self._seed_min = SEED_MIN_TIMES  # observed times a seed needs (more after a loss)
+        self._next_seed = SEED_MIN_TIMES  # observed times at which to refresh the seed
         self._rejected_run = 0
         self._run_start_t = -math.inf
         self._key = -1
@@ -103,7 +105,6 @@ class FixedLagSmoother:
             # GTSAM could not factor the window (or a factor failed): start again from the
             # buffer rather than let one bad step end the stream
             self._smoother = None
-            self._next_seed = SEED_MIN_TIMES
             self._key += 1
             estimate = self._seed(t_s) or self._unseeded(t_s, z, w)
         self._t_last = t_s
@@ -114,7 +115,7 @@ class FixedLagSmoother:
                 if len(self._buffer.popleft()[1]):
                     self._observed_in_buffer -= 1
             self._smoother = None
-            self._next_seed = SEED_MIN_TIMES
+            self._seed_min = RESEED_MIN_TIMES
         return estimate
 
     def smoothed(self):
@@ -189,14 +190,15 @@ class FixedLagSmoother:
                 rows_p.append(np.full(self.dim, np.nan))
                 rows_w.append(1.0)
         obs = Observations(np.array(rows_t), np.array(rows_p).reshape(-1, self.dim), np.array(rows_w))
-        if len(np.unique(obs.t_s[obs.observed])) < SEED_MIN_TIMES:
+        observed = int(np.unique(obs.t_s[obs.observed]).size)
+        if observed < self._seed_min:
             return None
         try:
             result = smooth(obs, self.scene, self.model.name)
         except (InputError, EstimationError):
-            self._next_seed += 1  # try again at the next observed time
-            return None
-        self._next_seed = 2 * int(np.unique(obs.t_s[obs.observed]).size)
+            return None  # try again at the next time
+        self._seed_min = SEED_MIN_TIMES
+        self._next_seed = 2 * observed
         self.sigma = result.obs_sigma
         self.q = result.process_noise
         if self.q is not None and self.scene.estimator.process_noise is None:

@@ -88,7 +88,7 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
             break
         rows = new_rows
     chosen, rows = _gate(obs, row_time, len(times), estimate, cov, noise.sigma, gate, rows)
-    if len(np.unique(row_time[rows])) <= model.min_sample:
+    if len(np.unique(row_time[rows])) < model.min_sample:
         raise EstimationError(f"model '{model.name}': only {len(rows)} observations are "
                               "consistent with any one trajectory; too few to estimate it")
     inlier = np.full(len(times), np.nan)

@@ -51,12 +51,17 @@ def test_causal_estimate_predicts_missing_frames_and_rejects_outliers():
 
 
 def test_several_candidates_at_a_time():
+    # A stationary distractor scored above the ball: over four or five frames it passes for
+    # a vertical throw, so a seed may take it; once gravity tells them apart (a loss, then
+    # RESEED_MIN_TIMES frames) the ball must be taken and kept.
     scene, truth, obs, _, _ = paper_case(33, outlier_rate=0.0)
     smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
     decoy = np.array([10.0, 10.0, 10.0])
-    chosen = [smoother.add(t, np.stack([decoy, z]), [1.0, 0.8]).chosen
-              for t, z in zip(obs.t_s, obs.p_world)]
-    assert all(c == 1 for c in chosen[5:])
+    estimates = [smoother.add(t, np.stack([decoy, z]), [1.0, 0.8])
+                 for t, z in zip(obs.t_s, obs.p_world)]
+    assert all(e.chosen == 1 and e.inlier for e in estimates[15:])
+    p = np.array([e.p_world for e in estimates[15:]])
+    assert rms(p, truth.p_world[15:]) < 0.1
 
 
 def test_track_lost_and_seeded_again():

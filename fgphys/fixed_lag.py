@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -21,7 +22,7 @@ from fgphys import graph as graphs
 from fgphys.errors import InputError
 from fgphys.models import make_model
 from fgphys.observations import Observations
-from fgphys.scene import Scene
+from fgphys.scene import Scene, load_scene
 from fgphys.smoother import CHI_GATE, EstimationError, smooth
 
 BACKENDS = ("isam2", "batch")
@@ -52,7 +53,10 @@ class StreamEstimate:
 class FixedLagSmoother:
     """add(t, candidates) -> the current (causal) estimate at t; smoothed() -> the window."""
 
-    def __init__(self, scene: Scene, model: str, lag_s: float, backend: str = "isam2"):
+    def __init__(self, scene: Scene | str | Path, model: str, lag_s: float,
+                 backend: str = "isam2"):
+        if not isinstance(scene, Scene):
+            scene = load_scene(scene)  # a path to the scene's TOML
         choice = make_model(model, scene)
         if choice.parametrisation != "local":
             raise InputError(f"model '{model}': the fixed-lag smoother needs a locally "

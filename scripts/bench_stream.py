@@ -29,7 +29,7 @@ def main(argv=None) -> int:
     # a ball kept bouncing: restart the throw whenever it comes to rest
     truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
     obs, _ = observe(truth, rng, 0.02, 0.05)
-    for model in ("cv", "bounce-local"):
+    for model in ("cd", "cv", "ballistic", "bounce-local"):
         smoother = FixedLagSmoother(scene, model, 0.5)
         step_ms = []
         for t, z in zip(obs.t_s, obs.p_world):  # timing pass: no tracing, it slows Python

@@ -100,6 +100,12 @@ def test_memory_and_window_stay_bounded_on_a_long_stream():
     assert second - first < 200_000, (first, second)  # bytes: no growth with stream length
 
 
+def test_made_from_the_scene_file(tmp_path):
+    (tmp_path / "scene.toml").write_text("[world]\ngravity = [0.0, -9.81]\nfloor_height = 0.0\n")
+    smoother = FixedLagSmoother(tmp_path / "scene.toml", "bounce-local", 0.5)
+    assert smoother.dim == 2 and smoother.scene.floor_height == 0.0
+
+
 def test_times_must_increase_and_models_must_be_local():
     scene, _, obs, _, _ = paper_case(1)
     smoother = FixedLagSmoother(scene, "bounce-local", 0.5)

@@ -17,7 +17,8 @@ from pathlib import Path
 import gtsam
 import numpy as np
 
-from factors.dynamics_factor import white_acceleration_covariance
+from factors.dynamics_factor import dynamics_factor, white_acceleration_covariance
+from factors.observation import observation_noise, point_factor
 from fgphys import graph as graphs
 from fgphys.errors import InputError
 from fgphys.models import make_model
@@ -253,13 +254,13 @@ class FixedLagSmoother:
         noise = (graphs.adaptive_noise(self.dyn, self.q) if self.q is not None else
                  graphs.paper_noise(self.dyn, self.sigma, self.scene.estimator.k1,
                                     self.scene.estimator.k2))(dt)
-        return graphs.dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt, noise)
+        return dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt, noise)
 
     def _observation_factor(self, k, z, w):
         settings = self.scene.estimator
-        noise = graphs.observation_noise(self.dim, self.sigma, float(w), settings.kernel,
+        noise = observation_noise(self.dim, self.sigma, float(w), settings.kernel,
                                          settings.kernel_scale)
-        return graphs.point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
+        return point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
 
     def _step(self, t_s, z, w):
         dt = t_s - self._t_last

@@ -8,8 +8,8 @@ import gtsam
 import numpy as np
 
 from factors.dynamics import DynamicsModel
-from factors.dynamics_factor import dynamics_factor, dynamics_noise, white_acceleration_noise  # noqa: F401
-from factors.observation import observation_noise, point_factor  # noqa: F401 (re-exported)
+from factors.dynamics_factor import dynamics_factor, dynamics_noise, white_acceleration_noise
+from factors.observation import observation_noise, point_factor
 from factors.rollout import Rollout, rollout_point_factor
 
 

@@ -104,7 +104,6 @@ def _per_time_best(cost_rows, row_time_rows, n_times):
 def _hypothesis(model, obs, times, row_time, sample, fd_step):
     """The model's trajectory through the sampled observations, at every distinct time."""
     dyn = model.dynamics
-    d = obs.dim
     a = sample[0]
     z_a = obs.p_world[a]
     if model.min_sample == 1:

@@ -1,4 +1,3 @@
-import numpy as np
 from rerun.chunk import RrdReader
 
 from fgphys.rerun_log import RunLog

@@ -202,8 +202,7 @@ class FixedLagSmoother:
             result = smooth(obs, self.scene, self.model.name)
         except (InputError, EstimationError):
             return None  # try again at the next time
-        self._seed_min = SEED_MIN_TIMES
-        self._next_seed = 2 * observed
+        previous = (self.sigma, self.q)
         self.sigma = result.obs_sigma
         self.q = result.process_noise
         if self.q is not None and self.scene.estimator.process_noise is None:
@@ -215,8 +214,10 @@ class FixedLagSmoother:
         try:
             self._start(result.t_s, states, obs, result)
         except RuntimeError:  # GTSAM could not factor the seed: wait for more data
-            self._smoother = None
+            self.sigma, self.q = previous
             return None
+        self._seed_min = SEED_MIN_TIMES
+        self._next_seed = 2 * observed
         self._rejected_run = 0
         return self._estimate(t_s, result.inlier[-1], result.chosen_row[-1], obs)
 

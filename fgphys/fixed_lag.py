@@ -23,6 +23,7 @@ from fgphys import graph as graphs
 from fgphys.errors import InputError
 from fgphys.models import make_model
 from fgphys.observations import Observations
+from fgphys.ransac import PAPER_THRESHOLD_FRACTION, solve_two_points
 from fgphys.scene import Scene, load_scene
 from fgphys.smoother import CHI_GATE, EstimationError, smooth
 
@@ -178,9 +179,50 @@ class FixedLagSmoother:
         return np.gradient(states[:, :self.dim], t, axis=0)
 
     def _unseeded(self, t_s, z, w):
-        p = z[int(np.argmax(w))] if len(z) else np.full(self.dim, np.nan)
-        return StreamEstimate(t_s, p.copy(), np.full(self.dim, np.nan), None,
-                              True if len(z) else None, int(np.argmax(w)) if len(z) else None, False)
+        """Before a seed: RANSAC in miniature over the buffer. Every pair of buffered
+        observations gives the model's trajectory through it; the one most observations
+        agree with (within the paper's threshold, 14% of the buffered extent) wins, ties
+        to the slowest (an outlier in a pair implies a wild speed). The estimate is the
+        candidate at t that agrees with it, else its prediction; with under three
+        observations, the best-scored candidate as it is."""
+        nan = np.full(self.dim, np.nan)
+        best = self._buffer_hypothesis()
+        if best is None:
+            if not len(z):
+                return StreamEstimate(t_s, nan, nan, None, None, None, False)
+            chosen = int(np.argmax(w))
+            return StreamEstimate(t_s, z[chosen].copy(), nan, None, True, chosen, False)
+        state, t_a, threshold = best
+        predicted = self.dyn.step(state, t_s - t_a)[:self.dim]
+        if not len(z):
+            return StreamEstimate(t_s, predicted, nan, None, None, None, False)
+        distance = np.linalg.norm(z - predicted, axis=1)
+        chosen = int(np.argmin(distance))
+        if distance[chosen] <= threshold:
+            return StreamEstimate(t_s, z[chosen].copy(), nan, None, True, chosen, False)
+        return StreamEstimate(t_s, predicted, nan, None, False, chosen, False)
+
+    def _buffer_hypothesis(self):
+        rows = [(t, p) for t, zz, _ in self._buffer for p in zz]
+        if len({t for t, _ in rows}) < 3 or self.dyn.state_dim == self.dim:
+            return None
+        t_rows = np.array([t for t, _ in rows])
+        p_rows = np.array([p for _, p in rows])
+        threshold = PAPER_THRESHOLD_FRACTION * float(np.linalg.norm(np.ptp(p_rows, axis=0)))
+        best = None
+        for i in range(len(rows)):
+            for j in range(i + 1, len(rows)):
+                if t_rows[j] == t_rows[i]:
+                    continue
+                state = solve_two_points(self.dyn, p_rows[i], p_rows[j], t_rows[j] - t_rows[i])
+                if state is None:
+                    continue
+                predicted = np.array([self.dyn.step(state, t - t_rows[i])[:self.dim] for t in t_rows])
+                agree = int(np.sum(np.linalg.norm(predicted - p_rows, axis=1) <= threshold))
+                key = (agree, -float(np.linalg.norm(state[self.dim:])))
+                if best is None or key > best[0]:
+                    best = (key, state, float(t_rows[i]))
+        return None if best is None else (best[1], best[2], threshold)
 
     def _seed(self, t_s):
         """Batch-solve the buffer and start a new fixed-lag smoother from its solution."""

@@ -14,8 +14,8 @@ from fgphys.smoother import EstimationError
 LATER = {
     "track": "the video front end",
     "smooth-batch": "batch smoothing of many files",
-    "inspect": "rerun log inspection",
 }
+RRD_HELP = "rerun log to write (alone: logs/<stem of --out>.rrd)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     smooth.add_argument("--model", required=True, help="none, cd, cv, ballistic, "
                         "bounce-local, bounce-global, bullet-local, bullet-global")
     smooth.add_argument("--out", required=True, help="EST.csv to write")
-    smooth.add_argument("--rrd", help="rerun log to write")
+    smooth.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
     smooth.add_argument("--params-out", help="estimated physical parameters (JSON)")
     smooth.set_defaults(run=_smooth)
 
@@ -49,7 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     stream.add_argument("--lag", required=True, type=float, help="smoother lag (seconds)")
     stream.add_argument("--out", required=True, help="EST.csv to write: the causal estimates")
     stream.add_argument("--backend", default="isam2", help="isam2 (default) or batch")
+    stream.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
     stream.set_defaults(run=_stream)
+
+    inspect = sub.add_parser("inspect", help="summarise a rerun log (.rrd)")
+    inspect.add_argument("rrd", help="FILE.rrd")
+    inspect.set_defaults(run=_inspect)
 
     for name, what in LATER.items():
         later = sub.add_parser(name, help=f"{what} (not available yet)")
@@ -92,15 +97,13 @@ def _smooth(args) -> int:
     if args.params_out:
         raise InputError("--params-out: estimating physical parameters is not supported yet")
     _check_out_dir(args.out)
-    if args.rrd:
-        _check_out_dir(args.rrd)
+    rrd = _rrd_path(args)
     obs = read_observations(args.observations, scene.dim)
-    result = smooth(obs, scene, args.model)
-    write_estimate(args.out, result)
-    if args.rrd:
+    result = smooth(obs, scene, args.model, covariances=rrd is not None)
+    if rrd:
         from fgphys.rerun_log import RunLog
 
-        log = RunLog(args.rrd)
+        log = RunLog(rrd, scene.dim)
         try:
             log.log_observations(obs)
             log.log_estimate(obs, result)
@@ -108,11 +111,14 @@ def _smooth(args) -> int:
         except BaseException:
             log.abandon()
             raise
+    write_estimate(args.out, result)
     observed = int((result.inlier == result.inlier).sum())
     inliers = int((result.inlier == 1.0).sum())
     noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
           f"inliers{noise} -> {args.out}", file=sys.stderr)
+    if rrd:
+        print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
     return 0
 
 
@@ -123,11 +129,46 @@ def _stream(args) -> int:
 
     scene = load_scene(args.config)
     _check_out_dir(args.out)
+    rrd = _rrd_path(args)
     obs = read_observations(args.observations, scene.dim)
-    count, inliers = stream_to_csv(obs, scene, args.model, args.lag, args.out, args.backend)
+    log = None
+    if rrd:
+        from fgphys.rerun_log import RunLog
+
+        log = RunLog(rrd, scene.dim)
+    try:
+        count, inliers = stream_to_csv(obs, scene, args.model, args.lag, args.out,
+                                       args.backend, log)
+        if log:
+            log.log_observations(obs)
+            log.close()
+    except BaseException:
+        if log:
+            log.abandon()
+        raise
     print(f"{args.model}: {count} times streamed with a {args.lag:g} s lag, {inliers} inliers "
           f"-> {args.out}", file=sys.stderr)
+    if rrd:
+        print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
     return 0
+
+
+def _inspect(args) -> int:
+    from fgphys.inspect_log import format_summary, summarize
+
+    print("\n".join(format_summary(args.rrd, summarize(args.rrd))))
+    return 0
+
+
+def _rrd_path(args) -> str | None:
+    """--rrd FILE, or --rrd alone for logs/<stem of --out>.rrd (logs/ made if missing)."""
+    if args.rrd is None:
+        return None
+    if args.rrd == "":
+        Path("logs").mkdir(exist_ok=True)
+        return str(Path("logs") / (Path(args.out).stem + ".rrd"))
+    _check_out_dir(args.rrd)
+    return args.rrd
 
 
 def _later(args, what: str) -> int:

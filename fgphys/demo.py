@@ -39,7 +39,7 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
     seconds = {name: 0.0 for name in DEMO_MODELS}
     failures = {name: 0 for name in DEMO_MODELS}
     crb = []
-    log = RunLog(rrd_path) if rrd_path else None
+    log = RunLog(rrd_path, scene.dim) if rrd_path else None
     try:
         for trial in range(settings.trials):
             p0, v0 = paper_3d_start(rng)
@@ -53,7 +53,7 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
             for name in DEMO_MODELS:
                 start = time.perf_counter()
                 try:
-                    result = smooth(obs, scene, name)
+                    result = smooth(obs, scene, name, covariances=bool(log and trial == 0))
                 except (InputError, EstimationError):  # counted as failed in the table
                     failures[name] += 1
                     continue

@@ -32,10 +32,13 @@ def write_estimate(path: str | Path, result) -> None:
 
 
 def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,
-                  backend: str = "isam2") -> tuple[int, int]:
+                  backend: str = "isam2", log=None) -> tuple[int, int]:
     """Feed `obs` time by time to a FixedLagSmoother and write each causal estimate as it
     was when its time arrived, row by row into a temporary file renamed at the end (so
-    memory stays constant). Returns (times, inlier times)."""
+    memory stays constant); each step also goes to the rerun `log` if one is given, with
+    its wall time. Returns (times, inlier times)."""
+    import time
+
     from fgphys.fixed_lag import FixedLagSmoother
 
     smoother = FixedLagSmoother(scene, model, lag_s, backend)
@@ -53,7 +56,11 @@ def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,
             for k, t in enumerate(times):
                 rows = np.arange(starts[k], ends[k])
                 rows = rows[obs.observed[rows]]
+                start = time.perf_counter()
                 est = smoother.add(t, obs.p_world[rows], obs.score[rows])
+                if log is not None:
+                    log.log_stream_step(model, k, est, obs.p_world[rows],
+                                        1000.0 * (time.perf_counter() - start))
                 writer.writerow([format_number(t), *(format_number(x) for x in est.p_world),
                                  *(format_number(v) for v in est.v_world),
                                  "" if est.inlier is None else str(int(est.inlier))])

@@ -1,15 +1,22 @@
-"""Rerun logging of a run: observations (inliers and outliers apart), the truth when
-known, each model's estimate (a line strip, and a point per time on the `frame` and `time`
-timelines) and the optimiser's cost per iteration. The log is written to a temporary file
-and renamed into place when closed, so a failed run leaves no half-written `.rrd`.
+"""Rerun logging of a run, to a `.rrd` file written to a temporary name and renamed into
+place when closed (a failed run leaves no half-written log). A blueprint opens the viewer
+on the world (2D or 3D) beside the plots.
 
-Entity layout:
-  world/observations/all             every observed point (static)
-  world/truth                        the true trajectory, when known (static line strip)
-  world/<model>/estimate             the estimated trajectory (static line strip)
-  world/<model>/position             the estimate at each time (frame, time timelines)
-  world/<model>/inliers, /outliers   the observations that model used and rejected (static)
-  plots/<model>/cost                 graph error per LM iteration (`iteration` timeline)
+Entity layout (timelines: `frame`, the index of each distinct time, and `time`, seconds;
+`iteration` for the optimiser):
+  world/observations/all              every observed point (static)
+  world/truth                         the true trajectory, when known (static line strip)
+  world/<model>/estimate              the estimated trajectory (static line strip)
+  world/<model>/position              the estimate at each time (frame, time)
+  world/<model>/uncertainty           2-sigma ellipsoid (3D) or ellipse (2D) of the position,
+                                      from GTSAM's marginal covariances (frame, time)
+  world/<model>/inliers, /outliers    the observations the model used and rejected (static)
+  world/<model>/ransac/sample         RANSAC's best minimal sample (static)
+  world/<model>/ransac/hypothesis     the trajectory RANSAC solved through it (static)
+  world/<model>/candidates/inlier     stream: the candidate taken at each time (frame, time)
+  world/<model>/candidates/rejected   stream: the candidates left at each time (frame, time)
+  plots/<model>/cost                  graph error per Levenberg-Marquardt iteration
+  plots/<model>/step_ms               stream: wall time of each fixed-lag step (frame, time)
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from fgphys.atomic import commit, discard, temporary_beside
 
@@ -29,52 +37,107 @@ MODEL_COLORS = {
     "none": (200, 200, 200), "cd": (255, 170, 0), "cv": (180, 80, 255),
     "ballistic": (0, 200, 255), "bounce-local": (60, 120, 255), "bounce-global": (20, 40, 200),
 }
+ELLIPSE_POINTS = 33
+
+
+def blueprint(dim: int) -> rrb.Blueprint:
+    world = (rrb.Spatial2DView if dim == 2 else rrb.Spatial3DView)(origin="/world", name="world")
+    return rrb.Blueprint(rrb.Horizontal(world, rrb.TimeSeriesView(origin="/plots", name="plots"),
+                                        column_shares=[3, 1]), collapse_panels=True)
 
 
 class RunLog:
-    def __init__(self, path: str | Path, application_id: str = "fgphys"):
+    def __init__(self, path: str | Path, dim: int, application_id: str = "fgphys"):
         self.path = Path(path)
+        self.dim = dim
         self._tmp = temporary_beside(self.path)
         self.rec = rr.RecordingStream(application_id, recording_id="fgphys-run")
         self.rec.save(self._tmp)
+        self.rec.send_blueprint(blueprint(dim))
 
+    # -- archetypes in the run's dimension --------------------------------------------
     def _points(self, p_world, **kwargs):
-        p_world = np.asarray(p_world, dtype=float)
-        return (rr.Points2D if p_world.shape[1] == 2 else rr.Points3D)(p_world, **kwargs)
+        p_world = np.asarray(p_world, dtype=float).reshape(-1, self.dim)
+        return (rr.Points2D if self.dim == 2 else rr.Points3D)(p_world, **kwargs)
 
-    def _strip(self, p_world, **kwargs):
-        p_world = np.asarray(p_world, dtype=float)
-        return (rr.LineStrips2D if p_world.shape[1] == 2 else rr.LineStrips3D)([p_world], **kwargs)
+    def _strips(self, strips, **kwargs):
+        strips = [np.asarray(s, dtype=float).reshape(-1, self.dim) for s in strips]
+        return (rr.LineStrips2D if self.dim == 2 else rr.LineStrips3D)(strips, **kwargs)
 
+    def _at(self, k: int, t_s: float) -> None:
+        self.rec.set_time("frame", sequence=int(k))
+        self.rec.set_time("time", duration=float(t_s))
+
+    # -- what a run has -----------------------------------------------------------------
     def log_observations(self, obs) -> None:
         self.rec.log("world/observations/all",
                      self._points(obs.p_world[obs.observed], colors=OBS_COLOR), static=True)
 
     def log_truth(self, p_world) -> None:
-        self.rec.log("world/truth", self._strip(p_world, colors=TRUTH_COLOR), static=True)
+        self.rec.log("world/truth", self._strips([p_world], colors=TRUTH_COLOR), static=True)
 
     def log_estimate(self, obs, result) -> None:
         name = result.model
         color = MODEL_COLORS.get(name, (255, 255, 255))
-        self.rec.log(f"world/{name}/estimate", self._strip(result.p_world, colors=color),
-                     static=True)
+        base = f"world/{name}"
+        self.rec.log(f"{base}/estimate", self._strips([result.p_world], colors=color), static=True)
         used = np.zeros(len(obs.t_s), dtype=bool)
         used[result.chosen_row[result.inlier == 1.0]] = True
         rejected = obs.observed & ~used
-        self.rec.log(f"world/{name}/inliers",
-                     self._points(obs.p_world[used], colors=INLIER_COLOR), static=True)
-        self.rec.log(f"world/{name}/outliers",
-                     self._points(obs.p_world[rejected], colors=OUTLIER_COLOR), static=True)
+        self.rec.log(f"{base}/inliers", self._points(obs.p_world[used], colors=INLIER_COLOR),
+                     static=True)
+        self.rec.log(f"{base}/outliers", self._points(obs.p_world[rejected], colors=OUTLIER_COLOR),
+                     static=True)
+        if result.ransac is not None:
+            sample = list(result.ransac.sample_rows)
+            self.rec.log(f"{base}/ransac/sample", self._points(obs.p_world[sample], radii=0.08,
+                                                               colors=(255, 220, 0)), static=True)
+            self.rec.log(f"{base}/ransac/hypothesis",
+                         self._strips([result.ransac.states[:, :self.dim]], colors=(255, 220, 0)),
+                         static=True)
         for k, t in enumerate(result.t_s):
-            self.rec.set_time("frame", sequence=k)
-            self.rec.set_time("time", duration=float(t))
-            self.rec.log(f"world/{name}/position",
-                         self._points(result.p_world[k:k + 1], colors=color, radii=0.05))
+            self._at(k, t)
+            self.rec.log(f"{base}/position",
+                         self._points(result.p_world[k], colors=color, radii=0.05))
+            if result.covariance is not None:
+                self.rec.log(f"{base}/uncertainty",
+                             self._uncertainty(result.p_world[k], result.covariance[k], color))
         self.rec.reset_time()
         for i, cost in enumerate(result.costs):
             self.rec.set_time("iteration", sequence=i)
             self.rec.log(f"plots/{name}/cost", rr.Scalars(float(cost)))
         self.rec.reset_time()
+
+    def log_stream_step(self, model: str, k: int, estimate, candidates, step_ms: float) -> None:
+        color = MODEL_COLORS.get(model, (255, 255, 255))
+        base = f"world/{model}"
+        self._at(k, estimate.t_s)
+        self.rec.log(f"{base}/position", self._points(estimate.p_world, colors=color, radii=0.05))
+        if estimate.covariance is not None:
+            self.rec.log(f"{base}/uncertainty",
+                         self._uncertainty(estimate.p_world, estimate.covariance, color))
+        taken = np.zeros(len(candidates), dtype=bool)
+        if estimate.inlier and estimate.chosen is not None:
+            taken[estimate.chosen] = True
+        self.rec.log(f"{base}/candidates/inlier", self._points(candidates[taken], colors=INLIER_COLOR))
+        self.rec.log(f"{base}/candidates/rejected",
+                     self._points(candidates[~taken], colors=OUTLIER_COLOR))
+        self.rec.log(f"plots/{model}/step_ms", rr.Scalars(float(step_ms)))
+
+    def _uncertainty(self, center, covariance, color):
+        """Two-sigma ellipsoid (3D) or ellipse (2D) of the position part of a covariance."""
+        d = self.dim
+        values, vectors = np.linalg.eigh(np.asarray(covariance, dtype=float)[:d, :d])
+        half = 2.0 * np.sqrt(np.maximum(values, 0.0))
+        if d == 3:
+            if np.linalg.det(vectors) < 0:
+                vectors[:, 0] = -vectors[:, 0]
+            return rr.Ellipsoids3D(centers=[center], half_sizes=[half],
+                                   quaternions=[rr.Quaternion(xyzw=_quaternion_xyzw(vectors))],
+                                   colors=color)
+        angle = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
+        ring = center + (vectors * half) @ np.vstack([np.cos(angle), np.sin(angle)])
+        return rr.LineStrips2D([ring.T], colors=color)
 
     def close(self) -> None:
         self.rec.flush()
@@ -84,3 +147,22 @@ class RunLog:
     def abandon(self) -> None:
         self.rec.disconnect()
         discard(self._tmp)
+
+
+def _quaternion_xyzw(rotation: np.ndarray) -> list[float]:
+    """Unit quaternion (x, y, z, w) of a proper rotation matrix (Shepperd's method)."""
+    m = rotation
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
+        q[i] = 0.25 * s
+        q[j] = (m[j, i] + m[i, j]) / s
+        q[k] = (m[k, i] + m[i, k]) / s
+    q = np.asarray(q)
+    return list(q / np.linalg.norm(q))

@@ -50,7 +50,9 @@ class SmootherResult:
     passes: int = 0
     rollouts: int | None = None  # global models: rollouts over the whole solve
     ransac: RansacResult | None = None
-    covariance: np.ndarray | None = None  # (T, state_dim, state_dim) when asked for
+    # (T, state_dim, state_dim) when asked for; None if GTSAM found the linearised system
+    # too poorly conditioned to invert
+    covariance: np.ndarray | None = None
 
 
 def smooth(obs: Observations, scene: Scene, model_name: str,
@@ -102,15 +104,8 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
         chosen_row=chosen_row, obs_sigma=noise.sigma, process_noise=noise.q, costs=solve.costs,
         passes=passes, rollouts=solve.rollouts, ransac=seed,
-        covariance=_requested(cov) if covariances else None,
+        covariance=cov if covariances else None,
     )
-
-
-def _requested(cov):
-    if cov is None:
-        raise EstimationError("covariances unavailable: the linearised system is too poorly "
-                              "conditioned to invert")
-    return cov
 
 
 @dataclass(frozen=True)

@@ -172,3 +172,80 @@ def test_stream_bad_arguments_exit_2(files, args, message):
     done = run(*base, *args)
     assert done.returncode == 2 and message in done.stderr, done.stderr
     assert not (tmp / "s.csv").exists()
+
+
+def _entities(path):
+    from rerun.chunk import RrdReader
+
+    out = {}
+    for chunk in RrdReader(str(path)).stream():
+        out.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    return out
+
+
+def _count(batches, suffix=":positions"):
+    return sum(len(row) for b in batches for n in b.schema.names if n.endswith(suffix)
+               for row in b.column(n).to_pylist())
+
+
+def test_smooth_log_matches_the_estimate_csv(files):
+    tmp, _, _ = files
+    done = run("smooth", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model",
+               "bounce-local", "--out", tmp / "e.csv", "--rrd", tmp / "s.rrd")
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(tmp / "e.csv")))
+    inliers = sum(r["inlier"] == "1" for r in rows)
+    rejected = sum(r["inlier"] == "0" for r in rows)
+    log = _entities(tmp / "s.rrd")
+    assert _count(log["/world/observations/all"]) == 30  # one per observed row
+    assert _count(log["/world/bounce-local/inliers"]) == inliers
+    assert _count(log["/world/bounce-local/outliers"]) == rejected
+    frames = [f for b in log["/world/bounce-local/position"] for f in b.column("frame").to_pylist()]
+    assert sorted(frames) == list(range(len(rows)))
+    assert len(log["/world/bounce-local/uncertainty"][0]) == len(rows)
+
+
+def test_stream_log_has_every_step(files):
+    tmp, _, _ = files
+    done = run("stream", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model",
+               "bounce-local", "--lag", "0.5", "--out", tmp / "s.csv", "--rrd", tmp / "s.rrd")
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(tmp / "s.csv")))
+    log = _entities(tmp / "s.rrd")
+    assert sum(len(b) for b in log["/plots/bounce-local/step_ms"]) == len(rows)
+    assert _count(log["/world/bounce-local/candidates/inlier"]) == sum(r["inlier"] == "1" for r in rows)
+
+
+def test_rrd_alone_defaults_under_logs(files):
+    tmp, _, _ = files
+    done = run("smooth", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model", "cv",
+               "--out", tmp / "mine.csv", "--rrd", cwd=tmp)
+    assert done.returncode == 0, done.stderr
+    assert (tmp / "logs" / "mine.rrd").exists() and "logs/mine.rrd" in done.stderr
+
+
+@pytest.mark.parametrize("command", ["demo", "smooth", "stream"])
+def test_inspect_summarises_a_log_from_each_command(files, command):
+    tmp, _, _ = files
+    log = tmp / f"{command}.rrd"
+    common = ["--config", tmp / "scene.toml", "--model", "bounce-local"]
+    args = {
+        "demo": ["demo", "--trials", "1", "--rrd", log],
+        "smooth": ["smooth", tmp / "obs.csv", *common, "--out", tmp / "e.csv", "--rrd", log],
+        "stream": ["stream", tmp / "obs.csv", *common, "--lag", "0.5", "--out", tmp / "e.csv",
+                   "--rrd", log],
+    }[command]
+    assert run(*args).returncode == 0
+    done = run("inspect", log)
+    assert done.returncode == 0, done.stderr
+    assert "/world/observations/all" in done.stdout and "timeline frame: 0 to" in done.stdout
+    if command != "stream":
+        assert "final cost bounce-local:" in done.stdout
+
+
+def test_inspect_bad_logs_exit_2(tmp_path):
+    (tmp_path / "junk.rrd").write_text("not a log")
+    for path in (tmp_path / "junk.rrd", tmp_path / "missing.rrd"):
+        done = run("inspect", path)
+        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+        assert "Traceback" not in done.stderr

@@ -1,3 +1,4 @@
+import numpy as np
 from rerun.chunk import RrdReader
 
 from fgphys.rerun_log import RunLog
@@ -22,7 +23,7 @@ def _points(batches):
 def test_log_holds_observations_inliers_outliers_and_the_estimate(tmp_path):
     scene, truth, obs, outlier, _ = paper_case(13, outlier_rate=0.2)
     result = smooth(obs, scene, "bounce-global")
-    log = RunLog(tmp_path / "run.rrd")
+    log = RunLog(tmp_path / "run.rrd", 3)
     log.log_observations(obs)
     log.log_truth(truth.p_world)
     log.log_estimate(obs, result)
@@ -40,6 +41,24 @@ def test_log_holds_observations_inliers_outliers_and_the_estimate(tmp_path):
 
 
 def test_abandoned_log_leaves_no_file(tmp_path):
-    log = RunLog(tmp_path / "run.rrd")
+    log = RunLog(tmp_path / "run.rrd", 3)
     log.abandon()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_blueprint_is_in_the_file(tmp_path):
+    log = RunLog(tmp_path / "run.rrd", 2)
+    log.close()
+    assert RrdReader(str(tmp_path / "run.rrd")).blueprints()
+
+
+def test_uncertainty_ellipsoids_follow_the_covariance(tmp_path):
+    scene, truth, obs, _, _ = paper_case(14, outlier_rate=0.0)
+    result = smooth(obs, scene, "bounce-global", covariances=True)
+    log = RunLog(tmp_path / "run.rrd", 3)
+    log.log_estimate(obs, result)
+    log.close()
+    (_, batch), = _read(tmp_path / "run.rrd")["/world/bounce-global/uncertainty"]
+    half = np.array(batch.column("Ellipsoids3D:half_sizes").to_pylist()[5][0])
+    expected = 2.0 * np.sqrt(np.linalg.eigvalsh(result.covariance[5][:3, :3]))
+    np.testing.assert_allclose(np.sort(half), np.sort(expected), rtol=1e-5)

@@ -243,7 +243,7 @@ class Bounce:
         if gap < 0.0:
             return None  # below the floor moving up: it will emerge, not hit
         g = self.g_norm
-        if damping == 0.0:
+        if abs(damping) * t_max < 1e-10:  # damping cannot matter at double precision
             root_d = math.sqrt(vn * vn + 2.0 * g * gap)
             # the stable form of the positive root of gap + vn t - g t^2/2 = 0
             t_hit = (vn + root_d) / g if vn >= 0.0 else 2.0 * gap / (root_d - vn)
@@ -261,17 +261,15 @@ class Bounce:
             a, _, decay = flight_coefficients(t, damping)
             return decay * vn + a * g_n
 
-        # The height's second derivative has the fixed sign of (g_n - damping*vn), so its
-        # slope is monotone and the slope's zero (if any) splits [0, t_max] in two pieces.
-        ratio_den = g_n - damping * vn
+        # The height's second derivative has the fixed sign of g_n (1 + u), u = -damping vn/g_n,
+        # so its slope is monotone; the slope's zero, at log1p(u)/damping, splits [0, t_max].
+        u = -damping * vn / g_n
         t_turn = None
-        if ratio_den != 0.0:
-            ratio = g_n / ratio_den
-            if 0.0 < ratio < 1.0 or (ratio > 1.0 and damping < 0.0):
-                t_turn = -math.log(ratio) / damping
-                if not 0.0 < t_turn < t_max:
-                    t_turn = None
-        if ratio_den < 0.0:  # concave: rises to t_turn (if vn > 0), then falls for good
+        if 1.0 + u > 0.0:
+            t_turn = math.log1p(u) / damping
+            if not 0.0 < t_turn < t_max:
+                t_turn = None
+        if 1.0 + u > 0.0:  # concave: rises to t_turn (if vn > 0), then falls for good
             lo = t_turn if (t_turn is not None and vn > 0.0) else 0.0
             if vn > 0.0 and t_turn is None:
                 return None  # still rising at t_max

@@ -39,7 +39,7 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
     seconds = {name: 0.0 for name in DEMO_MODELS}
     failures = {name: 0 for name in DEMO_MODELS}
     crb = []
-    log = RunLog(rrd_path, scene.dim) if rrd_path else None
+    log = RunLog(rrd_path, scene.dim, focus=("bounce-global", "bounce-local")) if rrd_path else None
     try:
         for trial in range(settings.trials):
             p0, v0 = paper_3d_start(rng)

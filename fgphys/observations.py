@@ -16,6 +16,9 @@ from fgphys.atomic import commit, discard, temporary_beside
 from fgphys.errors import InputError
 
 AXES = ("x", "y", "z")
+# Beyond these no scene is physical, and squares of them would no longer be finite.
+MAX_COORDINATE_M = 1e9
+MAX_TIME_S = 1e12
 QUAT = ("qw", "qx", "qy", "qz")
 OPTIONAL = set(QUAT) | {"score", "frame"}
 
@@ -108,7 +111,7 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
                 continue  # blank line
             if len(fields) != len(header):
                 raise InputError(f"{len(fields)} fields, the header has {len(header)}", source, line)
-            t = _finite(fields[col["t"]], "t", source, line)
+            t = _finite(fields[col["t"]], "t", source, line, MAX_TIME_S)
             if t < last_t:
                 raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
                                  "(time must not go backwards)", source, line)
@@ -121,7 +124,7 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
                 raise InputError(f"column '{empty[0]}' is empty but other coordinates are not",
                                  source, line)
             else:
-                p = [_finite(c, a, source, line) for a, c in zip(axes, coords)]
+                p = [_finite(c, a, source, line, MAX_COORDINATE_M) for a, c in zip(axes, coords)]
             score = 1.0
             if "score" in col and fields[col["score"]].strip():
                 score = _finite(fields[col["score"]], "score", source, line)
@@ -143,7 +146,7 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
     return Observations(np.array(t_rows), p_world, np.array(s_rows), frame)
 
 
-def _finite(text: str, name: str, source: str, line: int) -> float:
+def _finite(text: str, name: str, source: str, line: int, limit: float = math.inf) -> float:
     text = text.strip()
     try:
         value = float(text)
@@ -151,6 +154,9 @@ def _finite(text: str, name: str, source: str, line: int) -> float:
         raise InputError(f"column '{name}': {text!r} is not a number", source, line) from None
     if not math.isfinite(value):
         raise InputError(f"column '{name}': {text!r} is not a finite number", source, line)
+    if abs(value) > limit:
+        raise InputError(f"column '{name}': {text!r} is beyond +-{limit:g}, outside any scene",
+                         source, line)
     return value
 
 

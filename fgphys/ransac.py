@@ -17,6 +17,7 @@ from fgphys.observations import Observations
 from fgphys.settings import EstimatorSettings
 
 PAPER_THRESHOLD_FRACTION = 0.14  # Table I(a, c): a 140 cm threshold over 1000 cm sequences
+MIN_THRESHOLD_M = 1e-9  # a ball at rest has no extent: its threshold must still be positive
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,7 @@ class RansacResult:
 def default_threshold(obs: Observations) -> float:
     p = obs.p_world[obs.observed]
     extent = np.linalg.norm(np.percentile(p, 95, axis=0) - np.percentile(p, 5, axis=0))
-    return PAPER_THRESHOLD_FRACTION * max(extent, np.finfo(float).tiny)
+    return max(PAPER_THRESHOLD_FRACTION * extent, MIN_THRESHOLD_M)
 
 
 def default_min_inliers(times: np.ndarray, model: ModelChoice) -> int:

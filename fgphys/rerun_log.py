@@ -6,7 +6,8 @@ Entity layout (timelines: `frame`, the index of each distinct time, and `time`, 
 `iteration` for the optimiser):
   world/observations/all              every observed point (static)
   world/truth                         the true trajectory, when known (static line strip)
-  world/<model>/estimate              the estimated trajectory (static line strip)
+  world/<model>/estimate              the estimated trajectory (static line strip; for a
+                                      stream, the causal estimates as they were)
   world/<model>/position              the estimate at each time (frame, time)
   world/<model>/uncertainty           2-sigma ellipsoid (3D) or ellipse (2D) of the position,
                                       from GTSAM's marginal covariances (frame, time)
@@ -16,6 +17,7 @@ Entity layout (timelines: `frame`, the index of each distinct time, and `time`, 
   world/<model>/candidates/inlier     stream: the candidate taken at each time (frame, time)
   world/<model>/candidates/rejected   stream: the candidates left at each time (frame, time)
   plots/<model>/cost                  graph error per Levenberg-Marquardt iteration
+  plots/<model>/cost_by_iteration     the same as a bar chart (static: shown on any timeline)
   plots/<model>/step_ms               stream: wall time of each fixed-lag step (frame, time)
 """
 
@@ -40,20 +42,39 @@ MODEL_COLORS = {
 ELLIPSE_POINTS = 33
 
 
-def blueprint(dim: int) -> rrb.Blueprint:
-    world = (rrb.Spatial2DView if dim == 2 else rrb.Spatial3DView)(origin="/world", name="world")
-    return rrb.Blueprint(rrb.Horizontal(world, rrb.TimeSeriesView(origin="/plots", name="plots"),
+def blueprint(dim: int, models: list[str], focus: list[str], costs: list[str],
+              stream: bool) -> rrb.Blueprint:
+    """The world view opens on the observations, the truth and the `focus` models (the
+    viewer frames everything it shows, and a failing model's estimate can be metres off);
+    a second tab shows every model. Beside it: each model's cost per iteration (a bar
+    chart, visible on any timeline) and, for streams, the step times."""
+    view = rrb.Spatial2DView if dim == 2 else rrb.Spatial3DView
+    shown = ["/world/observations/**", "/world/truth"] + [f"/world/{m}/**" for m in focus]
+    hidden = [f"- /world/{m}/ransac/hypothesis" for m in focus]  # no mid-path wildcards
+    world = view(origin="/world", contents=shown + hidden, name="world: " + ", ".join(focus))
+    everything = view(origin="/world", name="world: every model")
+    plots = [rrb.BarChartView(origin=f"/plots/{m}/cost_by_iteration", name=f"{m}: cost")
+             for m in costs]
+    if stream:
+        plots.append(rrb.TimeSeriesView(origin="/plots", name="stream step (ms)",
+                                        contents=[f"/plots/{m}/step_ms" for m in models]))
+    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(world, everything), rrb.Vertical(*plots),
                                         column_shares=[3, 1]), collapse_panels=True)
 
 
 class RunLog:
-    def __init__(self, path: str | Path, dim: int, application_id: str = "fgphys"):
+    def __init__(self, path: str | Path, dim: int, focus: tuple[str, ...] = (),
+                 application_id: str = "fgphys"):
         self.path = Path(path)
         self.dim = dim
+        self.focus = list(focus)
+        self.models: list[str] = []
+        self.costs: list[str] = []  # models with an optimiser cost
+        self.stream = False
+        self._causal: dict[str, list] = {}  # stream: the estimates as they were
         self._tmp = temporary_beside(self.path)
         self.rec = rr.RecordingStream(application_id, recording_id="fgphys-run")
         self.rec.save(self._tmp)
-        self.rec.send_blueprint(blueprint(dim))
 
     # -- archetypes in the run's dimension --------------------------------------------
     def _points(self, p_world, **kwargs):
@@ -78,6 +99,7 @@ class RunLog:
 
     def log_estimate(self, obs, result) -> None:
         name = result.model
+        self._seen(name)
         color = MODEL_COLORS.get(name, (255, 255, 255))
         base = f"world/{name}"
         self.rec.log(f"{base}/estimate", self._strips([result.p_world], colors=color), static=True)
@@ -107,8 +129,16 @@ class RunLog:
             self.rec.set_time("iteration", sequence=i)
             self.rec.log(f"plots/{name}/cost", rr.Scalars(float(cost)))
         self.rec.reset_time()
+        if result.costs:
+            self.costs.append(name)
+            self.rec.log(f"plots/{name}/cost_by_iteration",
+                         rr.BarChart(np.asarray(result.costs, dtype=float), color=color), static=True)
 
     def log_stream_step(self, model: str, k: int, estimate, candidates, step_ms: float) -> None:
+        self._seen(model)
+        self.stream = True
+        if np.all(np.isfinite(estimate.p_world)):
+            self._causal.setdefault(model, []).append(np.asarray(estimate.p_world, dtype=float))
         color = MODEL_COLORS.get(model, (255, 255, 255))
         base = f"world/{model}"
         self._at(k, estimate.t_s)
@@ -139,7 +169,16 @@ class RunLog:
         ring = center + (vectors * half) @ np.vstack([np.cos(angle), np.sin(angle)])
         return rr.LineStrips2D([ring.T], colors=color)
 
+    def _seen(self, model: str) -> None:
+        if model not in self.models:
+            self.models.append(model)
+
     def close(self) -> None:
+        for model, path in self._causal.items():
+            self.rec.log(f"world/{model}/estimate", self._strips(
+                [np.array(path)], colors=MODEL_COLORS.get(model, (255, 255, 255))), static=True)
+        self.rec.send_blueprint(blueprint(self.dim, self.models, self.focus or self.models,
+                                          self.costs, self.stream))
         self.rec.flush()
         self.rec.disconnect()
         commit(self._tmp, self.path)

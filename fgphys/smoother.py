@@ -64,9 +64,13 @@ def smooth(obs: Observations, scene: Scene, model_name: str,
     if model.parametrisation == "none":
         return _best_observation(obs, model.name)
     try:
-        return _smooth(obs, model, scene.estimator, covariances)
+        with np.errstate(over="raise", invalid="ignore"):
+            return _smooth(obs, model, scene.estimator, covariances)
     except FactorError as exc:
         raise EstimationError(f"model '{model.name}': {exc}") from None
+    except (OverflowError, FloatingPointError):
+        raise EstimationError(f"model '{model.name}': the numbers overflowed (coordinates "
+                              "or times too large for the scene?)") from None
 
 
 def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: bool):

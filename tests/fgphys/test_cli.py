@@ -86,6 +86,10 @@ BAD = [
     ("score.csv", "t,x,y,z,score\n0,1,2,3,2\n", "outside"),
     ("garbage.csv", "\x00\x01\x02garbage", "binary"),
     ("few.csv", "t,x,y,z\n0,1,2,3\n", "needs observations at 2 or more times"),
+    ("huge.csv", "t,x,y,z\n0,1,2,3\n0.1,1e300,2,3\n", "beyond"),
+    ("outliers.csv", "t,x,y,z\n" + "".join(f"{k / 10},{(k * 7919) % 13},{(k * 104729) % 11},"
+                                              f"{(k * 1299709) % 7}\n" for k in range(30)),
+     "RANSAC"),
 ]
 
 

@@ -120,3 +120,11 @@ def test_two_dimensional_bounces_with_outliers(model):
     result = smooth(obs, scene, model)
     assert rms(result.p_world, truth.p_world) < 0.03
     assert np.all(result.inlier[outlier] == 0.0)
+
+
+@pytest.mark.parametrize("model", ["cd", "cv"])
+def test_a_ball_at_rest_is_a_trajectory_too(model):
+    obs = Observations(np.arange(20) / 10.0, np.tile([1.0, 2.0, 0.5], (20, 1)), np.ones(20))
+    result = smooth(obs, Scene(gravity=(0.0, 0.0, -9.81)), model)
+    np.testing.assert_allclose(result.p_world, obs.p_world, atol=1e-9)
+    assert np.all(result.inlier == 1.0)

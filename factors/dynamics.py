@@ -31,6 +31,10 @@ class DynamicsModel(Protocol):
 
     def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray: ...
 
+    def step_and_jacobian(self, state: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Both at once: what a linearisation needs, without solving the step twice."""
+        ...
+
 
 def flight_coefficients(t: float, damping: float) -> tuple[float, float, float]:
     """(a, b, decay) with v(t) = decay*v0 + a*g and p(t) = p0 + a*v0 + b*g under
@@ -60,6 +64,9 @@ class ConstantDisplacement:
     def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
         return np.eye(self.state_dim)
 
+    def step_and_jacobian(self, state, dt):
+        return self.step(state, dt), self.jacobian(state, dt)
+
 
 class LinearFlight:
     """Free flight under constant gravity with linear damping: affine in the state.
@@ -85,6 +92,9 @@ class LinearFlight:
         jac[:d, d:] = a * np.eye(d)
         jac[d:, d:] = decay * np.eye(d)
         return jac
+
+    def step_and_jacobian(self, state, dt):
+        return self.step(state, dt), self.jacobian(state, dt)
 
 
 def constant_velocity(dim: int) -> LinearFlight:
@@ -127,11 +137,15 @@ class Bounce:
         return self.step_with_events(state, dt)[0]
 
     def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
+        return self.step_and_jacobian(state, dt)[1]
+
+    def step_and_jacobian(self, state, dt):
         record = []
         nominal, events, resting = self.step_with_events(state, dt, record)
         if not resting:
-            return self._saltation_jacobian(record, dt)
-        return self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal, events, resting)
+            return nominal, self._saltation_jacobian(record, dt)
+        return nominal, self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal,
+                                               events, resting)
 
     def _saltation_jacobian(self, record, dt):
         """Exact Jacobian through contacts: free-flight maps chained with a saltation

@@ -40,11 +40,12 @@ def dynamics_error(model: DynamicsModel, dt: float, this: gtsam.CustomFactor,
     x_i = values.atVector(key_i)
     x_j = values.atVector(key_j)
     n = model.state_dim
-    predicted = checked(model.step(x_i, dt), n, None, f"{model.name} step")
-    if H is not None:
-        H[0] = checked(model.jacobian(x_i, dt), n, n, f"{model.name} Jacobian")
-        H[1] = -np.eye(n)
-    return predicted - x_j
+    if H is None:
+        return checked(model.step(x_i, dt), n, None, f"{model.name} step") - x_j
+    predicted, jac = model.step_and_jacobian(x_i, dt)
+    H[0] = checked(jac, n, n, f"{model.name} Jacobian")
+    H[1] = -np.eye(n)
+    return checked(predicted, n, None, f"{model.name} step") - x_j
 
 
 def dynamics_factor(model: DynamicsModel, key_i: int, key_j: int, dt: float,

@@ -30,9 +30,11 @@ def propagate(model: DynamicsModel, state: np.ndarray, t_s: np.ndarray, index: i
         while 0 <= k < count:
             prev = k - direction
             dt = float(t_s[k] - t_s[prev])
-            states[k] = model.step(states[prev], dt)
             if with_jacobians:
-                jacobians[k] = model.jacobian(states[prev], dt) @ jacobians[prev]
+                states[k], jac = model.step_and_jacobian(states[prev], dt)
+                jacobians[k] = jac @ jacobians[prev]
+            else:
+                states[k] = model.step(states[prev], dt)
             k += direction
     if not np.all(np.isfinite(states)) or (with_jacobians and not np.all(np.isfinite(jacobians))):
         raise FactorError(f"{model.name} rollout produced non-finite values")

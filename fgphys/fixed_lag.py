@@ -307,8 +307,7 @@ class FixedLagSmoother:
 
     def _step(self, t_s, z, w):
         dt = t_s - self._t_last
-        x_pred = self.dyn.step(self._x_last, dt)
-        jac = self.dyn.jacobian(self._x_last, dt)
+        x_pred, jac = self.dyn.step_and_jacobian(self._x_last, dt)
         cov_prev = self._cov_last  # the marginal computed at the last time: nothing new since
         cov_pred = jac @ cov_prev @ jac.T + self._process_cov(dt)
         self._key += 1

@@ -47,6 +47,15 @@ class Observations:
         return times, row_time
 
 
+def cheapest_per_time(cost: np.ndarray, row_time: np.ndarray) -> np.ndarray:
+    """Indices into `cost` of the cheapest entry of each distinct `row_time` (the first of
+    equals), in order of time: how one candidate per time is chosen everywhere."""
+    order = np.lexsort((np.arange(len(cost)), cost, row_time))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = row_time[order][1:] != row_time[order][:-1]
+    return order[first]
+
+
 def from_arrays(t_s, p_world, score=None, frame=None) -> Observations:
     t_s = np.asarray(t_s, dtype=float)
     p_world = np.asarray(p_world, dtype=float)

@@ -13,7 +13,7 @@ import numpy as np
 from factors.rollout import propagate
 from fgphys.errors import InputError
 from fgphys.models import ModelChoice
-from fgphys.observations import Observations
+from fgphys.observations import Observations, cheapest_per_time
 from fgphys.settings import EstimatorSettings
 
 PAPER_THRESHOLD_FRACTION = 0.14  # Table I(a, c): a 140 cm threshold over 1000 cm sequences
@@ -93,10 +93,7 @@ def _draw(rng, rows, row_time, size):
 
 def _per_time_best(cost_rows, row_time_rows, n_times):
     """MSAC cost with one candidate per time: the cheapest; and which local row it was."""
-    order = np.lexsort((cost_rows, row_time_rows))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = row_time_rows[order][1:] != row_time_rows[order][:-1]
-    chosen_local = order[first]
+    chosen_local = cheapest_per_time(cost_rows, row_time_rows)
     chosen = np.full(n_times, -1)
     chosen[row_time_rows[chosen_local]] = chosen_local
     return float(cost_rows[chosen_local].sum()), chosen

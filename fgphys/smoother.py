@@ -18,7 +18,7 @@ from fgphys import graph as graphs
 from fgphys.errors import InputError
 from fgphys.models import ModelChoice, make_model
 from fgphys.noise import third_difference_sigma
-from fgphys.observations import Observations
+from fgphys.observations import Observations, cheapest_per_time
 from fgphys.ransac import RansacResult, ransac
 from fgphys.scene import Scene
 from fgphys.settings import EstimatorSettings
@@ -261,10 +261,7 @@ def _gate(obs, row_time, n_times, states, cov, sigma, gate, in_graph):
     d = obs.dim
     k_rows = row_time[rows]
     sq = np.sum((states[k_rows, :d] - obs.p_world[rows]) ** 2, axis=1)
-    order = np.lexsort((sq, k_rows))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = k_rows[order][1:] != k_rows[order][:-1]
-    best = order[first]
+    best = cheapest_per_time(sq, k_rows)
     chosen = np.full(n_times, -1)
     chosen[k_rows[best]] = rows[best]
     obs_var = sigma ** 2 / obs.score[rows[best]]
@@ -314,10 +311,7 @@ def _best_observation(obs: Observations, name: str) -> SmootherResult:
     interpolated linearly between their neighbours (held constant beyond the ends)."""
     times, row_time = obs.times()
     rows = np.flatnonzero(obs.observed)
-    order = np.lexsort((rows, -obs.score[rows], row_time[rows]))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = row_time[rows][order][1:] != row_time[rows][order][:-1]
-    best = rows[order[first]]
+    best = rows[cheapest_per_time(-obs.score[rows], row_time[rows])]
     chosen = np.full(len(times), -1)
     chosen[row_time[best]] = best
     have = chosen >= 0

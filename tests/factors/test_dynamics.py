@@ -102,3 +102,10 @@ def test_damped_contact_time_is_exact():
     before = model.step(state, t_hit - 2e-5)
     after = model.step(state, t_hit + 2e-5)
     assert before[3] < 0 < after[3]
+
+
+@pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
+def test_step_and_jacobian_agree_with_each_alone(name, model, state, dt):
+    both = model.step_and_jacobian(state, dt)
+    np.testing.assert_array_equal(both[0], model.step(state, dt))
+    np.testing.assert_array_equal(both[1], model.jacobian(state, dt))

@@ -5,6 +5,8 @@ stderr and exit status 2, never a traceback, never a partial output file."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 from pathlib import Path
 
@@ -12,7 +14,6 @@ from fgphys.errors import InputError
 from fgphys.smoother import EstimationError
 
 LATER = {
-    "track": "the video front end",
     "smooth-batch": "batch smoothing of many files",
 }
 RRD_HELP = "rerun log to write (alone: logs/<stem of --out>.rrd)"
@@ -51,6 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
     stream.add_argument("--backend", default="isam2", help="isam2 (default) or batch")
     stream.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
     stream.set_defaults(run=_stream)
+
+    track = sub.add_parser("track", help="estimate from a video (not available yet)")
+    track.add_argument("video", help="VIDEO")
+    track.add_argument("--config", help="SCENE.toml")
+    track.add_argument("--model")
+    track.add_argument("--out")
+    track.add_argument("--rrd", nargs="?", const="")
+    track.set_defaults(run=_track)
 
     inspect = sub.add_parser("inspect", help="summarise a rerun log (.rrd)")
     inspect.add_argument("rrd", help="FILE.rrd")
@@ -169,6 +178,40 @@ def _rrd_path(args) -> str | None:
         return str(Path("logs") / (Path(args.out).stem + ".rrd"))
     _check_out_dir(args.rrd)
     return args.rrd
+
+
+def _track(args) -> int:
+    import cv2
+
+    if args.config:
+        from fgphys.scene import load_scene
+
+        load_scene(args.config)
+    if not Path(args.video).is_file():
+        raise InputError("no such file", args.video)
+    with _native_stderr_silenced():  # FFmpeg logs its own complaints straight to fd 2
+        capture = cv2.VideoCapture(args.video)
+        try:
+            readable = capture.isOpened() and capture.read()[0]
+        finally:
+            capture.release()
+    if not readable:
+        raise InputError("cannot read a frame: not a video OpenCV can decode", args.video)
+    raise InputError("fgphys track: the video front end is not available yet")
+
+
+@contextlib.contextmanager
+def _native_stderr_silenced():
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _later(args, what: str) -> int:

@@ -2,11 +2,19 @@
 status 2. Its message names the file, line and field where it can."""
 
 
+MAX_MESSAGE = 300  # characters: a field quoted from a bad file can be any length
+
+
 class InputError(ValueError):
-    """Bad input from the user: a file, a field, an argument. Never a bug of ours."""
+    """Bad input from the user: a file, a field, an argument. Never a bug of ours. Its
+    message is always one line, however odd the text it quotes."""
 
     def __init__(self, message: str, source: str | None = None, line: int | None = None):
         where = source or ""
         if source and line is not None:
             where = f"{source}:{line}"
-        super().__init__(f"{where}: {message}" if where else message)
+        text = f"{where}: {message}" if where else message
+        text = text.replace("\r", "\\r").replace("\n", "\\n")
+        if len(text) > MAX_MESSAGE:
+            text = text[:MAX_MESSAGE - 3] + "..."
+        super().__init__(text)

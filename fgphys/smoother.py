@@ -29,6 +29,9 @@ MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
 Q_FLOOR = 1e-6  # lowest dynamics intensity, relative to the initial (paper-like) one
 MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as it is
+# Beyond this many distinct times a batch solve takes too long to be useful (its passes
+# re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
+MAX_BATCH_TIMES = 10_000
 
 
 class EstimationError(RuntimeError):
@@ -61,6 +64,10 @@ def smooth(obs: Observations, scene: Scene, model_name: str,
     if obs.dim != scene.dim:
         raise InputError(f"observations are {obs.dim}D but the scene is {scene.dim}D")
     model = make_model(model_name, scene)
+    n_times = len(np.unique(obs.t_s))
+    if n_times > MAX_BATCH_TIMES and model.parametrisation != "none":
+        raise InputError(f"{n_times} distinct times is beyond the {MAX_BATCH_TIMES} a batch "
+                         "solve supports; use `fgphys stream` (constant memory) or split the file")
     if model.parametrisation == "none":
         return _best_observation(obs, model.name)
     try:

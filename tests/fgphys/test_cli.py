@@ -132,7 +132,7 @@ def test_missing_files_and_arguments_exit_2(tmp_path):
     done = run("smooth", "x.csv")
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
     done = run("track", "x.mp4")
-    assert done.returncode == 2 and "not available yet" in done.stderr
+    assert done.returncode == 2 and "no such file" in done.stderr
 
 
 def test_demo_prints_every_model_and_writes_its_log(tmp_path):
@@ -253,3 +253,26 @@ def test_inspect_bad_logs_exit_2(tmp_path):
         done = run("inspect", path)
         assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
         assert "Traceback" not in done.stderr
+
+
+def test_track_says_what_is_wrong_with_a_video(tmp_path):
+    (tmp_path / "junk.mp4").write_bytes(b"\x00\x01not a video" * 100)
+    done = run("track", tmp_path / "junk.mp4")
+    assert done.returncode == 2 and "cannot read a frame" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    real = ROOT.parent / "shared" / "data" / "real" / "thrown-green-ball.mp4"
+    if real.exists():
+        done = run("track", real)
+        assert done.returncode == 2 and "not available yet" in done.stderr
+
+
+def test_a_batch_beyond_its_limit_refuses_at_once(tmp_path):
+    from fgphys.smoother import MAX_BATCH_TIMES
+
+    n = MAX_BATCH_TIMES + 1
+    (tmp_path / "long.csv").write_text("t,x,y,z\n" + "".join(f"{k / 30},{k / 30},0,1\n" for k in range(n)))
+    (tmp_path / "scene.toml").write_text(SCENE)
+    done = run("smooth", tmp_path / "long.csv", "--config", tmp_path / "scene.toml", "--model",
+               "cv", "--out", tmp_path / "e.csv")
+    assert done.returncode == 2 and "fgphys stream" in done.stderr
+    assert not (tmp_path / "e.csv").exists()

@@ -78,6 +78,9 @@ def smooth(obs: Observations, scene: Scene, model_name: str,
     except (OverflowError, FloatingPointError):
         raise EstimationError(f"model '{model.name}': the numbers overflowed (coordinates "
                               "or times too large for the scene?)") from None
+    except RuntimeError as exc:  # from inside GTSAM: a factor or the linear solver
+        first = (str(exc).strip().splitlines() or ["no message"])[0]
+        raise EstimationError(f"model '{model.name}': the solver failed: {first}") from None
 
 
 def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: bool):

@@ -114,6 +114,11 @@ def test_bad_observations_exit_2_with_one_line(tmp_path, name, text, message):
     (SCENE, "kalman", "unknown model 'kalman'"),
     ("[world]\ngravity = [0.0, 0.0, -9.81]\n", "bounce-local", "needs a floor"),
     (SCENE + "drag = 0.1\n", "bounce-global", "ball.drag"),
+    (SCENE.replace("radius = 0.5", "radius = -0.5"), "cv", "ball.radius"),
+    (SCENE + "mass = -1.0\n", "cv", "ball.mass"),
+    (SCENE.replace("restitution = 1.0", "restitution = 1.2"), "cv", "outside [0, 1]"),
+    ("[world]\ngravity = [0.0, 0.0, -9.81]\n[estimator]\nkernel = 'bisquare'\n", "cv",
+     "estimator.kernel"),
 ])
 def test_bad_scene_or_model_exit_2(files, scene, model, message):
     tmp, _, _ = files

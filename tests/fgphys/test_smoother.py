@@ -128,3 +128,16 @@ def test_a_ball_at_rest_is_a_trajectory_too(model):
     result = smooth(obs, Scene(gravity=(0.0, 0.0, -9.81)), model)
     np.testing.assert_allclose(result.p_world, obs.p_world, atol=1e-9)
     assert np.all(result.inlier == 1.0)
+
+
+def test_an_exception_inside_the_solver_is_an_estimation_error(monkeypatch):
+    import fgphys.smoother as smoother_module
+    from fgphys.smoother import EstimationError
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("Indeterminate linear system detected near x3\nmore text")
+
+    monkeypatch.setattr(smoother_module, "_solve", broken)
+    scene, _, obs, _, _ = paper_case(2)
+    with pytest.raises(EstimationError, match="solver failed: Indeterminate linear system"):
+        smooth(obs, scene, "bounce-local")

@@ -271,6 +271,9 @@ class FixedLagSmoother:
             params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams())
             # relinearise a state only when it moved by a tenth of the noise or more
             params.setRelinearizeThreshold(RELINEARIZE_SIGMAS * self.sigma)
+            # reuse the slots of marginalised factors: without it iSAM2's factor array grows
+            # by a slot per step for ever (measured: 89,912 slots after 30,000 steps)
+            params.findUnusedFactorSlots = True
             params.relinearizeSkip = 1
             smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
         else:

@@ -79,9 +79,10 @@ def test_track_lost_and_seeded_again():
     assert rms(p[-10:], truth[-10:]) < 0.05  # following the new throw
 
 
-def test_memory_and_window_stay_bounded_on_a_long_stream():
+@pytest.mark.parametrize("backend", ["isam2", "batch"])
+def test_memory_and_window_stay_bounded_on_a_long_stream(backend):
     scene = Scene(gravity=(0.0, 0.0, 0.0))
-    smoother = FixedLagSmoother(scene, "cv", 0.5)
+    smoother = FixedLagSmoother(scene, "cv", 0.5, backend)
     rng = np.random.default_rng(0)
 
     def feed(start, count):
@@ -98,6 +99,8 @@ def test_memory_and_window_stay_bounded_on_a_long_stream():
     tracemalloc.stop()
     assert len(smoother.smoothed()[0]) <= 0.5 * 30 + 2
     assert second - first < 200_000, (first, second)  # bytes: no growth with stream length
+    # native memory too: GTSAM's factor array must not keep a slot per step
+    assert smoother._smoother.getFactors().size() < 200
 
 
 def test_made_from_the_scene_file(tmp_path):

@@ -112,14 +112,9 @@ def _smooth(args) -> int:
     if rrd:
         from fgphys.rerun_log import RunLog
 
-        log = RunLog(rrd, scene.dim)
-        try:
+        with RunLog(rrd, scene.dim) as log:
             log.log_observations(obs)
             log.log_estimate(obs, result)
-            log.close()
-        except BaseException:
-            log.abandon()
-            raise
     write_estimate(args.out, result)
     observed = int((result.inlier == result.inlier).sum())
     inliers = int((result.inlier == 1.0).sum())
@@ -134,27 +129,18 @@ def _smooth(args) -> int:
 def _stream(args) -> int:
     from fgphys.estimate_io import stream_to_csv
     from fgphys.observations import read_observations
+    from fgphys.rerun_log import optional_log
     from fgphys.scene import load_scene
 
     scene = load_scene(args.config)
     _check_out_dir(args.out)
     rrd = _rrd_path(args)
     obs = read_observations(args.observations, scene.dim)
-    log = None
-    if rrd:
-        from fgphys.rerun_log import RunLog
-
-        log = RunLog(rrd, scene.dim)
-    try:
+    with optional_log(rrd, scene.dim) as log:
         count, inliers = stream_to_csv(obs, scene, args.model, args.lag, args.out,
                                        args.backend, log)
         if log:
             log.log_observations(obs)
-            log.close()
-    except BaseException:
-        if log:
-            log.abandon()
-        raise
     print(f"{args.model}: {count} times streamed with a {args.lag:g} s lag, {inliers} inliers "
           f"-> {args.out}", file=sys.stderr)
     if rrd:

@@ -13,7 +13,7 @@ import numpy as np
 
 from fgphys.metrics import global_crb_mse, rms
 from fgphys.models import make_model
-from fgphys.rerun_log import RunLog
+from fgphys.rerun_log import optional_log
 from fgphys.errors import InputError
 from fgphys.smoother import EstimationError, smooth
 from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
@@ -39,8 +39,7 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
     seconds = {name: 0.0 for name in DEMO_MODELS}
     failures = {name: 0 for name in DEMO_MODELS}
     crb = []
-    log = RunLog(rrd_path, scene.dim, focus=("bounce-global", "bounce-local")) if rrd_path else None
-    try:
+    with optional_log(rrd_path, scene.dim, focus=("bounce-global", "bounce-local")) as log:
         for trial in range(settings.trials):
             p0, v0 = paper_3d_start(rng)
             truth = simulate(scene, p0, v0, t_s)
@@ -62,12 +61,6 @@ def run_demo(rrd_path: str | None, settings: DemoSettings = DemoSettings(), out=
                 errors[name].append(rms(result.p_world, truth.p_world))
                 if log and trial == 0:
                     log.log_estimate(obs, result)
-        if log:
-            log.close()
-    except BaseException:
-        if log:
-            log.abandon()
-        raise
     out(f"fgphys demo: {settings.trials} sequences of {settings.steps} steps "
         f"({settings.dt_s} s), sigma {settings.sigma_m * 100:.0f} cm, "
         f"{settings.outlier_rate:.0%} outliers, sphere r = 0.5 m bouncing on a floor")

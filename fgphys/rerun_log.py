@@ -23,6 +23,7 @@ Entity layout (timelines: `frame`, the index of each distinct time, and `time`, 
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -186,6 +187,26 @@ class RunLog:
     def abandon(self) -> None:
         self.rec.disconnect()
         discard(self._tmp)
+
+    def __enter__(self) -> "RunLog":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abandon()  # a failed run leaves no log
+        return False
+
+
+@contextlib.contextmanager
+def optional_log(path, dim: int, focus: tuple[str, ...] = ()):
+    """A RunLog for `path` (closed on success, abandoned on failure), or None if no path."""
+    if not path:
+        yield None
+        return
+    with RunLog(path, dim, focus) as log:
+        yield log
 
 
 def _quaternion_xyzw(rotation: np.ndarray) -> list[float]:

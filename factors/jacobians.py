@@ -1,26 +1,12 @@
-"""Jacobian helpers shared by the dynamics models and factors: central differences where a
-model has no analytic form, and the shape check that keeps a wrong Jacobian from reaching
-GTSAM (a wrong row count crashes the process; wrong columns silently break LM)."""
+"""Jacobian helpers shared by the dynamics models and factors: the central-difference step
+where a model has no analytic form, and the shape check that keeps a wrong Jacobian from
+reaching GTSAM (a wrong row count crashes the process; wrong columns silently break LM)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 DEFAULT_STEP = 1e-6
-
-
-def central_difference_jacobian(fn, x: np.ndarray, step: float = DEFAULT_STEP) -> np.ndarray:
-    """d fn / d x by central differences, the step scaled by each component's magnitude."""
-    x = np.asarray(x, dtype=float)
-    columns = []
-    for j in range(x.size):
-        h = step * max(1.0, abs(x[j]))
-        x_plus = x.copy()
-        x_minus = x.copy()
-        x_plus[j] += h
-        x_minus[j] -= h
-        columns.append((np.asarray(fn(x_plus)) - np.asarray(fn(x_minus))) / (2.0 * h))
-    return np.column_stack(columns)
 
 
 class FactorError(RuntimeError):

@@ -14,16 +14,20 @@ from fgphys.atomic import commit, discard, temporary_beside
 from fgphys.observations import AXES, format_number, write_csv_atomic
 
 
+def estimate_header(dim: int) -> list[str]:
+    return ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), "inlier"]
+
+
+def estimate_row(t_s, p_world, v_world, inlier: bool | None) -> list[str]:
+    return [format_number(t_s), *(format_number(x) for x in p_world),
+            *(format_number(v) for v in v_world), "" if inlier is None else str(int(inlier))]
+
+
 def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
-    dim = result.p_world.shape[1]
-    header = ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), "inlier"]
-    rows = []
-    for k, t in enumerate(result.t_s):
-        flag = result.inlier[k]
-        rows.append([format_number(t), *(format_number(x) for x in result.p_world[k]),
-                     *(format_number(v) for v in result.v_world[k]),
-                     "" if math.isnan(flag) else str(int(flag))])
-    return header, rows
+    flags = [None if math.isnan(f) else bool(f) for f in result.inlier]
+    rows = [estimate_row(t, p, v, f)
+            for t, p, v, f in zip(result.t_s, result.p_world, result.v_world, flags)]
+    return estimate_header(result.p_world.shape[1]), rows
 
 
 def write_estimate(path: str | Path, result) -> None:
@@ -42,8 +46,6 @@ def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,
     from fgphys.fixed_lag import FixedLagSmoother
 
     smoother = FixedLagSmoother(scene, model, lag_s, backend)
-    dim = obs.dim
-    header = ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), "inlier"]
     times, row_time = obs.times()
     starts = np.searchsorted(row_time, np.arange(len(times)))
     ends = np.r_[starts[1:], len(row_time)]
@@ -52,7 +54,7 @@ def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,
     try:
         with open(tmp, "w", newline="") as handle:
             writer = csv.writer(handle, lineterminator="\n")
-            writer.writerow(header)
+            writer.writerow(estimate_header(obs.dim))
             for k, t in enumerate(times):
                 rows = np.arange(starts[k], ends[k])
                 rows = rows[obs.observed[rows]]
@@ -61,9 +63,7 @@ def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,
                 if log is not None:
                     log.log_stream_step(model, k, est, obs.p_world[rows],
                                         1000.0 * (time.perf_counter() - start))
-                writer.writerow([format_number(t), *(format_number(x) for x in est.p_world),
-                                 *(format_number(v) for v in est.v_world),
-                                 "" if est.inlier is None else str(int(est.inlier))])
+                writer.writerow(estimate_row(t, est.p_world, est.v_world, est.inlier))
                 count += 1
                 inliers += bool(est.inlier)
         commit(tmp, path)

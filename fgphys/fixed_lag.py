@@ -17,7 +17,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 
-from factors.dynamics_factor import dynamics_factor, white_acceleration_covariance
+from factors.dynamics_factor import dynamics_factor
 from factors.observation import observation_noise, point_factor
 from fgphys import graph as graphs
 from fgphys.errors import InputError
@@ -72,7 +72,6 @@ class FixedLagSmoother:
         self.dim = scene.dim
         self.gate = scene.estimator.gate_sigmas or CHI_GATE[self.dim]
         self._buffer = deque()  # (t, candidates (k, d), scores (k,)): the last SEED_WINDOW observed
-        self._observed_in_buffer = 0
         self._smoother = None
         self._seed_min = SEED_MIN_TIMES  # observed times a seed needs (more after a loss)
         self._next_seed = SEED_MIN_TIMES  # observed times at which to refresh the seed
@@ -90,14 +89,9 @@ class FixedLagSmoother:
             raise InputError(f"time {t_s!r} does not come after {self._t_last!r}")
         z, w = self._candidates(p_candidates, scores)
         self._buffer.append((t_s, z, w))
-        if len(z):
-            self._observed_in_buffer += 1
-        while self._observed_in_buffer > SEED_WINDOW or not len(self._buffer[0][1]):
-            if len(self._buffer.popleft()[1]):
-                self._observed_in_buffer -= 1
-            if not self._buffer:
-                break
-        if self._smoother is None or (self._observed_in_buffer >= self._next_seed
+        while self._buffer and (not len(self._buffer[0][1]) or self._observed() > SEED_WINDOW):
+            self._buffer.popleft()  # leading unobserved times, and what is past the window
+        if self._smoother is None or (self._observed() >= self._next_seed
                                       and self._next_seed <= SEED_WINDOW):
             estimate = self._seed(t_s)
             if estimate is not None:
@@ -118,8 +112,7 @@ class FixedLagSmoother:
             # Lost: what was rejected is the new evidence. Seed again, at the next time, from
             # the buffer without what came before the run of rejections.
             while self._buffer and self._buffer[0][0] < self._run_start_t:
-                if len(self._buffer.popleft()[1]):
-                    self._observed_in_buffer -= 1
+                self._buffer.popleft()
             self._smoother = None
             self._seed_min = RESEED_MIN_TIMES
         return estimate
@@ -136,6 +129,9 @@ class FixedLagSmoother:
         return t, states[:, :self.dim], self._velocity(t, states)
 
     # -- inside ----------------------------------------------------------------------
+    def _observed(self) -> int:
+        return sum(1 for _, z, _ in self._buffer if len(z))
+
     def _converged(self):
         """The window's graph (its marginal prior included) solved to convergence by
         Levenberg-Marquardt from the smoother's estimate; the smoother itself is untouched
@@ -296,11 +292,13 @@ class FixedLagSmoother:
         self._key = base + len(times) - 1
         self._x_last = states[-1]
 
+    def _dynamics_noise(self) -> graphs.DynamicsNoise:
+        settings = self.scene.estimator
+        return graphs.DynamicsNoise(self.dyn, self.sigma, self.q, settings.k1, settings.k2)
+
     def _dynamics_factor(self, i, j, dt):
-        noise = (graphs.adaptive_noise(self.dyn, self.q) if self.q is not None else
-                 graphs.paper_noise(self.dyn, self.sigma, self.scene.estimator.k1,
-                                    self.scene.estimator.k2))(dt)
-        return dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt, noise)
+        return dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt,
+                               self._dynamics_noise().noise_model(dt))
 
     def _observation_factor(self, k, z, w):
         settings = self.scene.estimator
@@ -312,7 +310,7 @@ class FixedLagSmoother:
         dt = t_s - self._t_last
         x_pred, jac = self.dyn.step_and_jacobian(self._x_last, dt)
         cov_prev = self._cov_last  # the marginal computed at the last time: nothing new since
-        cov_pred = jac @ cov_prev @ jac.T + self._process_cov(dt)
+        cov_pred = jac @ cov_prev @ jac.T + self._dynamics_noise().covariance(dt)
         self._key += 1
         key = graphs.state_key(self._key)
         factors = gtsam.NonlinearFactorGraph()
@@ -362,11 +360,6 @@ class FixedLagSmoother:
         return gtsam.Marginals(self._window_graph(),
                                self._smoother.calculateEstimate()).marginalCovariance(key)
 
-    def _process_cov(self, dt):
-        if self.q is not None:
-            return white_acceleration_covariance(self.dyn, dt, self.q)
-        k1, k2 = graphs.paper_weights(self.sigma, dt, self.scene.estimator.k1, self.scene.estimator.k2)
-        return np.diag(np.r_[np.full(self.dim, 1 / k1), np.full(self.dyn.state_dim - self.dim, 1 / k2)])
 
     def _estimate(self, t_s, inlier, chosen, obs):
         key = graphs.state_key(self._key)

@@ -4,11 +4,14 @@ states (local parametrisation) or on a shared rollout (global parametrisation)."
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
 from factors.dynamics import DynamicsModel
-from factors.dynamics_factor import dynamics_factor, dynamics_noise, white_acceleration_noise
+from factors.dynamics_factor import (dynamics_factor, dynamics_noise, white_acceleration_covariance,
+                                     white_acceleration_noise)
 from factors.observation import observation_noise, point_factor
 from factors.rollout import Rollout, rollout_point_factor
 
@@ -28,14 +31,28 @@ def paper_weights(obs_sigma: float, dt: float, k1: float | None, k2: float | Non
     return k1, k2
 
 
-def paper_noise(model: DynamicsModel, obs_sigma: float, k1: float | None, k2: float | None):
-    """dt -> the noise model of the paper's rule."""
-    return lambda dt: dynamics_noise(model, *paper_weights(obs_sigma, dt, k1, k2))
+@dataclass(frozen=True)
+class DynamicsNoise:
+    """The noise of the local dynamics factors over a step: white-noise acceleration of
+    intensity q when q is set, else the paper's K1/K2 rule (from sigma, or k1/k2 given)."""
 
+    model: DynamicsModel
+    obs_sigma: float
+    q: float | None = None
+    k1: float | None = None
+    k2: float | None = None
 
-def adaptive_noise(model: DynamicsModel, q: float):
-    """dt -> the white-noise-acceleration noise model of intensity q."""
-    return lambda dt: white_acceleration_noise(model, dt, q)
+    def covariance(self, dt: float) -> np.ndarray:
+        if self.q is not None:
+            return white_acceleration_covariance(self.model, dt, self.q)
+        k1, k2 = paper_weights(self.obs_sigma, dt, self.k1, self.k2)
+        m = self.model
+        return np.diag(np.r_[np.full(m.dim, 1.0 / k1), np.full(m.state_dim - m.dim, 1.0 / k2)])
+
+    def noise_model(self, dt: float) -> gtsam.noiseModel.Base:
+        if self.q is not None:
+            return white_acceleration_noise(self.model, dt, self.q)
+        return dynamics_noise(self.model, *paper_weights(self.obs_sigma, dt, self.k1, self.k2))
 
 
 def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt) -> gtsam.NonlinearFactorGraph:

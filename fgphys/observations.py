@@ -56,13 +56,6 @@ def cheapest_per_time(cost: np.ndarray, row_time: np.ndarray) -> np.ndarray:
     return order[first]
 
 
-def from_arrays(t_s, p_world, score=None, frame=None) -> Observations:
-    t_s = np.asarray(t_s, dtype=float)
-    p_world = np.asarray(p_world, dtype=float)
-    score = np.ones(len(t_s)) if score is None else np.asarray(score, dtype=float)
-    return Observations(t_s, p_world, score, None if frame is None else np.asarray(frame))
-
-
 def read_observations(path: str | Path, dim: int) -> Observations:
     """Read and check OBS.csv for a scene of dimension `dim`."""
     source = str(path)

@@ -11,7 +11,6 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from factors.dynamics_factor import white_acceleration_covariance
 from factors.jacobians import FactorError
 from factors.rollout import Rollout
 from fgphys import graph as graphs
@@ -189,9 +188,8 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
     else:
         graph = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
                                                  dyn.state_dim, noise.sigma, kernel, scale)
-        noise_for_dt = (graphs.adaptive_noise(dyn, noise.q) if noise.q is not None else
-                        graphs.paper_noise(dyn, noise.sigma, settings.k1, settings.k2))
-        graph.push_back(graphs.dynamics_factors(dyn, times, noise_for_dt))
+        dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
+        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model))
         for k, state in enumerate(initial_states):
             initial.insert(graphs.state_key(k), np.asarray(state, dtype=float))
     params = gtsam.LevenbergMarquardtParams()
@@ -245,17 +243,12 @@ def _variance_components(obs, model, settings, times, row_time, rows, noise: _No
 
 def _dynamics_sq(dyn, times, states, noise: _Noise, settings) -> float:
     """Sum over steps of the dynamics residuals squared, whitened by their noise."""
+    dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
     total = 0.0
     for k in range(len(times) - 1):
         dt = float(times[k + 1] - times[k])
         residual = dyn.step(states[k], dt) - states[k + 1]
-        if noise.q is not None:
-            cov = white_acceleration_covariance(dyn, dt, noise.q)
-            total += float(residual @ np.linalg.solve(cov, residual))
-        else:
-            k1, k2 = graphs.paper_weights(noise.sigma, dt, settings.k1, settings.k2)
-            weights = np.r_[np.full(dyn.dim, k1), np.full(dyn.state_dim - dyn.dim, k2)]
-            total += float(np.sum(weights * residual ** 2))
+        total += float(residual @ np.linalg.solve(dynamics.covariance(dt), residual))
     return total
 
 

@@ -42,32 +42,56 @@ def propagate(model: DynamicsModel, state: np.ndarray, t_s: np.ndarray, index: i
 
 
 class Rollout:
-    """The trajectory as a function of the anchor state, cached on the anchor's value."""
+    """The trajectory as a function of the anchor state, cached on the anchor's value:
+    states alone for an error evaluation, states and Jacobians for a linearisation. A
+    model with its own `rollout` (a simulator: forwards only, its Jacobian from perturbed
+    rollouts) is anchored at the earliest time and rolled out by it."""
 
     def __init__(self, model: DynamicsModel, t_s: np.ndarray, anchor_index: int = 0):
         self.model = model
         self.t_s = np.asarray(t_s, dtype=float)
+        if not getattr(model, "reversible", True) and anchor_index != 0:
+            raise ValueError(f"{model.name} runs forwards only: anchor it at the earliest time")
         self.anchor_index = anchor_index
-        self.rollouts = 0  # how many distinct anchors were propagated: reported per solve
-        self._key = None
-        self._value = None
+        self.rollouts = 0  # distinct anchors propagated: reported per solve
+        self.linearizations = 0  # of them, with Jacobians
+        self._states = (None, None)
+        self._full = (None, None)
+
+    def _propagate(self, anchor, with_jacobians):
+        if hasattr(self.model, "rollout"):
+            return self.model.rollout(anchor, self.t_s, with_jacobians)
+        return propagate(self.model, anchor, self.t_s, self.anchor_index, with_jacobians)
+
+    def states(self, anchor: np.ndarray) -> np.ndarray:
+        key = anchor.tobytes()
+        if key == self._full[0]:
+            return self._full[1][0]
+        if key != self._states[0]:
+            self._states = (key, self._propagate(anchor, False)[0])
+            self.rollouts += 1
+        return self._states[1]
 
     def at(self, anchor: np.ndarray):
+        """(states, Jacobians d state_k / d anchor) at this anchor."""
         key = anchor.tobytes()
-        if key != self._key:
-            self._value = propagate(self.model, anchor, self.t_s, self.anchor_index, True)
-            self._key = key
-            self.rollouts += 1
-        return self._value
+        if key != self._full[0]:
+            self._full = (key, self._propagate(anchor, True))
+            self.linearizations += 1
+            if key != self._states[0]:
+                self.rollouts += 1
+        return self._full[1]
 
 
 def rollout_point_error(rollout: Rollout, k: int, z_world: np.ndarray, this: gtsam.CustomFactor,
                         values: gtsam.Values, H: list | None) -> np.ndarray:
     """Rolled-out position at time k minus the observed point."""
-    states, jacobians = rollout.at(values.atVector(this.keys()[0]))
+    anchor = values.atVector(this.keys()[0])
     d = z_world.size
-    if H is not None:
-        H[0] = checked(jacobians[k, :d, :], d, rollout.model.state_dim, "rollout Jacobian")
+    if H is None:
+        return rollout.states(anchor)[k, :d] - z_world
+    states, jacobians = rollout.at(anchor)
+    H[0] = checked(jacobians[k, :d, :], d, rollout.model.state_dim, "rollout Jacobian")
     return states[k, :d] - z_world
 
 

@@ -5,11 +5,10 @@ stderr and exit status 2, never a traceback, never a partial output file."""
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
 import sys
 from pathlib import Path
 
+from factors.native import native_stderr_silenced
 from fgphys.errors import InputError
 from fgphys.smoother import EstimationError
 
@@ -175,7 +174,7 @@ def _track(args) -> int:
         load_scene(args.config)
     if not Path(args.video).is_file():
         raise InputError("no such file", args.video)
-    with _native_stderr_silenced():  # FFmpeg logs its own complaints straight to fd 2
+    with native_stderr_silenced():  # FFmpeg logs its own complaints straight to fd 2
         capture = cv2.VideoCapture(args.video)
         try:
             readable = capture.isOpened() and capture.read()[0]
@@ -184,20 +183,6 @@ def _track(args) -> int:
     if not readable:
         raise InputError("cannot read a frame: not a video OpenCV can decode", args.video)
     raise InputError("fgphys track: the video front end is not available yet")
-
-
-@contextlib.contextmanager
-def _native_stderr_silenced():
-    sys.stderr.flush()
-    saved = os.dup(2)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _later(args, what: str) -> int:

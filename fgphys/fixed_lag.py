@@ -62,13 +62,16 @@ class FixedLagSmoother:
         choice = make_model(model, scene)
         if choice.parametrisation != "local":
             raise InputError(f"model '{model}': the fixed-lag smoother needs a locally "
-                             "parametrised model (cd, cv, ballistic, bounce-local)")
+                             "parametrised model (cd, cv, ballistic, bounce-local, bullet-local)")
         if not lag_s > 0 or not math.isfinite(lag_s):
             raise InputError(f"lag: {lag_s} must be a positive number of seconds")
         if backend not in BACKENDS:
             raise InputError(f"backend '{backend}' is not one of {', '.join(BACKENDS)}")
         self.scene, self.model, self.lag_s, self.backend = scene, choice, float(lag_s), backend
         self.dyn = choice.dynamics
+        # the pre-seed RANSAC runs pairs in both directions: a simulator (forwards only)
+        # lends it its analytic surrogate
+        self._judge = getattr(self.dyn, "surrogate", None) or self.dyn
         self.dim = scene.dim
         self.gate = scene.estimator.gate_sigmas or CHI_GATE[self.dim]
         self._buffer = deque()  # (t, candidates (k, d), scores (k,)): the last SEED_WINDOW observed
@@ -189,7 +192,7 @@ class FixedLagSmoother:
             chosen = int(np.argmax(w))
             return StreamEstimate(t_s, z[chosen].copy(), nan, None, True, chosen, False)
         state, t_a, threshold = best
-        predicted = self.dyn.step(state, t_s - t_a)[:self.dim]
+        predicted = self._judge.step(state, t_s - t_a)[:self.dim]
         if not len(z):
             return StreamEstimate(t_s, predicted, nan, None, None, None, False)
         distance = np.linalg.norm(z - predicted, axis=1)
@@ -206,14 +209,15 @@ class FixedLagSmoother:
         p_rows = np.array([p for _, p in rows])
         threshold = PAPER_THRESHOLD_FRACTION * float(np.linalg.norm(np.ptp(p_rows, axis=0)))
         best = None
+        dyn = self._judge
         for i in range(len(rows)):
             for j in range(i + 1, len(rows)):
                 if t_rows[j] == t_rows[i]:
                     continue
-                state = solve_two_points(self.dyn, p_rows[i], p_rows[j], t_rows[j] - t_rows[i])
+                state = solve_two_points(dyn, p_rows[i], p_rows[j], t_rows[j] - t_rows[i])
                 if state is None:
                     continue
-                predicted = np.array([self.dyn.step(state, t - t_rows[i])[:self.dim] for t in t_rows])
+                predicted = np.array([dyn.step(state, t - t_rows[i])[:self.dim] for t in t_rows])
                 agree = int(np.sum(np.linalg.norm(predicted - p_rows, axis=1) <= threshold))
                 key = (agree, -float(np.linalg.norm(state[self.dim:])))
                 if best is None or key > best[0]:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from factors.bullet import FD_STEP, BulletDynamics, BulletSimulator, BulletWorld, Obstacle
 from factors.dynamics import Bounce, ConstantDisplacement, DynamicsModel, LinearFlight, constant_velocity
 from fgphys.errors import InputError
 from fgphys.scene import Scene
@@ -32,8 +33,6 @@ class ModelChoice:
 def make_model(name: str, scene: Scene) -> ModelChoice:
     if name not in MODEL_NAMES:
         raise InputError(f"unknown model '{name}' (one of: {', '.join(MODEL_NAMES)})")
-    if name.startswith("bullet"):
-        raise InputError(f"model '{name}' needs the pybullet dynamics, which is not built yet")
     dim = scene.dim
     if name == "none":
         return ModelChoice(name, "none", None)
@@ -41,6 +40,8 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
         return ModelChoice(name, "local", ConstantDisplacement(dim))
     if name == "cv":
         return ModelChoice(name, "local", constant_velocity(dim))
+    if name.startswith("bullet"):
+        return ModelChoice(name, name.split("-")[1], bullet_dynamics(scene))
     _refuse_unmodelled(name, scene)
     if name == "ballistic":
         return ModelChoice(name, "local", LinearFlight(scene.gravity, scene.linear_damping))
@@ -54,6 +55,26 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
     model = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
                    scene.linear_damping, name="bounce")
     return ModelChoice(name, "global" if name.endswith("global") else "local", model)
+
+
+def bullet_dynamics(scene: Scene) -> BulletDynamics:
+    """The pybullet model of the scene (floor, boxes, ball), with the analytic model of
+    the same world without its boxes as the surrogate that guesses RANSAC's samples."""
+    if scene.drag != 0.0:
+        raise InputError("ball.drag: the bullet models do not model air drag yet; set it to 0")
+    if scene.radius <= 0.0:
+        raise InputError("ball.radius: the bullet models simulate a sphere; give it a radius > 0")
+    boxes = tuple(Obstacle(b.center, b.half_extents, 1.0 if b.restitution is None else b.restitution)
+                  for b in scene.boxes)
+    world = BulletWorld(scene.gravity, scene.floor_height, scene.radius, scene.mass,
+                        scene.restitution, scene.friction, scene.linear_damping, boxes)
+    if scene.floor_height is not None and np.linalg.norm(scene.gravity) > 0.0:
+        surrogate = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
+                           scene.linear_damping)
+    else:
+        surrogate = LinearFlight(scene.gravity, scene.linear_damping)
+    fd_step = scene.estimator.fd_step or FD_STEP
+    return BulletDynamics(BulletSimulator(world), fd_step, surrogate)
 
 
 def _refuse_unmodelled(name: str, scene: Scene) -> None:

@@ -18,6 +18,11 @@ from fgphys.settings import EstimatorSettings
 
 PAPER_THRESHOLD_FRACTION = 0.14  # Table I(a, c): a 140 cm threshold over 1000 cm sequences
 MIN_THRESHOLD_M = 1e-9  # a ball at rest has no extent: its threshold must still be positive
+# Shooting a simulator through a sample: a miss of 1% of the inlier threshold changes no
+# inlier decision that matters; a few Gauss-Newton steps, each 2 x state_dim + 1 rollouts.
+SHOOT_TOLERANCE = 0.01
+SHOOT_REACH = 10.0
+SHOOT_ITERATIONS = 4
 
 
 @dataclass(frozen=True)
@@ -62,7 +67,7 @@ def ransac(obs: Observations, model: ModelChoice, settings: EstimatorSettings) -
         sample = _draw(rng, rows, row_time, model.min_sample)
         if sample is None:
             continue
-        states = _hypothesis(model, obs, times, row_time, sample, settings.fd_step)
+        states = _hypothesis(model, obs, times, row_time, sample, threshold)
         if states is None:
             continue
         sq = weight * np.sum((states[row_time[rows], :obs.dim] - z) ** 2, axis=1) / threshold ** 2
@@ -99,13 +104,15 @@ def _per_time_best(cost_rows, row_time_rows, n_times):
     return float(cost_rows[chosen_local].sum()), chosen
 
 
-def _hypothesis(model, obs, times, row_time, sample, fd_step):
+def _hypothesis(model, obs, times, row_time, sample, threshold):
     """The model's trajectory through the sampled observations, at every distinct time."""
     dyn = model.dynamics
     a = sample[0]
     z_a = obs.p_world[a]
     if model.min_sample == 1:
         state = z_a.copy()
+    elif not getattr(dyn, "reversible", True):
+        return _forward_hypothesis(dyn, obs, times, row_time, sample, threshold)
     else:
         b = sample[1]
         state = solve_two_points(dyn, z_a, obs.p_world[b], float(obs.t_s[b] - obs.t_s[a]))
@@ -116,6 +123,39 @@ def _hypothesis(model, obs, times, row_time, sample, fd_step):
     except Exception:  # a wild sample can overflow a model; it is just a bad hypothesis
         return None
     return states
+
+
+def _forward_hypothesis(dyn, obs, times, row_time, sample, threshold):
+    """For a model that runs forwards only (a simulator): the state at the earliest time
+    whose simulated trajectory passes through both samples, by Gauss-Newton shooting from
+    the analytic surrogate's guess. A guess missing by more than SHOOT_REACH thresholds is
+    given up: shooting across an unmodelled contact rarely converges, and other samples
+    will do."""
+    a, b = sample
+    ka, kb = int(row_time[a]), int(row_time[b])
+    z = np.concatenate([obs.p_world[a], obs.p_world[b]])
+    d = obs.dim
+    guess = solve_two_points(dyn.surrogate, obs.p_world[a], obs.p_world[b],
+                             float(obs.t_s[b] - obs.t_s[a]))
+    if guess is None:
+        return None
+    try:
+        state = propagate(dyn.surrogate, guess, times[:ka + 1], ka)[0][0]
+        head = times[:kb + 1]
+        for _ in range(SHOOT_ITERATIONS):
+            states, _ = dyn.rollout(state, head)
+            miss = np.concatenate([states[ka, :d], states[kb, :d]]) - z
+            size = float(np.linalg.norm(miss))
+            if size <= SHOOT_TOLERANCE * threshold:
+                return dyn.rollout(state, times)[0]
+            if size > SHOOT_REACH * threshold:
+                return None
+            _, jac = dyn.rollout(state, head, True)
+            both = np.concatenate([jac[ka, :d], jac[kb, :d]])
+            state = state - np.linalg.lstsq(both, miss, rcond=None)[0]
+    except Exception:  # a wild sample: just a bad hypothesis
+        return None
+    return None
 
 
 def solve_two_points(dyn, z_a, z_b, dt, iterations: int = 30):

@@ -117,6 +117,8 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
             raise InputError(f"{key}.half_extents: must be positive", source)
         box_e = raw.get("restitution")
         box_e = None if box_e is None else _number(box_e, key + ".restitution", source)
+        if box_e is not None and not 0.0 <= box_e <= 1.0:
+            raise InputError(f"{key}.restitution: {box_e} is outside [0, 1]", source)
         boxes.append(Box(center, half, box_e))
 
     camera = _table(data, "camera", source)

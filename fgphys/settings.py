@@ -35,7 +35,9 @@ class EstimatorSettings:
     # Levenberg-Marquardt (Table I(b))
     max_iterations: int = 100
     relative_tolerance: float = 1e-7
-    fd_step: float = 1e-6  # central-difference step, relative
+    # central-difference step of the simulator's Jacobians, relative (x max(1, |x|)); None:
+    # the bullet model's own, which spans many contact substeps (see factors/bullet.py)
+    fd_step: float | None = None
     estimate: tuple[str, ...] = ()  # physical parameters to estimate (a later issue)
 
 

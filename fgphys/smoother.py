@@ -200,7 +200,7 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
     params.iterationHook = lambda _it, _before, after: costs.append(after)
     values = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
     if model.parametrisation == "global":
-        states = rollout.at(values.atVector(graphs.ANCHOR_KEY))[0].copy()
+        states = rollout.states(values.atVector(graphs.ANCHOR_KEY)).copy()
     else:
         states = np.array([values.atVector(graphs.state_key(k)) for k in range(len(times))])
     if not np.all(np.isfinite(states)):

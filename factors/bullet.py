@@ -1,0 +1,310 @@
+"""pybullet as the dynamics model (the paper's section III): a ball in a world of a floor
+plane and static boxes, simulated forwards only. `BulletSimulator` owns one pybullet world
+on its own DIRECT client and does reset + step + read; `BulletDynamics` puts it behind the
+`DynamicsModel` protocol (a step, its Jacobian by central differences) and adds what the
+global parametrisation needs: a whole rollout from the earliest time with its Jacobian
+from perturbed rollouts. 2D worlds run in pybullet's x-z plane.
+
+The engine settings are chosen so that the simulation is the configured physics, which
+pybullet's defaults are not (measured; see DESIGN.md's traps): the floor's and boxes'
+restitutions are 1 by default because pybullet multiplies them with the ball's; a zero
+contact processing threshold and a zero restitution velocity threshold so that every
+impact bounces with the configured restitution at every speed (the default threshold
+makes a ball thrown at 7 m/s land dead); zero ERP so that penetration is never pushed out
+as extra rebound speed (at 1 kHz the default added 6% to the restitution); no warm
+starting, so that a step depends only on the state it starts from, never on the calls
+before it; maximal coordinates, where pybullet's damping is exponential decay. Velocities
+are handed to pybullet half a substep behind (leapfrog), which makes its semi-implicit
+Euler exact in free flight instead of off by g h t / 2 (6 cm over 3 s at 240 Hz)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from factors.jacobians import FactorError
+from factors.native import native_stderr_silenced
+
+with native_stderr_silenced():  # pybullet prints its build time to stderr on import
+    import pybullet
+
+# Substeps are chosen per frame, as a variable-step integrator with event detection would:
+# a frame whose free-flight sweep (grown by CLEARANCE_M) touches nothing is one substep,
+# exact with leapfrog velocities, or substeps of FREE_SUBSTEP_S under damping (pybullet
+# damps once per substep); any other frame is simulated in contact substeps. An impact is
+# found up to one contact substep late, so the rebound starts up to (1 + e) |v| h off:
+# 1.9 mm for a 7.4 m/s impact at 8 kHz. Measured: 1.1 us a substep.
+SUBSTEP_S = 1.0 / 8000.0
+FREE_SUBSTEP_S = 1.0 / 1000.0
+CLEARANCE_M = 1e-3
+# The simulated map is smooth only between impacts found at substep boundaries: its slope
+# within one substep's cell ignores that an impact comes earlier or later (the saltation
+# term; the sign of d height / d height after an elastic bounce comes out wrong). A
+# difference step spanning many cells sees the physical slope: 1% of a 4 m coordinate is
+# 40 cells of a 1 mm cell (7.4 m/s at 8 kHz), a slope error of about 2.5%; free flight is
+# affine in the state, so the large step costs nothing there.
+FD_STEP = 1e-2
+_OUT_OF_PLANE_HALF_EXTENT = 1e3  # a 2D box is a long 3D box across the y axis
+_IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static box; its restitution multiplies the ball's at a contact (pybullet's rule)."""
+
+    center: tuple[float, ...]
+    half_extents: tuple[float, ...]
+    restitution: float = 1.0
+
+
+@dataclass(frozen=True)
+class BulletWorld:
+    """Everything a simulator is built from, in the estimator's 2D or 3D world frame."""
+
+    gravity: tuple[float, ...]
+    floor_height: float | None  # along -gravity; None: no floor
+    radius: float
+    mass: float = 1.0
+    restitution: float = 1.0
+    friction: float = 0.0
+    linear_damping: float = 0.0  # 1/s: dv/dt = -linear_damping * v
+    boxes: tuple[Obstacle, ...] = ()
+    substep_s: float = SUBSTEP_S
+
+    @property
+    def dim(self) -> int:
+        return len(self.gravity)
+
+
+class BulletSimulator:
+    """One pybullet world on its own DIRECT client (never the global connection). `run`
+    resets the ball to a state and simulates it through successive durations."""
+
+    def __init__(self, world: BulletWorld):
+        self.world = world
+        self.dim = world.dim
+        self._pb = pybullet
+        self._client = pybullet.connect(pybullet.DIRECT)
+        self.substeps = 0  # pybullet steps taken: the benchmark's raw-rate unit
+        self._h = None
+        try:
+            self._build()
+        except Exception:
+            self.close()
+            raise
+
+    def _to3(self, x) -> list[float]:
+        x = [float(c) for c in x]
+        return [x[0], 0.0, x[1]] if self.dim == 2 else x
+
+    def _build(self):
+        pb, c, w = self._pb, self._client, self.world
+        self._gravity3 = np.array(self._to3(w.gravity))
+        pb.setGravity(*self._gravity3, physicsClientId=c)
+        pb.setPhysicsEngineParameter(numSubSteps=0, restitutionVelocityThreshold=0.0, erp=0.0,
+                                     contactERP=0.0, frictionERP=0.0, warmStartingFactor=0.0,
+                                     deterministicOverlappingPairs=1, physicsClientId=c)
+        g_norm = float(np.linalg.norm(self._gravity3))
+        self._up3 = -self._gravity3 / g_norm if g_norm > 0 else np.array([0.0, 0.0, 1.0])
+        if w.floor_height is not None:
+            shape = pb.createCollisionShape(pb.GEOM_PLANE, planeNormal=list(self._up3),
+                                            physicsClientId=c)
+            floor = pb.createMultiBody(0.0, shape, basePosition=list(w.floor_height * self._up3),
+                                       physicsClientId=c)
+            self._surface(floor, 1.0)
+        self._box_bounds = []
+        for box in w.boxes:
+            half = np.array(self._to3(box.half_extents))
+            if self.dim == 2:
+                half[1] = _OUT_OF_PLANE_HALF_EXTENT
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=list(half), physicsClientId=c)
+            center = np.array(self._to3(box.center))
+            body = pb.createMultiBody(0.0, shape, basePosition=list(center), physicsClientId=c)
+            self._surface(body, box.restitution)
+            self._box_bounds.append((center - half, center + half))
+        shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=w.radius, physicsClientId=c)
+        self._ball = pb.createMultiBody(w.mass, shape, basePosition=[0.0, 0.0, 1e6],
+                                        useMaximalCoordinates=True, physicsClientId=c)
+        # pybullet decays velocity by (1 - d) per second of simulated time on maximal bodies
+        self._surface(self._ball, w.restitution,
+                      linearDamping=-math.expm1(-w.linear_damping), angularDamping=0.0)
+
+    def _surface(self, body, restitution, **extra):
+        self._pb.changeDynamics(body, -1, restitution=restitution,
+                                lateralFriction=self.world.friction, rollingFriction=0.0,
+                                spinningFriction=0.0, contactProcessingThreshold=0.0,
+                                physicsClientId=self._client, **extra)
+
+    def run(self, state: np.ndarray, durations) -> np.ndarray:
+        """The states after each of the successive `durations` (seconds, >= 0), from
+        `state` = [p_world, v_world]."""
+        d, pb, c, ball = self.dim, self._pb, self._client, self._ball
+        out = np.empty((len(durations), 2 * d))
+        p3 = self._to3(state[:d])
+        v3 = np.array(self._to3(state[d:]))
+        for i, dt in enumerate(durations):
+            dt = float(dt)
+            if not dt >= 0.0:
+                raise FactorError(f"the bullet model runs forwards only (a step of {dt} s)")
+            n = self._substeps(p3, v3, dt)
+            if n:
+                h = dt / n
+                if h != self._h:
+                    pb.setPhysicsEngineParameter(fixedTimeStep=h, physicsClientId=c)
+                    self._h = h
+                half_step = 0.5 * h * self._gravity3
+                pb.resetBasePositionAndOrientation(ball, p3, _IDENTITY_QUATERNION,
+                                                   physicsClientId=c)
+                pb.resetBaseVelocity(ball, list(v3 - half_step), self._spin(p3, v3),
+                                     physicsClientId=c)
+                for _ in range(n):
+                    pb.stepSimulation(physicsClientId=c)
+                self.substeps += n
+                p3 = pb.getBasePositionAndOrientation(ball, physicsClientId=c)[0]
+                v3 = np.array(pb.getBaseVelocity(ball, physicsClientId=c)[0]) + half_step
+            out[i, :d] = (p3[0], p3[2]) if d == 2 else p3
+            out[i, d:] = (v3[0], v3[2]) if d == 2 else v3
+        if not np.all(np.isfinite(out)):
+            raise FactorError("the bullet simulation produced non-finite values")
+        return out
+
+    def _substeps(self, p3, v3, dt: float) -> int:
+        if dt == 0.0:
+            return 0
+        w = self.world
+        if self._touches(np.asarray(p3), v3, dt):
+            h = w.substep_s
+        elif w.linear_damping > 0.0:
+            h = FREE_SUBSTEP_S
+        else:
+            return 1
+        return max(1, math.ceil(dt / h - 1e-9))
+
+    def _touches(self, p3, v3, dt) -> bool:
+        """Whether the ball's free-flight sweep over dt, grown by the radius and
+        CLEARANCE_M, meets the floor or a box's bounding box. Gravity and the velocity
+        alone bound the sweep: damping only shortens it."""
+        g, reach = self._gravity3, self.world.radius + CLEARANCE_M
+        ends = [p3, p3 + v3 * dt + 0.5 * g * dt * dt]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_vertex = np.where(g != 0.0, -v3 / g, -1.0)
+        inside = (t_vertex > 0.0) & (t_vertex < dt)
+        vertex = p3 + v3 * t_vertex + 0.5 * g * t_vertex ** 2
+        lo = np.min(ends, axis=0)
+        hi = np.max(ends, axis=0)
+        lo = np.where(inside, np.minimum(lo, vertex), lo)
+        hi = np.where(inside, np.maximum(hi, vertex), hi)
+        if self.world.floor_height is not None:
+            # height along the floor normal over the sweep: a 1D parabola
+            h0, hv, hg = self._up3 @ p3, self._up3 @ v3, self._up3 @ g
+            heights = [h0, h0 + hv * dt + 0.5 * hg * dt * dt]
+            if hg != 0.0 and 0.0 < -hv / hg < dt:
+                heights.append(h0 - 0.5 * hv * hv / hg)
+            if min(heights) - self.world.floor_height < reach:
+                return True
+        for box_lo, box_hi in self._box_bounds:
+            if np.all(hi + reach > box_lo) and np.all(lo - reach < box_hi):
+                return True
+        return False
+
+    def _spin(self, p3, v3) -> list[float]:
+        """The state has no spin: a ball on the floor is taken to roll without slipping
+        (what friction would make of it), and a flying one not to spin."""
+        w = self.world
+        if w.friction == 0.0 or w.floor_height is None or w.radius == 0.0:
+            return [0.0, 0.0, 0.0]
+        gap = float(self._up3 @ np.asarray(p3)) - (w.floor_height + w.radius)
+        if gap > 1e-3 * w.radius:
+            return [0.0, 0.0, 0.0]
+        return list(np.cross(self._up3, v3) / w.radius)
+
+    def close(self):
+        if self._client is not None and self._client >= 0:
+            try:
+                self._pb.disconnect(physicsClientId=self._client)
+            except Exception:  # already gone (interpreter shutdown): nothing to release
+                pass
+        self._client = None
+
+    def __del__(self):
+        self.close()
+
+
+class BulletDynamics:
+    """The `DynamicsModel` protocol over a `BulletSimulator`: forwards only, Jacobians by
+    central differences (a relative step), guarded where a perturbation moves an impact to
+    another substep (a jump, not a slope: there the smaller one-sided difference is used).
+    `surrogate` is an analytic model of the same world without its boxes, used to guess a
+    RANSAC sample's state before shooting it with the simulator."""
+
+    reversible = False
+
+    def __init__(self, simulator: BulletSimulator, fd_step: float = FD_STEP,
+                 surrogate=None, name: str = "bullet"):
+        self.simulator = simulator
+        self.dim = simulator.dim
+        self.state_dim = 2 * self.dim
+        self.gravity = np.asarray(simulator.world.gravity, dtype=float)
+        self.fd_step = float(fd_step)
+        self.surrogate = surrogate
+        self.name = name
+        self.simulations = 0  # simulator runs (each a step or a whole rollout)
+
+    # -- the protocol ---------------------------------------------------------------
+    def step(self, state: np.ndarray, dt: float) -> np.ndarray:
+        self.simulations += 1
+        return self.simulator.run(np.asarray(state, dtype=float), [dt])[0]
+
+    def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
+        return self.step_and_jacobian(state, dt)[1]
+
+    def step_and_jacobian(self, state, dt):
+        states, jac = self._differentiated(np.asarray(state, dtype=float), [dt])
+        return states[0], jac[0]
+
+    # -- the global parametrisation -------------------------------------------------
+    def rollout(self, state: np.ndarray, t_s: np.ndarray, with_jacobians: bool = False):
+        """States at every sorted time in `t_s` from `state` at t_s[0], and, if asked,
+        d state_k / d state from 2 x state_dim perturbed rollouts."""
+        state = np.asarray(state, dtype=float)
+        durations = np.diff(np.asarray(t_s, dtype=float))
+        if not with_jacobians:
+            self.simulations += 1
+            return np.vstack([state, self.simulator.run(state, durations)]), None
+        states, jac = self._differentiated(state, durations)
+        return (np.vstack([state, states]),
+                np.concatenate([np.eye(self.state_dim)[None], jac]))
+
+    def _differentiated(self, state, durations):
+        """Nominal states after each duration and their (guarded) central-difference
+        Jacobians with respect to `state`."""
+        run = self.simulator.run
+        nominal = run(state, durations)
+        n = state.size
+        jac = np.empty((len(durations), n, n))
+        for j in range(n):
+            h = self.fd_step * max(1.0, abs(state[j]))
+            x = state.copy()
+            x[j] += h
+            plus = (run(x, durations) - nominal) / h
+            x[j] = state[j] - h
+            minus = (nominal - run(x, durations)) / h
+            jac[:, :, j] = _guarded(plus, minus)
+        self.simulations += 1 + 2 * n
+        return nominal, jac
+
+
+def _guarded(plus: np.ndarray, minus: np.ndarray) -> np.ndarray:
+    """Central difference where the one-sided ones agree; where one side jumped (an impact
+    moved to another substep: a change of order (1 + e) |v| h over a tiny step) the side
+    with the smaller change, row by row."""
+    central = 0.5 * (plus + minus)
+    p_norm = np.linalg.norm(plus, axis=-1)
+    m_norm = np.linalg.norm(minus, axis=-1)
+    jumped = np.abs(p_norm - m_norm) > 0.5 * (p_norm + m_norm) + 1.0
+    if not np.any(jumped):
+        return central
+    one_sided = np.where((p_norm <= m_norm)[..., None], plus, minus)
+    return np.where(jumped[..., None], one_sided, central)

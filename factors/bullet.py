@@ -30,14 +30,16 @@ from factors.native import native_stderr_silenced
 with native_stderr_silenced():  # pybullet prints its build time to stderr on import
     import pybullet
 
-# Substeps are chosen per frame, as a variable-step integrator with event detection would:
-# a frame whose free-flight sweep (grown by CLEARANCE_M) touches nothing is one substep,
-# exact with leapfrog velocities, or substeps of FREE_SUBSTEP_S under damping (pybullet
-# damps once per substep); any other frame is simulated in contact substeps. An impact is
+# Substeps are chosen as a variable-step integrator with event detection would: a frame
+# whose free-flight sweep (grown by CLEARANCE_M) touches nothing is one substep, exact
+# with leapfrog velocities, or substeps of FREE_SUBSTEP_S under damping (pybullet damps
+# once per substep); any other frame is checked likewise in chunks of CHUNK_S, and the
+# chunks that touch something are simulated in contact substeps of SUBSTEP_S. An impact is
 # found up to one contact substep late, so the rebound starts up to (1 + e) |v| h off:
 # 1.9 mm for a 7.4 m/s impact at 8 kHz. Measured: 1.1 us a substep.
 SUBSTEP_S = 1.0 / 8000.0
 FREE_SUBSTEP_S = 1.0 / 1000.0
+CHUNK_S = 1.0 / 240.0  # a frame near an obstacle is checked in chunks this long
 CLEARANCE_M = 1e-3
 # The simulated map is smooth only between impacts found at substep boundaries: its slope
 # within one substep's cell ignores that an impact comes earlier or later (the saltation
@@ -105,9 +107,13 @@ class BulletSimulator:
         pb.setGravity(*self._gravity3, physicsClientId=c)
         pb.setPhysicsEngineParameter(numSubSteps=0, restitutionVelocityThreshold=0.0, erp=0.0,
                                      contactERP=0.0, frictionERP=0.0, warmStartingFactor=0.0,
-                                     deterministicOverlappingPairs=1, physicsClientId=c)
+                                     contactSlop=0.0, deterministicOverlappingPairs=1,
+                                     physicsClientId=c)
         g_norm = float(np.linalg.norm(self._gravity3))
+        self._g_norm = g_norm
         self._up3 = -self._gravity3 / g_norm if g_norm > 0 else np.array([0.0, 0.0, 1.0])
+        self._up3_tuple = tuple(float(u) for u in self._up3)
+        self._floor = w.floor_height
         if w.floor_height is not None:
             shape = pb.createCollisionShape(pb.GEOM_PLANE, planeNormal=list(self._up3),
                                             physicsClientId=c)
@@ -123,7 +129,7 @@ class BulletSimulator:
             center = np.array(self._to3(box.center))
             body = pb.createMultiBody(0.0, shape, basePosition=list(center), physicsClientId=c)
             self._surface(body, box.restitution)
-            self._box_bounds.append((center - half, center + half))
+            self._box_bounds.append((tuple(center - half), tuple(center + half)))
         shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=w.radius, physicsClientId=c)
         self._ball = pb.createMultiBody(w.mass, shape, basePosition=[0.0, 0.0, 1e6],
                                         useMaximalCoordinates=True, physicsClientId=c)
@@ -140,72 +146,90 @@ class BulletSimulator:
     def run(self, state: np.ndarray, durations) -> np.ndarray:
         """The states after each of the successive `durations` (seconds, >= 0), from
         `state` = [p_world, v_world]."""
-        d, pb, c, ball = self.dim, self._pb, self._client, self._ball
+        d = self.dim
         out = np.empty((len(durations), 2 * d))
         p3 = self._to3(state[:d])
-        v3 = np.array(self._to3(state[d:]))
+        v3 = self._to3(state[d:])
         for i, dt in enumerate(durations):
             dt = float(dt)
             if not dt >= 0.0:
                 raise FactorError(f"the bullet model runs forwards only (a step of {dt} s)")
-            n = self._substeps(p3, v3, dt)
-            if n:
-                h = dt / n
-                if h != self._h:
-                    pb.setPhysicsEngineParameter(fixedTimeStep=h, physicsClientId=c)
-                    self._h = h
-                half_step = 0.5 * h * self._gravity3
-                pb.resetBasePositionAndOrientation(ball, p3, _IDENTITY_QUATERNION,
-                                                   physicsClientId=c)
-                pb.resetBaseVelocity(ball, list(v3 - half_step), self._spin(p3, v3),
-                                     physicsClientId=c)
-                for _ in range(n):
-                    pb.stepSimulation(physicsClientId=c)
-                self.substeps += n
-                p3 = pb.getBasePositionAndOrientation(ball, physicsClientId=c)[0]
-                v3 = np.array(pb.getBaseVelocity(ball, physicsClientId=c)[0]) + half_step
+            if dt > 0.0:
+                p3, v3 = self._frame(p3, v3, dt)
             out[i, :d] = (p3[0], p3[2]) if d == 2 else p3
             out[i, d:] = (v3[0], v3[2]) if d == 2 else v3
         if not np.all(np.isfinite(out)):
             raise FactorError("the bullet simulation produced non-finite values")
         return out
 
-    def _substeps(self, p3, v3, dt: float) -> int:
-        if dt == 0.0:
-            return 0
-        w = self.world
-        if self._touches(np.asarray(p3), v3, dt):
-            h = w.substep_s
-        elif w.linear_damping > 0.0:
-            h = FREE_SUBSTEP_S
-        else:
-            return 1
-        return max(1, math.ceil(dt / h - 1e-9))
+    def _frame(self, p3, v3, dt):
+        """One frame: whole if its sweep is clear, else in chunks of at most CHUNK_S, each
+        whole if clear, else in contact substeps."""
+        if not self._touches(p3, v3, dt):
+            return self._simulate(p3, v3, dt, self._free_substeps(dt))
+        chunks = max(1, math.ceil(dt / CHUNK_S - 1e-9))
+        length = dt / chunks
+        for _ in range(chunks):
+            if self._touches(p3, v3, length):
+                n = max(1, math.ceil(length / self.world.substep_s - 1e-9))
+            else:
+                n = self._free_substeps(length)
+            p3, v3 = self._simulate(p3, v3, length, n)
+        return p3, v3
+
+    def _free_substeps(self, dt):
+        if self.world.linear_damping > 0.0:
+            return max(1, math.ceil(dt / FREE_SUBSTEP_S - 1e-9))
+        return 1
+
+    def _simulate(self, p3, v3, dt, n):
+        """n pybullet steps over dt from (p3, v3), the velocity handed over half a step
+        behind and read back half a step ahead (leapfrog)."""
+        pb, c, ball = self._pb, self._client, self._ball
+        h = dt / n
+        if h != self._h:
+            pb.setPhysicsEngineParameter(fixedTimeStep=h, physicsClientId=c)
+            self._h = h
+        gx, gy, gz = self._gravity3
+        half = 0.5 * h
+        pb.resetBasePositionAndOrientation(ball, p3, _IDENTITY_QUATERNION, physicsClientId=c)
+        pb.resetBaseVelocity(ball, [v3[0] - half * gx, v3[1] - half * gy, v3[2] - half * gz],
+                             self._spin(p3, v3), physicsClientId=c)
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=c)
+        self.substeps += n
+        p3 = list(pb.getBasePositionAndOrientation(ball, physicsClientId=c)[0])
+        vx, vy, vz = pb.getBaseVelocity(ball, physicsClientId=c)[0]
+        return p3, [vx + half * gx, vy + half * gy, vz + half * gz]
 
     def _touches(self, p3, v3, dt) -> bool:
         """Whether the ball's free-flight sweep over dt, grown by the radius and
         CLEARANCE_M, meets the floor or a box's bounding box. Gravity and the velocity
-        alone bound the sweep: damping only shortens it."""
-        g, reach = self._gravity3, self.world.radius + CLEARANCE_M
-        ends = [p3, p3 + v3 * dt + 0.5 * g * dt * dt]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_vertex = np.where(g != 0.0, -v3 / g, -1.0)
-        inside = (t_vertex > 0.0) & (t_vertex < dt)
-        vertex = p3 + v3 * t_vertex + 0.5 * g * t_vertex ** 2
-        lo = np.min(ends, axis=0)
-        hi = np.max(ends, axis=0)
-        lo = np.where(inside, np.minimum(lo, vertex), lo)
-        hi = np.where(inside, np.maximum(hi, vertex), hi)
-        if self.world.floor_height is not None:
-            # height along the floor normal over the sweep: a 1D parabola
-            h0, hv, hg = self._up3 @ p3, self._up3 @ v3, self._up3 @ g
-            heights = [h0, h0 + hv * dt + 0.5 * hg * dt * dt]
-            if hg != 0.0 and 0.0 < -hv / hg < dt:
-                heights.append(h0 - 0.5 * hv * hv / hg)
-            if min(heights) - self.world.floor_height < reach:
+        alone bound the sweep: damping only shortens it. (Plain floats: this runs once
+        per frame or chunk, where numpy's call overhead would cost more than the step.)"""
+        reach = self.world.radius + CLEARANCE_M
+        if self._floor is not None:
+            (ux, uy, uz), floor = self._up3_tuple, self._floor
+            h0 = ux * p3[0] + uy * p3[1] + uz * p3[2]
+            hv = ux * v3[0] + uy * v3[1] + uz * v3[2]
+            lowest = min(h0, h0 + hv * dt - 0.5 * self._g_norm * dt * dt)
+            if self._g_norm > 0.0 and 0.0 < hv / self._g_norm < dt:
+                lowest = min(lowest, h0 + 0.5 * hv * hv / self._g_norm)
+            if lowest - floor < reach:
                 return True
+        if not self._box_bounds:
+            return False
+        lo, hi = [], []
+        for x, v, g in zip(p3, v3, self._gravity3):
+            end = x + v * dt + 0.5 * g * dt * dt
+            a, b = min(x, end), max(x, end)
+            if g != 0.0 and 0.0 < -v / g < dt:
+                top = x - 0.5 * v * v / g
+                a, b = min(a, top), max(b, top)
+            lo.append(a - reach)
+            hi.append(b + reach)
         for box_lo, box_hi in self._box_bounds:
-            if np.all(hi + reach > box_lo) and np.all(lo - reach < box_hi):
+            if all(h > bl for h, bl in zip(hi, box_lo)) and all(l < bh for l, bh in zip(lo, box_hi)):
                 return True
         return False
 

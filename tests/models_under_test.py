@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from factors.bullet import BulletDynamics, BulletSimulator, BulletWorld
 from factors.dynamics import Bounce, ConstantDisplacement, LinearFlight, constant_velocity
 
 G3 = (0.0, 0.0, -9.81)
@@ -26,7 +27,15 @@ def _cases():
         ("bounce-two-contacts-2d", Bounce(G2, 0.0, 0.2, 0.9), flying2, 2.0),
         ("bounce-backwards-3d", Bounce(G3, 0.0, 0.5, 0.8, damping=0.2), flying3, -0.9),
         ("bounce-damped-contact-2d", Bounce(G2, 0.0, 0.2, 0.7, damping=0.4), flying2, 1.3),
+        # the simulator, where its map is smooth: in flight (contacts: tests/factors/test_bullet.py)
+        ("bullet-flight-3d", bullet(G3, 0.0, 0.5, 0.8), flying3, 0.05),
+        ("bullet-flight-2d", bullet(G2, None, 0.2, 0.8), flying2, 0.3),
     ]
+
+
+def bullet(gravity, floor_height, radius, restitution, **world) -> BulletDynamics:
+    return BulletDynamics(BulletSimulator(BulletWorld(gravity, floor_height, radius,
+                                                      restitution=restitution, **world)))
 
 
 MODEL_CASES = _cases()

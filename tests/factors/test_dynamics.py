@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from factors.dynamics import Bounce, LinearFlight, flight_coefficients
+from factors.jacobians import FactorError
 from tests.jacobian_check import assert_model_jacobian
 from tests.models_under_test import G2, G3, MODEL_CASES, MODEL_IDS
 
@@ -25,6 +26,10 @@ def test_two_steps_equal_one(name, model, state, dt):
 
 @pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
 def test_backwards_undoes_forwards(name, model, state, dt):
+    if not getattr(model, "reversible", True):
+        with pytest.raises(FactorError, match="forwards only"):
+            model.step(state, -abs(dt))
+        return
     np.testing.assert_allclose(model.step(model.step(state, dt), -dt), state, rtol=1e-9, atol=1e-9)
 
 

@@ -33,23 +33,29 @@ with native_stderr_silenced():  # pybullet prints its build time to stderr on im
 # Substeps are chosen as a variable-step integrator with event detection would: a frame
 # whose free-flight sweep (grown by CLEARANCE_M) touches nothing is one substep, exact
 # with leapfrog velocities, or substeps of FREE_SUBSTEP_S under damping (pybullet damps
-# once per substep); any other frame is checked likewise in chunks of CHUNK_S, and the
-# chunks that touch something are simulated in contact substeps of SUBSTEP_S. An impact is
-# found up to one contact substep late, so the rebound starts up to (1 + e) |v| h off:
-# 1.9 mm for a 7.4 m/s impact at 8 kHz. Measured: 1.1 us a substep.
-SUBSTEP_S = 1.0 / 8000.0
+# once per substep); any other frame is checked likewise in chunks of CHUNK_S, and a chunk
+# that touches something runs in contact substeps. An impact is found up to one substep h
+# late, so the rebound starts up to (1 + e) |v_n| h off: h is chosen per chunk to keep that
+# under IMPACT_ERROR_M (v_n the speed toward the floor, or the whole speed near a box),
+# between MIN_SUBSTEP_S and REST_SUBSTEP_S. A ball resting on the floor hops by g h^2 every
+# substep (every impact bounces), so REST_SUBSTEP_S bounds its speed noise, g h = 5 mm/s.
+# Measured: 1.1 us a substep.
+IMPACT_ERROR_M = 5e-4
+MIN_SUBSTEP_S = 1.0 / 32000.0
+REST_SUBSTEP_S = 1.0 / 2000.0
 FREE_SUBSTEP_S = 1.0 / 1000.0
-CHUNK_S = 1.0 / 240.0  # a frame near an obstacle is checked in chunks this long
+CHUNK_S = 1.0 / 240.0
 CLEARANCE_M = 1e-3
 # The simulated map is smooth only between impacts found at substep boundaries: its slope
 # within one substep's cell ignores that an impact comes earlier or later (the saltation
 # term; the sign of d height / d height after an elastic bounce comes out wrong). A
 # difference step spanning many cells sees the physical slope: 1% of a 4 m coordinate is
-# 40 cells of a 1 mm cell (7.4 m/s at 8 kHz), a slope error of about 2.5%; free flight is
+# 80 cells of IMPACT_ERROR_M, a slope error of about 1%; free flight is
 # affine in the state, so the large step costs nothing there.
 FD_STEP = 1e-2
 _OUT_OF_PLANE_HALF_EXTENT = 1e3  # a 2D box is a long 3D box across the y axis
 _IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
+_NEAR_FLOOR, _NEAR_BOX = 1, 2
 
 
 @dataclass(frozen=True)
@@ -73,7 +79,7 @@ class BulletWorld:
     friction: float = 0.0
     linear_damping: float = 0.0  # 1/s: dv/dt = -linear_damping * v
     boxes: tuple[Obstacle, ...] = ()
-    substep_s: float = SUBSTEP_S
+    impact_error_m: float = IMPACT_ERROR_M
 
     @property
     def dim(self) -> int:
@@ -170,12 +176,28 @@ class BulletSimulator:
         chunks = max(1, math.ceil(dt / CHUNK_S - 1e-9))
         length = dt / chunks
         for _ in range(chunks):
-            if self._touches(p3, v3, length):
-                n = max(1, math.ceil(length / self.world.substep_s - 1e-9))
+            near = self._touches(p3, v3, length)
+            if near:
+                h = self._contact_substep(v3, near)
+                n = max(1, math.ceil(length / h - 1e-9))
             else:
                 n = self._free_substeps(length)
             p3, v3 = self._simulate(p3, v3, length, n)
         return p3, v3
+
+    def _contact_substep(self, v3, near) -> float:
+        if near == _NEAR_FLOOR:
+            u = self._up3_tuple
+            speed = abs(u[0] * v3[0] + u[1] * v3[1] + u[2] * v3[2])
+        else:
+            speed = math.sqrt(v3[0] ** 2 + v3[1] ** 2 + v3[2] ** 2)
+        return self.contact_substep(speed)
+
+    def contact_substep(self, speed: float) -> float:
+        """The substep for a chunk that may hold an impact at `speed` (m/s)."""
+        rebound = (1.0 + self.world.restitution) * speed
+        h = self.world.impact_error_m / rebound if rebound > 0.0 else REST_SUBSTEP_S
+        return min(max(h, MIN_SUBSTEP_S), REST_SUBSTEP_S)
 
     def _free_substeps(self, dt):
         if self.world.linear_damping > 0.0:
@@ -202,9 +224,10 @@ class BulletSimulator:
         vx, vy, vz = pb.getBaseVelocity(ball, physicsClientId=c)[0]
         return p3, [vx + half * gx, vy + half * gy, vz + half * gz]
 
-    def _touches(self, p3, v3, dt) -> bool:
+    def _touches(self, p3, v3, dt) -> int:
         """Whether the ball's free-flight sweep over dt, grown by the radius and
-        CLEARANCE_M, meets the floor or a box's bounding box. Gravity and the velocity
+        CLEARANCE_M, meets a box's bounding box (_NEAR_BOX) or else the floor
+        (_NEAR_FLOOR), or nothing (0). Gravity and the velocity
         alone bound the sweep: damping only shortens it. (Plain floats: this runs once
         per frame or chunk, where numpy's call overhead would cost more than the step.)"""
         reach = self.world.radius + CLEARANCE_M
@@ -215,10 +238,11 @@ class BulletSimulator:
             lowest = min(h0, h0 + hv * dt - 0.5 * self._g_norm * dt * dt)
             if self._g_norm > 0.0 and 0.0 < hv / self._g_norm < dt:
                 lowest = min(lowest, h0 + 0.5 * hv * hv / self._g_norm)
-            if lowest - floor < reach:
-                return True
+            near = _NEAR_FLOOR if lowest - floor < reach else 0
+        else:
+            near = 0
         if not self._box_bounds:
-            return False
+            return near
         lo, hi = [], []
         for x, v, g in zip(p3, v3, self._gravity3):
             end = x + v * dt + 0.5 * g * dt * dt
@@ -230,8 +254,8 @@ class BulletSimulator:
             hi.append(b + reach)
         for box_lo, box_hi in self._box_bounds:
             if all(h > bl for h, bl in zip(hi, box_lo)) and all(l < bh for l, bh in zip(lo, box_hi)):
-                return True
-        return False
+                return _NEAR_BOX
+        return near
 
     def _spin(self, p3, v3) -> list[float]:
         """The state has no spin: a ball on the floor is taken to roll without slipping

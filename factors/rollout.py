@@ -55,6 +55,7 @@ class Rollout:
         self.anchor_index = anchor_index
         self.rollouts = 0  # distinct anchors propagated: reported per solve
         self.linearizations = 0  # of them, with Jacobians
+        self.linearization_simulations = 0  # a simulator's runs for those (nominal + perturbed)
         self._states = (None, None)
         self._full = (None, None)
 
@@ -76,11 +77,22 @@ class Rollout:
         """(states, Jacobians d state_k / d anchor) at this anchor."""
         key = anchor.tobytes()
         if key != self._full[0]:
+            before = getattr(self.model, "simulations", 0)
             self._full = (key, self._propagate(anchor, True))
             self.linearizations += 1
+            self.linearization_simulations += getattr(self.model, "simulations", 1) - before
             if key != self._states[0]:
                 self.rollouts += 1
         return self._full[1]
+
+    @property
+    def simulations_per_linearization(self) -> float | None:
+        """Whole-trajectory runs per linearisation: 1 + 2 x state_dim for a simulator
+        (one nominal rollout and its perturbed ones, shared by every factor), 1 for an
+        analytic model (its Jacobians chain along the one propagation)."""
+        if not self.linearizations:
+            return None
+        return self.linearization_simulations / self.linearizations
 
 
 def rollout_point_error(rollout: Rollout, k: int, z_world: np.ndarray, this: gtsam.CustomFactor,

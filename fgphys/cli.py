@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     stream = sub.add_parser("stream", help="the fixed-lag smoother over one observations CSV")
     stream.add_argument("observations", help="OBS.csv")
     stream.add_argument("--config", required=True, help="SCENE.toml")
-    stream.add_argument("--model", required=True, help="cd, cv, ballistic, bounce-local")
+    stream.add_argument("--model", required=True, help="cd, cv, ballistic, bounce-local, bullet-local")
     stream.add_argument("--lag", required=True, type=float, help="smoother lag (seconds)")
     stream.add_argument("--out", required=True, help="EST.csv to write: the causal estimates")
     stream.add_argument("--backend", default="isam2", help="isam2 (default) or batch")
@@ -118,8 +118,10 @@ def _smooth(args) -> int:
     observed = int((result.inlier == result.inlier).sum())
     inliers = int((result.inlier == 1.0).sum())
     noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
+    sims = result.simulations_per_linearization
+    sims = "" if sims is None else f", {sims:g} rollouts per linearisation"
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
-          f"inliers{noise} -> {args.out}", file=sys.stderr)
+          f"inliers{noise}{sims} -> {args.out}", file=sys.stderr)
     if rrd:
         print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
     return 0

@@ -51,6 +51,8 @@ class SmootherResult:
     costs: tuple[float, ...] = ()  # graph error per LM iteration, last pass
     passes: int = 0
     rollouts: int | None = None  # global models: rollouts over the whole solve
+    # global models: whole-trajectory runs per linearisation (last solve), see Rollout
+    simulations_per_linearization: float | None = None
     ransac: RansacResult | None = None
     # (T, state_dim, state_dim) when asked for; None if GTSAM found the linearised system
     # too poorly conditioned to invert
@@ -117,6 +119,8 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
         chosen_row=chosen_row, obs_sigma=noise.sigma, process_noise=noise.q, costs=solve.costs,
         passes=passes, rollouts=solve.rollouts, ransac=seed,
+        simulations_per_linearization=(None if solve.rollout is None
+                                       else solve.rollout.simulations_per_linearization),
         covariance=cov if covariances else None,
     )
 

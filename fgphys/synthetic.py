@@ -1,6 +1,6 @@
 """Synthetic tracks for tests, the demo and the benchmarks: a true trajectory simulated
 from a scene (exactly with the analytic bounce model, or with quadratic air drag by fine
-RK4 steps with bisected floor contacts), then observations with Gaussian or heavy-tailed
+RK4 steps with bisected floor contacts, or by pybullet where the scene has boxes), then observations with Gaussian or heavy-tailed
 noise, uniform outliers, gaps and jittered timestamps, all from one seeded generator."""
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from factors.dynamics import Bounce, LinearFlight
+from fgphys.models import bullet_dynamics
 from fgphys.observations import Observations
 from fgphys.scene import Scene
 
@@ -25,7 +26,11 @@ def simulate(scene: Scene, p0, v0, t_s, drag: float = 0.0, substep: float = 2e-4
     """The true trajectory from (p0, v0) at t_s[0] through sorted t_s."""
     t_s = np.asarray(t_s, dtype=float)
     state = np.concatenate([np.asarray(p0, float), np.asarray(v0, float)])
-    if drag == 0.0:
+    if scene.boxes:
+        if drag:
+            raise ValueError("a scene with boxes is simulated by pybullet, which has no drag yet")
+        states = bullet_dynamics(scene).rollout(state, t_s)[0]
+    elif drag == 0.0:
         model = _exact_model(scene)
         states = [state]
         for dt in np.diff(t_s):

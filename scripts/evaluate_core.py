@@ -1,10 +1,10 @@
-"""Accuracy study of the core estimator: bounce-local and bounce-global against a
+"""Accuracy study of the estimator: the bounce and bullet models against a
 constant-velocity RTS smoother tuned to its best (oracle choice of process noise and gate)
 and, where the model is exact, against the Cramer-Rao bound, on the cases of
 `fgphys.cases`: synthetic throws with one difficulty each, and the real basketball flight
 (shared/data/real) with blocks of frames held out.
 
-    python scripts/evaluate_core.py [--seeds N] [--first-seed S]
+    python scripts/evaluate_core.py [--seeds N] [--first-seed S] [--models M,M,...]
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from fgphys.metrics import global_crb_mse, rms
 from fgphys.models import make_model
 from fgphys.smoother import smooth
 
-MODELS = ("bounce-local", "bounce-global")
+MODELS = ("bounce-local", "bounce-global", "bullet-local", "bullet-global")
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "basketball-throw-60fps.csv"
 
 
@@ -31,15 +31,18 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--first-seed", type=int, default=1000)
     parser.add_argument("--real", default=str(REAL), help="the basketball CSV")
+    parser.add_argument("--models", default=",".join(MODELS), help="comma-separated")
     args = parser.parse_args(argv)
-    print(f"{'case':<20} {'CRB':>7} {'bounce-local':>13} {'bounce-global':>14} {'tuned CV RTS':>13}"
-          f" {'local wins':>10} {'global wins':>11}")
+    models = tuple(args.models.split(","))
+    width = max(len(m) for m in models) + 1
+    print(f"{'case':<20} {'CRB':>7}" + "".join(f"{m:>{width}}" for m in models)
+          + f" {'tuned CV RTS':>13}  wins against it")
     for name in SYNTHETIC_CASES:
-        errs = {m: [] for m in MODELS + ("cv-rts",)}
+        errs = {m: [] for m in models + ("cv-rts",)}
         crbs = []
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             case = synthetic_case(name, np.random.default_rng(seed))
-            for m in MODELS:
+            for m in models:
                 errs[m].append(rms(smooth(case.obs, case.scene, m).p_world, case.truth.p_world))
             times, z = first_candidate(case.obs.t_s, case.obs.p_world)
             cv, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda p: rms(p, case.truth.p_world))
@@ -52,9 +55,9 @@ def main(argv=None) -> int:
         # RMS over all times of all seeds (comparable with the bound)
         r = {k: np.sqrt(np.mean(v ** 2)) for k, v in e.items()}
         crb = f"{np.sqrt(np.mean(crbs)):7.4f}" if crbs else "      -"
-        print(f"{name:<20} {crb} {r['bounce-local']:13.4f} {r['bounce-global']:14.4f}"
-              f" {r['cv-rts']:13.4f} {np.sum(e['bounce-local'] < e['cv-rts']):>5}/{args.seeds:<4}"
-              f" {np.sum(e['bounce-global'] < e['cv-rts']):>6}/{args.seeds:<4}")
+        wins = " ".join(f"{np.sum(e[m] < e['cv-rts'])}/{args.seeds}" for m in models)
+        print(f"{name:<20} {crb}" + "".join(f"{r[m]:{width}.4f}" for m in models)
+              + f" {r['cv-rts']:13.4f}  {wins}")
     print()
     print(f"{'causal (stream)':<20} {'bounce-local 0.5 s lag':>23} {'tuned CV Kalman filter':>23} {'wins':>6}")
     for name in ("bounces", "outliers-25", "gap-over-bounce", "heavy-tails", "drag"):
@@ -76,10 +79,10 @@ def main(argv=None) -> int:
     if Path(args.real).exists():
         for name, hold in BASKETBALL_HOLDOUTS:
             scene, t, p, obs, held = basketball(args.real, hold)
-            out = {m: rms(smooth(obs, scene, m).p_world[held], p[held]) for m in MODELS}
+            out = {m: rms(smooth(obs, scene, m).p_world[held], p[held]) for m in models}
             cv, _, _ = tuned_cv_rts(t, obs.p_world, 0.002, lambda q: rms(q[held], p[held]))
-            print(f"{name:<20} {'-':>7} {out['bounce-local']:13.4f} {out['bounce-global']:14.4f}"
-                  f" {rms(cv[held], p[held]):13.4f}")
+            print(f"{name:<20} {'-':>7}" + "".join(f"{out[m]:{width}.4f}" for m in models)
+                  + f" {rms(cv[held], p[held]):13.4f}")
     return 0
 
 

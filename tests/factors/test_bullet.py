@@ -1,14 +1,14 @@
 """The pybullet dynamics against the analytic physics it must reproduce. Tolerances come
 from the one approximation the simulator makes: an impact is found at the end of the
-contact substep h it falls in, so the rebound starts up to (1 + e) |v_n| h off (and the
-leapfrog velocity offset is reflected with it: up to (1 + e) g h in velocity); free
-flight is exact."""
+contact substep h it falls in (h chosen by the impact's speed), so the rebound starts up
+to (1 + e) |v_n| h off (and the leapfrog velocity offset is reflected with it: up to
+1.5 (1 + e) g h in velocity); free flight is exact."""
 
 import gtsam
 import numpy as np
 import pytest
 
-from factors.bullet import SUBSTEP_S, BulletDynamics, BulletSimulator, BulletWorld, Obstacle
+from factors.bullet import REST_SUBSTEP_S, BulletDynamics, BulletSimulator, BulletWorld, Obstacle
 from factors.dynamics import Bounce
 from factors.dynamics_factor import dynamics_factor
 from factors.rollout import Rollout, rollout_point_factor
@@ -50,8 +50,9 @@ def test_agrees_with_the_analytic_bounce(gravity, state, radius, e, damping, fra
     d = len(gravity)
     # each impact offsets the rest of the flight; a later impact is shifted by the earlier
     # offsets again, hence the factor 2
-    p_tol = 2.0 * np.sum((1 + e) * speeds * SUBSTEP_S)
-    v_tol = 2.0 * len(speeds) * (1 + e) * 9.81 * SUBSTEP_S + p_tol * 9.81 / max(speeds.min(), 1.0)
+    h = np.array([sim.simulator.contact_substep(v) for v in speeds])
+    p_tol = 2.0 * np.sum((1 + e) * speeds * h)
+    v_tol = 2.0 * np.sum(1.5 * (1 + e) * 9.81 * h) + p_tol * 9.81 / max(speeds.min(), 1.0)
     if damping:
         # pybullet damps once per 1 ms free-flight substep: O(g c h) per second flown
         p_tol += 9.81 * damping * 1e-3 * times[-1] ** 2
@@ -73,12 +74,13 @@ def test_restitution_measured_from_bounces_is_the_configured_one(e, impact_speed
     gap = (impact_speed ** 2 - v0 ** 2) / (2 * g)
     t_impact = (impact_speed + v0) / g
     after = 0.004 if e == 0 else min(0.004, 0.5 * e * impact_speed / g)
-    out = bullet(G3, 0.0, 0.5, e).step(np.array([0.0, 0.0, 0.5 + gap, 0.0, 0.0, v0]),
-                                       t_impact + after)
-    tolerance = 1.5 * (1 + e) * g * SUBSTEP_S / impact_speed
+    model = bullet(G3, 0.0, 0.5, e)
+    out = model.step(np.array([0.0, 0.0, 0.5 + gap, 0.0, 0.0, v0]), t_impact + after)
+    h = model.simulator.contact_substep(impact_speed)
+    tolerance = 1.5 * (1 + e) * g * h / impact_speed
     if e == 0:  # a dead ball stays on the floor
         assert abs(out[5]) / impact_speed <= tolerance
-        assert out[2] == pytest.approx(0.5, abs=impact_speed * SUBSTEP_S)
+        assert out[2] == pytest.approx(0.5, abs=impact_speed * h)
     else:
         assert (out[5] + g * after) / impact_speed == pytest.approx(e, abs=tolerance)
 
@@ -100,7 +102,7 @@ def test_a_ball_thrown_at_a_wall_bounces_back():
     hit = int(np.argmax(states[:, 2] < 0))
     assert 0 < hit < 30
     assert states[hit, 2] == pytest.approx(-0.9 * 4.0, abs=1e-9)
-    assert states[:, 0].max() <= 2.0 - 0.1 - 0.1 + (1 + 0.9) * 4.0 * SUBSTEP_S
+    assert states[:, 0].max() <= 2.0 - 0.1 - 0.1 + model.simulator.world.impact_error_m
     assert states[-1, 0] < states[hit, 0]
 
 
@@ -112,8 +114,8 @@ def test_a_rolling_ball_keeps_rolling_on_a_level_floor_with_friction():
     np.testing.assert_allclose(out[:2], state[3:5] * 1.0, atol=1e-6)
     # on the floor the ball hops by g h^2 each substep (every impact bounces): its normal
     # speed is somewhere between landing (g h), leaving (e g h) and the leapfrog offset
-    assert abs(out[5]) <= 2.0 * 9.81 * SUBSTEP_S
-    assert abs(out[2] - 0.2) <= 9.81 * SUBSTEP_S ** 2
+    assert abs(out[5]) <= 2.0 * 9.81 * REST_SUBSTEP_S
+    assert abs(out[2] - 0.2) <= 9.81 * REST_SUBSTEP_S ** 2
 
 
 def test_deterministic_and_independent_of_history():
@@ -140,7 +142,7 @@ def test_jacobian_through_a_bounce_is_the_physical_one():
     model = bullet(G3, 0.0, 0.5, 0.8)
     dt = 1.2
     (speed,) = _impact_speeds(analytic, THROW3, [0.0, dt])
-    bound = (1 + 0.8) * speed * SUBSTEP_S / model.fd_step + 1e-6
+    bound = (1 + 0.8) * speed * model.simulator.contact_substep(speed) / model.fd_step + 1e-6
     np.testing.assert_allclose(model.jacobian(THROW3, dt), analytic.jacobian(THROW3, dt),
                                atol=2 * bound)
 

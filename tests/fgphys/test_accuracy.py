@@ -1,6 +1,6 @@
 """Accuracy against truth on seeded cases the evaluation script does not use (seeds
-2000+): bounce-global against the Cramer-Rao bound where its model is exact, and both bounce
-models against a constant-velocity RTS smoother tuned to its best by an oracle (process
+2000+): the global models against the Cramer-Rao bound where their model is exact, and the
+bounce and bullet models against a constant-velocity RTS smoother tuned to its best by an oracle (process
 noise and gate chosen by the error against the truth). Known shortfalls are strict xfails:
 they document what does not hold yet and fail loudly the day it does."""
 
@@ -21,7 +21,8 @@ SEEDS = range(2000, 2006)
 REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real" / "basketball-throw-60fps.csv"
 # Unmodelled drag (0.05/m, about 13% of g at these speeds) biases a trajectory that must obey
 # the drag-free model exactly; estimating drag is the physical-parameters issue.
-GLOBAL_SHORTFALL = {"drag": "bounce-global cannot follow unmodelled drag"}
+GLOBAL_SHORTFALL = {"drag": "a global model cannot follow unmodelled drag"}
+MODELS = ("bounce-local", "bounce-global", "bullet-local", "bullet-global")
 
 
 def _errors(name, model):
@@ -37,10 +38,10 @@ def _errors(name, model):
 
 def _params():
     out = []
-    for model in ("bounce-local", "bounce-global"):
+    for model in MODELS:
         for name in SYNTHETIC_CASES:
             marks = []
-            if model == "bounce-global" and name in GLOBAL_SHORTFALL:
+            if model.endswith("global") and name in GLOBAL_SHORTFALL:
                 marks = [pytest.mark.xfail(strict=True, reason=GLOBAL_SHORTFALL[name])]
             out.append(pytest.param(model, name, marks=marks, id=f"{model}-{name}"))
     return out
@@ -53,16 +54,23 @@ def test_beats_tuned_constant_velocity_rts(model, name):
     assert np.mean(ours < reference) >= 5 / 6, (ours, reference)
 
 
-@pytest.mark.parametrize("name", [c for c in SYNTHETIC_CASES if synthetic_case(c, np.random.default_rng(0)).exact])
-def test_bounce_global_within_1_5x_cramer_rao(name):
+EXACT_CASES = [c for c in SYNTHETIC_CASES if synthetic_case(c, np.random.default_rng(0)).exact]
+
+
+# bounce-global is held to 1.5x; the simulator (its impacts up to a substep late, a few mm
+# off the analytic truth) to the issue's 2x
+@pytest.mark.parametrize("model, factor", [("bounce-global", 1.5), ("bullet-global", 2.0)])
+@pytest.mark.parametrize("name", EXACT_CASES)
+def test_global_within_a_factor_of_cramer_rao(model, factor, name):
     mse, bound = [], []
     for seed in SEEDS:
         case = synthetic_case(name, np.random.default_rng(seed))
-        mse.append(rms(smooth(case.obs, case.scene, "bounce-global").p_world, case.truth.p_world) ** 2)
+        mse.append(rms(smooth(case.obs, case.scene, model).p_world, case.truth.p_world) ** 2)
+        # the bound of the model the truth was made with
         dyn = make_model("bounce-global", case.scene).dynamics
         bound.append(global_crb_mse(dyn, case.anchor, case.truth.t_s,
                                     case.obs.observed & ~case.outlier, SIGMA_M))
-    assert np.sqrt(np.mean(mse) / np.mean(bound)) < 1.5
+    assert np.sqrt(np.mean(mse) / np.mean(bound)) < factor
 
 
 def _real_path():

@@ -35,6 +35,10 @@ class DynamicsModel(Protocol):
         """Both at once: what a linearisation needs, without solving the step twice."""
         ...
 
+    # Optional: `affine_at(state, dt, margin) -> (A, b) | None`, the step's map x -> A x + b
+    # where it is affine for every state within `margin` (m) of `state` (None elsewhere);
+    # such steps become GTSAM's own linear factors, with no Python call per evaluation.
+
 
 def flight_coefficients(t: float, damping: float) -> tuple[float, float, float]:
     """(a, b, decay) with v(t) = decay*v0 + a*g and p(t) = p0 + a*v0 + b*g under
@@ -67,6 +71,9 @@ class ConstantDisplacement:
     def step_and_jacobian(self, state, dt):
         return self.step(state, dt), self.jacobian(state, dt)
 
+    def affine_at(self, state, dt, margin=0.0):
+        return np.eye(self.state_dim), np.zeros(self.state_dim)
+
 
 class LinearFlight:
     """Free flight under constant gravity with linear damping: affine in the state.
@@ -95,6 +102,11 @@ class LinearFlight:
 
     def step_and_jacobian(self, state, dt):
         return self.step(state, dt), self.jacobian(state, dt)
+
+    def affine_at(self, state, dt, margin=0.0):
+        d = self.dim
+        a, b, _ = flight_coefficients(dt, self.damping)
+        return self.jacobian(state, dt), np.concatenate([b * self.gravity, a * self.gravity])
 
 
 def constant_velocity(dim: int) -> LinearFlight:
@@ -131,6 +143,7 @@ class Bounce:
         self.damping = float(damping)
         self.rest_speed = float(rest_speed)
         self.name = name
+        self._flight = LinearFlight(self.gravity, self.damping)
 
     # -- the protocol ---------------------------------------------------------------
     def step(self, state: np.ndarray, dt: float) -> np.ndarray:
@@ -146,6 +159,24 @@ class Bounce:
             return nominal, self._saltation_jacobian(record, dt)
         return nominal, self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal,
                                                events, resting)
+
+    def affine_at(self, state, dt, margin=0.0):
+        """Free flight's map where the step forwards stays `margin` above the contact
+        height for every state within `margin` of this one. The height is concave in time
+        (unless falling faster than terminal speed), so its lowest point is an end."""
+        if not dt > 0.0:
+            return None
+        d = self.dim
+        h0 = float(self.up @ state[:d])
+        vn = float(self.up @ state[d:])
+        if self.damping > 0.0 and vn <= -self.g_norm / self.damping:
+            return None
+        a, b, _ = flight_coefficients(dt, self.damping)
+        # a margin on the position moves the height by it; on the velocity, by a times it
+        h1 = h0 + a * vn - b * self.g_norm
+        if min(h0, h1) - self.contact_height <= margin * (1.0 + a):
+            return None
+        return self._flight.affine_at(state, dt)
 
     def _saltation_jacobian(self, record, dt):
         """Exact Jacobian through contacts: free-flight maps chained with a saltation

@@ -1,5 +1,7 @@
 """The local dynamics factor: ties the states at two consecutive times through a dynamics
-model, weighted by the paper's K1 (displacement) and K2 (velocity)."""
+model, weighted by the paper's K1 (displacement) and K2 (velocity) or by white-noise
+acceleration. Where the model's step is affine (free flight) the factor is GTSAM's own
+linear factor, pre-whitened: native code, no Python call per evaluation."""
 
 from __future__ import annotations
 
@@ -51,3 +53,20 @@ def dynamics_error(model: DynamicsModel, dt: float, this: gtsam.CustomFactor,
 def dynamics_factor(model: DynamicsModel, key_i: int, key_j: int, dt: float,
                     noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
     return gtsam.CustomFactor(noise, [key_i, key_j], partial(dynamics_error, model, float(dt)))
+
+
+def linear_dynamics_factor(key_i: int, key_j: int, A: np.ndarray, b: np.ndarray,
+                           noise: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
+    """x_j = A x_i + b: the same error as dynamics_factor for an affine model, as a linear
+    factor whitened by the noise's square-root information R (its error is exact at any
+    state, and linearising it is free)."""
+    n = A.shape[0]
+    A = checked(A, n, n, "affine dynamics")
+    b = checked(b, n, None, "affine dynamics offset")
+    R = noise.R()
+    linear = gtsam.JacobianFactor(key_i, R @ A, key_j, -R, -(R @ b),
+                                  gtsam.noiseModel.Unit.Create(n))
+    origin = gtsam.Values()
+    origin.insert(key_i, np.zeros(n))
+    origin.insert(key_j, np.zeros(n))
+    return gtsam.LinearContainerFactor(linear, origin)

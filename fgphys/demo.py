@@ -18,7 +18,8 @@ from fgphys.errors import InputError
 from fgphys.smoother import EstimationError, smooth
 from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
 
-DEMO_MODELS = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global")
+DEMO_MODELS = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global", "bullet-local",
+               "bullet-global")
 
 
 @dataclass(frozen=True)

@@ -307,7 +307,7 @@ class FixedLagSmoother:
     def _observation_factor(self, k, z, w):
         settings = self.scene.estimator
         noise = observation_noise(self.dim, self.sigma, float(w), settings.kernel,
-                                         settings.kernel_scale)
+                                  settings.kernel_scale, self.dyn.state_dim)
         return point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
 
     def _step(self, t_s, z, w):

@@ -10,8 +10,8 @@ import gtsam
 import numpy as np
 
 from factors.dynamics import DynamicsModel
-from factors.dynamics_factor import (dynamics_factor, dynamics_noise, white_acceleration_covariance,
-                                     white_acceleration_noise)
+from factors.dynamics_factor import (dynamics_factor, dynamics_noise, linear_dynamics_factor,
+                                     white_acceleration_covariance, white_acceleration_noise)
 from factors.observation import observation_noise, point_factor
 from factors.rollout import Rollout, rollout_point_factor
 
@@ -55,16 +55,34 @@ class DynamicsNoise:
         return dynamics_noise(self.model, *paper_weights(self.obs_sigma, dt, self.k1, self.k2))
 
 
-def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt) -> gtsam.NonlinearFactorGraph:
+def affine_steps(model: DynamicsModel, t_s: np.ndarray, states: np.ndarray,
+                 margin: float) -> list:
+    """Per step, the model's affine map (A, b) where it has one for every state within
+    `margin` metres of `states`, else None."""
+    affine_at = getattr(model, "affine_at", None)
+    if affine_at is None:
+        return [None] * (len(t_s) - 1)
+    return [affine_at(np.asarray(states[k], dtype=float), float(t_s[k + 1] - t_s[k]), margin)
+            for k in range(len(t_s) - 1)]
+
+
+def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
+                     affine: list | None = None) -> gtsam.NonlinearFactorGraph:
+    """A factor per consecutive pair: GTSAM's own linear factor where `affine` gives the
+    step's map (see affine_steps), the model's CustomFactor elsewhere."""
     graph = gtsam.NonlinearFactorGraph()
     for k in range(len(t_s) - 1):
         dt = float(t_s[k + 1] - t_s[k])
-        graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise_for_dt(dt)))
+        step = None if affine is None else affine[k]
+        if step is None:
+            graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise_for_dt(dt)))
+        else:
+            graph.add(linear_dynamics_factor(state_key(k), state_key(k + 1), *step, noise_for_dt(dt)))
     return graph
 
 
-def _noise(dim, obs_sigma, score, kernel, kernel_scale):
-    return observation_noise(dim, obs_sigma, float(score), kernel, kernel_scale)
+def _noise(dim, obs_sigma, score, kernel, kernel_scale, state_dim=None):
+    return observation_noise(dim, obs_sigma, float(score), kernel, kernel_scale, state_dim)
 
 
 def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sigma, kernel,
@@ -73,7 +91,7 @@ def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sig
     dim = z_world.shape[1]
     for r in rows:
         graph.add(point_factor(state_key(int(row_time[r])), z_world[r], state_dim,
-                               _noise(dim, obs_sigma, score[r], kernel, kernel_scale)))
+                               _noise(dim, obs_sigma, score[r], kernel, kernel_scale, state_dim)))
     return graph
 
 

@@ -28,6 +28,9 @@ MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
 Q_FLOOR = 1e-6  # lowest dynamics intensity, relative to the initial (paper-like) one
 MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as it is
+# A local step is a native linear factor if free flight holds this many observation sigmas
+# around its start; LM moves a seeded state by about one sigma.
+AFFINE_MARGIN_SIGMAS = 5.0
 # Beyond this many distinct times a batch solve takes too long to be useful (its passes
 # re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
 MAX_BATCH_TIMES = 10_000
@@ -180,22 +183,43 @@ class _Solve:
 
 
 def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_states) -> _Solve:
+    """Levenberg-Marquardt on the graph. A local model's steps that are free flight around
+    the start (AFFINE_MARGIN_SIGMAS from any contact) are native linear factors; a step the
+    solution then moves into contact gets the model's factor back, and the solve goes on
+    from there, until every linear step is still free flight at the solution."""
     dyn = model.dynamics
-    kernel, scale = settings.kernel, settings.kernel_scale
-    initial = gtsam.Values()
-    rollout = None
     if model.parametrisation == "global":
         rollout = Rollout(dyn, times, anchor_index=0)
-        graph = graphs.rollout_observation_factors(rollout, rows, row_time, obs.p_world,
-                                                   obs.score, noise.sigma, kernel, scale)
+        graph = graphs.rollout_observation_factors(rollout, rows, row_time, obs.p_world, obs.score,
+                                                   noise.sigma, settings.kernel, settings.kernel_scale)
+        initial = gtsam.Values()
         initial.insert(graphs.ANCHOR_KEY, np.asarray(initial_states[0], dtype=float))
-    else:
-        graph = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
-                                                 dyn.state_dim, noise.sigma, kernel, scale)
-        dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
-        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model))
-        for k, state in enumerate(initial_states):
-            initial.insert(graphs.state_key(k), np.asarray(state, dtype=float))
+        values, costs = _optimize(graph, initial, settings)
+        states = rollout.states(values.atVector(graphs.ANCHOR_KEY)).copy()
+        return _Solve(_finite(states), graph, values, costs, rollout, rollout.rollouts, len(rows))
+    observations = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
+                                                    dyn.state_dim, noise.sigma, settings.kernel,
+                                                    settings.kernel_scale)
+    dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
+    states = np.asarray(initial_states, dtype=float)
+    affine = graphs.affine_steps(dyn, times, states, AFFINE_MARGIN_SIGMAS * noise.sigma)
+    while True:
+        graph = gtsam.NonlinearFactorGraph(observations)
+        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine))
+        initial = gtsam.Values()
+        for k, state in enumerate(states):
+            initial.insert(graphs.state_key(k), state)
+        values, costs = _optimize(graph, initial, settings)
+        states = _finite(np.array([values.atVector(graphs.state_key(k)) for k in range(len(times))]))
+        now = graphs.affine_steps(dyn, times, states, 0.0)
+        moved = [k for k, step in enumerate(affine) if step is not None and now[k] is None]
+        if not moved:
+            return _Solve(states, graph, values, costs, None, None, len(rows))
+        for k in moved:
+            affine[k] = None
+
+
+def _optimize(graph, initial, settings):
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(settings.max_iterations)
     params.setRelativeErrorTol(settings.relative_tolerance)
@@ -203,14 +227,13 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
     costs = [graph.error(initial)]
     params.iterationHook = lambda _it, _before, after: costs.append(after)
     values = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
-    if model.parametrisation == "global":
-        states = rollout.states(values.atVector(graphs.ANCHOR_KEY)).copy()
-    else:
-        states = np.array([values.atVector(graphs.state_key(k)) for k in range(len(times))])
+    return values, tuple(costs)
+
+
+def _finite(states):
     if not np.all(np.isfinite(states)):
         raise FactorError("the optimiser produced non-finite states")
-    return _Solve(states, graph, values, tuple(costs), rollout,
-                  None if rollout is None else rollout.rollouts, len(rows))
+    return states
 
 
 def _variance_components(obs, model, settings, times, row_time, rows, noise: _Noise,

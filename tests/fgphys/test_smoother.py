@@ -1,8 +1,10 @@
 import dataclasses
 
+import gtsam
 import numpy as np
 import pytest
 
+from fgphys import graph as graphs
 from fgphys.metrics import global_crb_mse, rms
 from fgphys.models import make_model
 from fgphys.observations import Observations
@@ -141,3 +143,35 @@ def test_an_exception_inside_the_solver_is_an_estimation_error(monkeypatch):
     scene, _, obs, _, _ = paper_case(2)
     with pytest.raises(EstimationError, match="solver failed: Indeterminate linear system"):
         smooth(obs, scene, "bounce-local")
+
+
+@pytest.mark.parametrize("model", ["cv", "bounce-local"])
+def test_native_linear_steps_give_the_same_estimate_as_custom_factors(model, monkeypatch):
+    scene, truth, obs, _, _ = paper_case(41, outlier_rate=0.1)
+    native = smooth(obs, scene, model)
+    monkeypatch.setattr(graphs, "affine_steps", lambda _m, t_s, _s, _margin: [None] * (len(t_s) - 1))
+    custom = smooth(obs, scene, model)
+    np.testing.assert_array_equal(native.inlier, custom.inlier)
+    np.testing.assert_allclose(native.p_world, custom.p_world, atol=1e-6)
+    np.testing.assert_allclose(native.v_world, custom.v_world, atol=1e-5)
+
+
+def test_every_linear_step_is_free_flight_at_the_solution():
+    """Seeded 2 m above the truth, every step starts free flight, hence linear; the data
+    pull the solution into the floor, where the model's factors must come back. (From such
+    a seed LM need not find the bounces: the smoother's seed is RANSAC's, which has them.)"""
+    from fgphys.smoother import _Noise, _solve
+
+    scene, truth, obs, _, _ = paper_case(42, outlier_rate=0.0)
+    model = make_model("bounce-local", scene)
+    times, row_time = obs.times()
+    seed = np.hstack([truth.p_world + [0.0, 0.0, 2.0], truth.v_world])
+    assert all(step is not None for step in graphs.affine_steps(model.dynamics, times, seed, 0.5))
+    rows = np.flatnonzero(obs.observed)
+    # stiff dynamics: the linear model cannot fake a bounce with process noise
+    solve = _solve(obs, model, scene.estimator, times, row_time, rows, _Noise(0.1, 1e-3), seed)
+    at_solution = graphs.affine_steps(model.dynamics, times, solve.states, 0.0)
+    dynamics = [solve.graph.at(i) for i in range(len(rows), solve.graph.size())]
+    linear = [isinstance(f, gtsam.LinearContainerFactor) for f in dynamics]
+    assert not all(linear) and any(linear)
+    assert all(step is not None for step, is_linear in zip(at_solution, linear) if is_linear)

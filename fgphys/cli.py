@@ -119,7 +119,8 @@ def _smooth(args) -> int:
     inliers = int((result.inlier == 1.0).sum())
     noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
     sims = result.simulations_per_linearization
-    sims = "" if sims is None else f", {sims:g} rollouts per linearisation"
+    # a simulator's count (an analytic model's Jacobians chain along its one rollout)
+    sims = "" if sims is None or sims <= 1 else f", {sims:g} simulations per linearisation"
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
           f"inliers{noise}{sims} -> {args.out}", file=sys.stderr)
     if rrd:

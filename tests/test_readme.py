@@ -39,3 +39,17 @@ def test_worked_smooth_example_output_is_real(tmp_path):
     assert block.splitlines() == lines[0:2] + lines[10:15]
     summary = re.search(r"(bounce-global: 30 times.*) -> est.csv", text).group(1)
     assert summary in done.stderr
+
+
+def test_worked_bullet_example_summary_is_real(tmp_path):
+    import subprocess
+    import sys
+
+    text = (ROOT / "README.md").read_text()
+    summary = re.search(r"(bullet-global: 30 times.*) -> est-bullet.csv", text).group(1)
+    done = subprocess.run([sys.executable, "-m", "fgphys", "smooth", "examples/throw3d.csv",
+                           "--config", "examples/throw3d.toml", "--model", "bullet-global",
+                           "--out", str(tmp_path / "est-bullet.csv")], cwd=ROOT,
+                          capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert done.returncode == 0, done.stderr
+    assert summary in done.stderr

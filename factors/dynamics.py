@@ -155,7 +155,8 @@ class Bounce:
     def step_and_jacobian(self, state, dt):
         record = []
         nominal, events, resting = self.step_with_events(state, dt, record)
-        if not resting:
+        inside = float(self.up @ state[:self.dim]) < self.contact_height
+        if not resting and not (inside and events):
             return nominal, self._saltation_jacobian(record, dt)
         return nominal, self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal,
                                                events, resting)
@@ -250,6 +251,9 @@ class Bounce:
         up, g_n = self.up, -self.g_norm
         h = float(up @ p)
         vn = float(up @ v)
+        # A ball found inside the floor (a noisy estimate can be) meets it where it is:
+        # snapping it up to the floor would make the step jump with the sign of its speed.
+        floor = min(self.contact_height, h)
         p_tan = p - h * up
         v_tan = v - vn * up
         t_left = duration
@@ -260,7 +264,7 @@ class Bounce:
                 a, _, decay = flight_coefficients(t_left, damping)
                 p_tan, v_tan = p_tan + a * v_tan, decay * v_tan
                 break
-            t_hit = self._time_to_contact(h, vn, t_left, damping)
+            t_hit = self._time_to_contact(h - floor, vn, t_left, damping)
             t_fly = t_left if t_hit is None else t_hit
             a, b, decay = flight_coefficients(t_fly, damping)
             h, vn = h + a * vn + b * g_n, decay * vn + a * g_n
@@ -272,7 +276,7 @@ class Bounce:
             if record is not None:
                 record.append(("contact", (v_tan + vn * up, restitution)))
             events += 1
-            h = self.contact_height
+            h = floor
             vn = -restitution * vn
             if vn <= self.rest_speed or events >= self.MAX_EVENTS:
                 vn = 0.0
@@ -280,9 +284,9 @@ class Bounce:
             t_left -= t_hit
         return p_tan + h * up, v_tan + vn * up, events, resting
 
-    def _time_to_contact(self, h, vn, t_max, damping):
-        """First time in [0, t_max] at which the height reaches contact moving down, or None."""
-        gap = h - self.contact_height
+    def _time_to_contact(self, gap, vn, t_max, damping):
+        """First time in [0, t_max] at which the height above contact (`gap`) reaches 0
+        moving down, or None."""
         if gap <= 0.0 and vn <= 0.0:
             return 0.0  # on or in the floor and not leaving it: contact now
         if gap < 0.0:

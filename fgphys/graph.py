@@ -4,7 +4,7 @@ states (local parametrisation) or on a shared rollout (global parametrisation)."
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
@@ -41,15 +41,29 @@ class DynamicsNoise:
     q: float | None = None
     k1: float | None = None
     k2: float | None = None
+    # per step length: a regular clock asks for the same few thousand times over
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def covariance(self, dt: float) -> np.ndarray:
+        key = ("covariance", dt)
+        if key not in self._cache:
+            self._cache[key] = self._covariance(dt)
+        return self._cache[key]
+
+    def noise_model(self, dt: float) -> gtsam.noiseModel.Base:
+        key = ("noise", dt)
+        if key not in self._cache:
+            self._cache[key] = self._noise_model(dt)
+        return self._cache[key]
+
+    def _covariance(self, dt: float) -> np.ndarray:
         if self.q is not None:
             return white_acceleration_covariance(self.model, dt, self.q)
         k1, k2 = paper_weights(self.obs_sigma, dt, self.k1, self.k2)
         m = self.model
         return np.diag(np.r_[np.full(m.dim, 1.0 / k1), np.full(m.state_dim - m.dim, 1.0 / k2)])
 
-    def noise_model(self, dt: float) -> gtsam.noiseModel.Base:
+    def _noise_model(self, dt: float) -> gtsam.noiseModel.Base:
         if self.q is not None:
             return white_acceleration_noise(self.model, dt, self.q)
         return dynamics_noise(self.model, *paper_weights(self.obs_sigma, dt, self.k1, self.k2))

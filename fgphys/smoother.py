@@ -31,6 +31,7 @@ MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as i
 # A local step is a native linear factor if free flight holds this many observation sigmas
 # around its start; LM moves a seeded state by about one sigma.
 AFFINE_MARGIN_SIGMAS = 5.0
+SEED_WINDOW_TIMES = 100  # beyond twice this many times, a local model is seeded by windows
 # Beyond this many distinct times a batch solve takes too long to be useful (its passes
 # re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
 MAX_BATCH_TIMES = 10_000
@@ -89,11 +90,16 @@ def smooth(obs: Observations, scene: Scene, model_name: str,
 
 def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: bool):
     times, row_time = obs.times()
-    seed = ransac(obs, model, settings)
+    seed, estimate = _seeded(obs, model, settings)
     rows = np.flatnonzero(seed.inlier_rows)
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
-    estimate = _refined_seed(obs, model, settings, times, row_time, rows, noise, seed.states)
+    if model.parametrisation == "local":
+        # RANSAC's threshold is wide (14% of the track); an outlier inside it but off the
+        # refitted seed would pull the first solve across a bounce into a wrong basin
+        _, gated = _gate(obs, row_time, len(times), estimate, None, noise.sigma, gate, rows)
+        if len(np.unique(row_time[gated])) > model.min_sample:
+            rows = gated
     solve = None
     for passes in range(1, MAX_PASSES + 1):
         solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate)
@@ -155,6 +161,59 @@ def _initial_noise(obs, model, settings, times, rows, threshold) -> _Noise:
     dt = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
     q0 = 3.0 * sigma ** 2 / dt ** 3 if model.dynamics.state_dim > obs.dim else sigma ** 2 / dt
     return _Noise(sigma, q0, q_floor=Q_FLOOR * q0, sigma_floor=floor)
+
+
+def _seeded(obs, model: ModelChoice, settings: EstimatorSettings):
+    """RANSAC and its refit (see _refined_seed): (the RANSAC result, the seed states). A
+    local model's long sequence is seeded in windows of SEED_WINDOW_TIMES times (the last
+    one overlapping its neighbour), each time taking the window it is most central in: one two-point trajectory
+    cannot span minutes of bounces (its errors grow with each), and RANSAC's cost then
+    grows only linearly with the length. Times no window could seed are interpolated."""
+    times, row_time = obs.times()
+    if model.parametrisation != "local" or len(times) <= 2 * SEED_WINDOW_TIMES:
+        return _window_seed(obs, model, settings)
+    T = len(times)
+    starts = list(range(0, T - SEED_WINDOW_TIMES, SEED_WINDOW_TIMES)) + [T - SEED_WINDOW_TIMES]
+    states = np.full((T, model.dynamics.state_dim), np.nan)
+    inliers = np.zeros(len(obs.t_s), dtype=bool)
+    seeded = []
+    first_error = None
+    for start in starts:
+        stop = start + SEED_WINDOW_TIMES
+        mask = (row_time >= start) & (row_time < stop)
+        window = Observations(obs.t_s[mask], obs.p_world[mask], obs.score[mask])
+        try:
+            result, window_states = _window_seed(window, model, settings)
+        except InputError as exc:
+            first_error = first_error or exc
+            continue
+        seeded.append((start, stop, result, window_states, np.flatnonzero(mask)))
+    if not seeded:
+        raise first_error
+    centres = np.array([0.5 * (a + b - 1) for a, b, *_ in seeded])
+    owner = np.argmin(np.abs(np.arange(T)[:, None] - centres[None, :]), axis=1)
+    for i, (start, stop, result, window_states, window_rows) in enumerate(seeded):
+        mine = np.flatnonzero((owner == i) & (np.arange(T) >= start) & (np.arange(T) < stop))
+        states[mine] = window_states[mine - start]
+        picked = window_rows[result.inlier_rows]
+        inliers[picked[np.isin(row_time[picked], mine)]] = True
+    known = ~np.isnan(states[:, 0])
+    for j in range(states.shape[1]):
+        states[~known, j] = np.interp(times[~known], times[known], states[known, j])
+    results = [result for _, _, result, _, _ in seeded]
+    composite = RansacResult(states, inliers, results[0].sample_rows,
+                             float(np.median([r.threshold for r in results])),
+                             int(sum(r.min_inliers for r in results)),
+                             sum(r.iterations for r in results))
+    return composite, states
+
+
+def _window_seed(obs, model, settings):
+    times, row_time = obs.times()
+    seed = ransac(obs, model, settings)
+    rows = np.flatnonzero(seed.inlier_rows)
+    noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
+    return seed, _refined_seed(obs, model, settings, times, row_time, rows, noise, seed.states)
 
 
 def _refined_seed(obs, model, settings, times, row_time, rows, noise, states):

@@ -25,8 +25,7 @@ def _impact_speeds(model: Bounce, state, times):
     for dt in np.diff(times):
         record = []
         s = model.step_with_events(s, float(dt), record)[0]
-        speeds += [abs(model.up @ v) for kind, (v, _) in
-                   ((k, val) for k, val in record if k != "fly")]
+        speeds += [abs(model.up @ value[0]) for kind, value in record if kind == "contact"]
     return np.array(speeds)
 
 

@@ -114,3 +114,16 @@ def test_step_and_jacobian_agree_with_each_alone(name, model, state, dt):
     both = model.step_and_jacobian(state, dt)
     np.testing.assert_array_equal(both[0], model.step(state, dt))
     np.testing.assert_array_equal(both[1], model.jacobian(state, dt))
+
+
+@pytest.mark.parametrize("vn", [-0.3, 0.3])
+def test_a_ball_inside_the_floor_is_continuous_and_differentiable(vn):
+    """A state below the contact height (a noisy estimate can be) reflects in place when
+    moving down and flies out when moving up: no jump in position with the sign of vn, and
+    the Jacobian is the derivative on either side."""
+    model = Bounce(G3, 0.0, 0.5, 0.8)
+    state = np.array([0.0, 0.0, 0.49, 0.5, 0.0, vn])
+    assert_model_jacobian(model, state, 0.05, delta=1e-7, rtol=1e-5, atol=1e-5)
+    down = model.step(np.array([0.0, 0.0, 0.49, 0.5, 0.0, -1e-9]), 0.05)
+    up = model.step(np.array([0.0, 0.0, 0.49, 0.5, 0.0, 1e-9]), 0.05)
+    np.testing.assert_allclose(down, up, atol=1e-8)

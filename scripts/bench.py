@@ -1,0 +1,303 @@
+"""The benchmark: fgphys's speed as ratios against references run in the same process (so
+that the machine's speed cancels out), each with the accuracy of the run beside it.
+
+    python scripts/bench.py [--quick] [--json OUT.json]
+
+Keys (also printed as a table):
+- batch_speed_vs_scipy: scipy.optimize.least_squares on the same cost (vectorised numpy
+  residuals, analytic sparse Jacobian) over fgphys's solve of it; 3D bounce-local, 300
+  states, the same start (the smoother's seed), inliers and noise levels, no robust kernel
+  (scipy's losses act per residual component, GTSAM's on each observation's norm).
+- batch_scaling_10x: the whole fgphys batch (RANSAC, refinement, noise estimation) at 3000
+  states over the same at 300.
+- bullet_efficiency: pybullet frame simulations per second of estimator time (bullet-global
+  and bullet-local, whole smooth) over the raw rate of reset + the same substeps + read in
+  a tight loop on the same client.
+- stream_step_ms_p50, stream_step_ms_p95: a fixed-lag step, bounce-local, 30 Hz, 0.5 s lag.
+- global_sims_per_linearization: bullet-global's simulations per linearisation.
+- detect_fps_640x480: colour-histogram detection, frames per second (once the video front
+  end exists; null before).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import scipy.optimize
+import scipy.sparse
+
+from factors.bullet import BulletSimulator
+from fgphys import smoother as smoothing
+from fgphys.fixed_lag import FixedLagSmoother
+from fgphys.metrics import rms
+from fgphys.models import make_model
+from fgphys.ransac import ransac
+from fgphys.smoother import smooth
+from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
+
+SIGMA_M = 0.02
+RATE_HZ = 30.0
+
+
+def bouncing_case(n: int, seed: int = 0):
+    """n frames at 30 Hz of an elastic ball bouncing on (no rest: the same regime at any
+    length), 2 cm noise, 5% outliers."""
+    scene = paper_3d_scene(restitution=1.0)
+    t_s = np.arange(n) / RATE_HZ
+    truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
+    obs, _ = observe(truth, np.random.default_rng(seed), SIGMA_M, 0.05)
+    return scene, truth, obs
+
+
+# -- batch against scipy -------------------------------------------------------------------
+def _same_problem(scene, obs):
+    """The smoother's own start for its refinement: RANSAC's inliers and the refitted seed,
+    the noise levels it begins with."""
+    model = make_model("bounce-local", scene)
+    settings = scene.estimator
+    times, row_time = obs.times()
+    seed = ransac(obs, model, settings)
+    rows = np.flatnonzero(seed.inlier_rows)
+    noise = smoothing._initial_noise(obs, model, settings, times, rows, seed.threshold)
+    start = smoothing._refined_seed(obs, model, settings, times, row_time, rows, noise, seed.states)
+    return model, times, row_time, rows, noise, start
+
+
+def _fgphys_solve(scene, obs, problem):
+    import dataclasses
+
+    model, times, row_time, rows, noise, start = problem
+    settings = dataclasses.replace(scene.estimator, kernel="none")
+    began = time.perf_counter()
+    solve = smoothing._solve(obs, model, settings, times, row_time, rows, noise, start)
+    return time.perf_counter() - began, solve.states, solve.costs[-1]
+
+
+def _scipy_solve(obs, problem):
+    """least_squares on the same cost: whitened observation residuals of the inliers and
+    whitened dynamics residuals R (f(x_k) - x_k+1), f vectorised over the free-flight steps
+    (one affine map at a fixed rate) and per step through contacts."""
+    model, times, row_time, rows, noise, start = problem
+    dyn = model.dynamics
+    d, n = dyn.dim, dyn.state_dim
+    T = len(times)
+    dt = float(np.median(np.diff(times)))
+    assert np.allclose(np.diff(times), dt)
+    R = smoothing.graphs.DynamicsNoise(dyn, noise.sigma, noise.q).noise_model(dt).R()
+    A, b = dyn._flight.affine_at(np.zeros(n), dt)
+    k_obs = row_time[rows]
+    z = obs.p_world[rows]
+    w = np.sqrt(obs.score[rows])[:, None] / noise.sigma
+    contact_height, up = dyn.contact_height, dyn.up
+
+    def steps(x):
+        """f(x_k) and, for the contact steps, their Jacobians."""
+        h0 = x[:-1, :d] @ up
+        vn = x[:-1, d:] @ up
+        h1 = h0 + vn * dt - 0.5 * dyn.g_norm * dt * dt
+        free = np.minimum(h0, h1) > contact_height
+        pred = x[:-1] @ A.T + b
+        jac = {}
+        for k in np.flatnonzero(~free):
+            pred[k], jac[k] = dyn.step_and_jacobian(x[k], dt)
+        return pred, jac
+
+    def residuals(flat):
+        x = flat.reshape(T, n)
+        pred, _ = steps(x)
+        r_obs = (w * (x[k_obs, :d] - z)).ravel()
+        r_dyn = ((pred - x[1:]) @ R.T).ravel()
+        return np.concatenate([r_obs, r_dyn])
+
+    obs_rows = np.arange(len(rows) * d)
+    obs_cols = (k_obs[:, None] * n + np.arange(d)).ravel()
+    obs_vals = np.repeat(w[:, 0], d)
+
+    def jacobian(flat):
+        x = flat.reshape(T, n)
+        _, contact = steps(x)
+        RA = np.broadcast_to(R @ A, (T - 1, n, n)).copy()
+        for k, jac in contact.items():
+            RA[k] = R @ jac
+        base = len(rows) * d
+        ks = np.arange(T - 1)
+        row = base + ks[:, None, None] * n + np.arange(n)[None, :, None]
+        col_i = ks[:, None, None] * n + np.arange(n)[None, None, :]
+        rows_all = np.concatenate([obs_rows, np.broadcast_to(row, RA.shape).ravel(),
+                                   np.broadcast_to(row, RA.shape).ravel()])
+        cols_all = np.concatenate([obs_cols, np.broadcast_to(col_i, RA.shape).ravel(),
+                                   np.broadcast_to(col_i + n, RA.shape).ravel()])
+        vals_all = np.concatenate([obs_vals, RA.ravel(), np.broadcast_to(-R, RA.shape).ravel()])
+        return scipy.sparse.csr_matrix((vals_all, (rows_all, cols_all)),
+                                       shape=(base + (T - 1) * n, T * n))
+
+    began = time.perf_counter()
+    result = scipy.optimize.least_squares(residuals, np.asarray(start, float).ravel(), jac=jacobian,
+                                          method="trf", tr_solver="lsmr", x_scale="jac",
+                                          ftol=1e-10, xtol=1e-10, gtol=1e-10)
+    seconds = time.perf_counter() - began
+    return seconds, result.x.reshape(T, n), result.cost
+
+
+def batch_vs_scipy(repeats: int):
+    scene, truth, obs = bouncing_case(300)
+    problem = _same_problem(scene, obs)
+    ours = min((_fgphys_solve(scene, obs, problem) for _ in range(repeats)), key=lambda r: r[0])
+    theirs = min((_scipy_solve(obs, problem) for _ in range(repeats)), key=lambda r: r[0])
+    return {
+        "batch_speed_vs_scipy": theirs[0] / ours[0],
+        "batch_300_solve_s": ours[0], "scipy_300_solve_s": theirs[0],
+        "batch_300_solve_cost": ours[2], "scipy_300_solve_cost": theirs[2],
+        "batch_300_solve_rms_m": rms(ours[1][:, :3], truth.p_world),
+        "scipy_300_solve_rms_m": rms(theirs[1][:, :3], truth.p_world),
+    }
+
+
+def batch_scaling():
+    out = {}
+    for n in (300, 3000):
+        scene, truth, obs = bouncing_case(n)
+        began = time.perf_counter()
+        result = smooth(obs, scene, "bounce-local")
+        out[f"batch_{n}_s"] = time.perf_counter() - began
+        out[f"batch_{n}_rms_m"] = rms(result.p_world, truth.p_world)
+    out["batch_scaling_10x"] = out["batch_3000_s"] / out["batch_300_s"]
+    return out
+
+
+# -- the simulator in the estimator against raw pybullet --------------------------------
+class _Counting:
+    """Wraps a simulator's one-frame simulation to count calls and substeps."""
+
+    def __init__(self, simulator: BulletSimulator):
+        self.calls = 0
+        self.inner = simulator._simulate
+        simulator._simulate = self
+
+    def __call__(self, p3, v3, dt, n):
+        self.calls += 1
+        return self.inner(p3, v3, dt, n)
+
+
+def _raw_rate(simulator: BulletSimulator, substeps_per_call: float, calls: int) -> float:
+    """reset + k steps + read per call, in a tight loop on the same client: calls/s."""
+    pb, c, ball = simulator._pb, simulator._client, simulator._ball
+    k = max(1, int(round(substeps_per_call)))
+    began = time.perf_counter()
+    for i in range(calls):
+        pb.resetBasePositionAndOrientation(ball, [0.0, 0.0, 3.0 + 1e-3 * (i % 7)],
+                                           [0.0, 0.0, 0.0, 1.0], physicsClientId=c)
+        pb.resetBaseVelocity(ball, [1.0, 0.0, 0.5], [0.0, 0.0, 0.0], physicsClientId=c)
+        for _ in range(k):
+            pb.stepSimulation(physicsClientId=c)
+        pb.getBasePositionAndOrientation(ball, physicsClientId=c)
+        pb.getBaseVelocity(ball, physicsClientId=c)
+    return calls / (time.perf_counter() - began) * (substeps_per_call / k)
+
+
+def bullet_efficiency(seeds: int):
+    out = {}
+    scene = paper_3d_scene()
+    ratios = []
+    for name in ("bullet-global", "bullet-local"):
+        calls = substeps = seconds = 0.0
+        errors, sims = [], []
+        for seed in range(seeds):
+            rng = np.random.default_rng(5000 + seed)
+            p0, v0 = paper_3d_start(rng)
+            truth = simulate(scene, p0, v0, np.arange(30) * 0.1)
+            obs, _ = observe(truth, rng, 0.1, 0.1)
+            # the model smooth() builds, counted: patch the factory for this run
+            import fgphys.models as models
+
+            made = []
+            original = models.bullet_dynamics
+
+            def counted(scene_, original=original, made=made):
+                dyn = original(scene_)
+                made.append((dyn, _Counting(dyn.simulator)))
+                return dyn
+
+            models.bullet_dynamics = counted
+            try:
+                began = time.perf_counter()
+                result = smooth(obs, scene, name)
+                seconds += time.perf_counter() - began
+            finally:
+                models.bullet_dynamics = original
+            for dyn, counter in made:
+                calls += counter.calls
+                substeps += dyn.simulator.substeps
+            errors.append(rms(result.p_world, truth.p_world))
+            if result.simulations_per_linearization is not None:
+                sims.append(result.simulations_per_linearization)
+        raw = _raw_rate(made[0][0].simulator, substeps / calls, 20000)
+        ratio = (calls / seconds) / raw
+        ratios.append(ratio)
+        key = name.replace("-", "_")
+        out[f"{key}_frames_per_s"] = calls / seconds
+        out[f"{key}_raw_frames_per_s"] = raw
+        out[f"{key}_efficiency"] = ratio
+        out[f"{key}_rms_m"] = float(np.sqrt(np.mean(np.square(errors))))
+        out[f"{key}_s_per_run"] = seconds / seeds
+        if sims:
+            out["global_sims_per_linearization"] = float(np.mean(sims))
+    out["bullet_efficiency"] = min(ratios)
+    return out
+
+
+def stream_steps(steps: int):
+    scene, truth, obs = bouncing_case(steps, seed=1)
+    smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
+    step_ms, estimates = [], []
+    for t, z in zip(obs.t_s, obs.p_world):
+        began = time.perf_counter()
+        estimates.append(smoother.add(t, z[None]).p_world)
+        step_ms.append(1000.0 * (time.perf_counter() - began))
+    steady = np.array(step_ms[60:])  # after the seeds at 4, 8, 16 and 32 observed times
+    p = np.array(estimates)
+    ok = ~np.isnan(p[:, 0])
+    return {"stream_step_ms_p50": float(np.median(steady)),
+            "stream_step_ms_p95": float(np.percentile(steady, 95)),
+            "stream_causal_rms_m": rms(p[ok], truth.p_world[ok])}
+
+
+def detection():
+    try:
+        from fgphys import detect  # noqa: F401  (the video front end)
+    except ImportError:
+        return {"detect_fps_640x480": None}
+    from scripts.bench_detect import measure  # the front end's own benchmark
+
+    return measure()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
+    parser.add_argument("--json", help="write the results here")
+    args = parser.parse_args(argv)
+    results = {}
+    for what, run in (("batch vs scipy", lambda: batch_vs_scipy(2 if args.quick else 5)),
+                      ("batch scaling", batch_scaling),
+                      ("bullet in the estimator", lambda: bullet_efficiency(2 if args.quick else 6)),
+                      ("stream", lambda: stream_steps(600 if args.quick else 3000)),
+                      ("detection", detection)):
+        print(f"... {what}", file=sys.stderr, flush=True)
+        results.update(run())
+    width = max(len(k) for k in results)
+    for key, value in results.items():
+        shown = "-" if value is None else (f"{value:.4g}" if isinstance(value, float) else str(value))
+        print(f"{key:<{width}}  {shown}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({k: (None if v is None else float(v)) for k, v in results.items()}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

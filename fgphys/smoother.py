@@ -57,12 +57,20 @@ class SmootherResult:
     covariance: np.ndarray | None = None
 
 
-def smooth(obs: Observations, scene: Scene, model_name: str,
-           covariances: bool = False) -> SmootherResult:
-    """Estimate the trajectory behind `obs` with the named model of `scene`."""
+def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool = False,
+           seed_model: str | None = None) -> SmootherResult:
+    """Estimate the trajectory behind `obs` with the named model of `scene`.
+
+    `seed_model` names another model to initialise with: its RANSAC picks the inliers and
+    its trajectory (refitted to them) is the start that `model_name` refines (the paper's
+    Fig. 5: every model seeded by the collision model). `none` ignores it: it takes the
+    best-scored observation at each time as it is."""
     if obs.dim != scene.dim:
         raise InputError(f"observations are {obs.dim}D but the scene is {scene.dim}D")
     model = make_model(model_name, scene)
+    seeder = model if seed_model in (None, model_name) else make_model(seed_model, scene)
+    if seed_model is not None and seeder.parametrisation == "none":
+        raise InputError("seed model 'none' has no RANSAC to seed with")
     n_times = len(np.unique(obs.t_s))
     if n_times > MAX_BATCH_TIMES and model.parametrisation != "none":
         raise InputError(f"{n_times} distinct times is beyond the {MAX_BATCH_TIMES} a batch "
@@ -71,9 +79,11 @@ def smooth(obs: Observations, scene: Scene, model_name: str,
         return _best_observation(obs, model.name)
     try:
         with np.errstate(over="raise", invalid="ignore"):
-            return _smooth(obs, model, scene.estimator, covariances)
+            return _smooth(obs, model, scene.estimator, covariances, seeder)
     except FactorError as exc:
         raise EstimationError(f"model '{model.name}': {exc}") from None
+    except EstimationError:
+        raise  # already says what went wrong (it is a RuntimeError too)
     except (OverflowError, FloatingPointError):
         raise EstimationError(f"model '{model.name}': the numbers overflowed (coordinates "
                               "or times too large for the scene?)") from None
@@ -82,13 +92,15 @@ def smooth(obs: Observations, scene: Scene, model_name: str,
         raise EstimationError(f"model '{model.name}': the solver failed: {first}") from None
 
 
-def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: bool):
+def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: bool,
+            seeder: ModelChoice):
     times, row_time = obs.times()
-    seed = ransac(obs, model, settings)
+    seed = ransac(obs, seeder, settings)
     rows = np.flatnonzero(seed.inlier_rows)
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
-    estimate = _refined_seed(obs, model, settings, times, row_time, rows, noise, seed.states)
+    estimate = _refined_seed(obs, seeder, settings, times, row_time, rows, noise, seed.states)
+    estimate = _states_for(model, estimate, times, obs.dim)
     solve = None
     for passes in range(1, MAX_PASSES + 1):
         solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate)
@@ -162,6 +174,17 @@ def _refined_seed(obs, model, settings, times, row_time, rows, noise, states):
                       states).states
     except (FactorError, RuntimeError):
         return states  # keep the hypothesis RANSAC found
+
+
+def _states_for(model: ModelChoice, states: np.ndarray, times, dim: int) -> np.ndarray:
+    """A seed trajectory as `model`'s states: positions only, or positions and velocities
+    (from the seed's own, or differentiated where the seed had none)."""
+    n = model.dynamics.state_dim
+    if states.shape[1] == n:
+        return states
+    if n == dim:
+        return states[:, :dim]
+    return np.hstack([states[:, :dim], _gradient(times, states[:, :dim])])
 
 
 @dataclass(frozen=True)

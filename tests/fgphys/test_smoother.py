@@ -141,3 +141,42 @@ def test_an_exception_inside_the_solver_is_an_estimation_error(monkeypatch):
     scene, _, obs, _, _ = paper_case(2)
     with pytest.raises(EstimationError, match="solver failed: Indeterminate linear system"):
         smooth(obs, scene, "bounce-local")
+
+
+def _two_d_bounces_with_outliers(seed):
+    from fgphys.synthetic import observe
+
+    scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, radius=0.1, restitution=0.8)
+    truth = simulate(scene, [0.0, 2.0], [1.5, 1.0], np.arange(40) / 20.0)
+    obs, outlier = observe(truth, np.random.default_rng(seed), 0.03, 0.25)
+    return scene, truth, obs, outlier
+
+
+def test_seed_model_supplies_ransac_and_start():
+    scene, truth, obs, outlier = _two_d_bounces_with_outliers(6)
+    own = smooth(obs, scene, "cd")
+    seeded = smooth(obs, scene, "cd", seed_model="bounce-local")
+    collision = smooth(obs, scene, "bounce-local")
+    assert seeded.model == "cd" and seeded.ransac.sample_rows == collision.ransac.sample_rows
+    np.testing.assert_array_equal(seeded.ransac.inlier_rows, collision.ransac.inlier_rows)
+    # cd's own RANSAC (a point) lets outliers in; the collision RANSAC's inliers keep them out
+    assert not np.all(own.inlier[outlier] == 0.0)
+    assert np.all(seeded.inlier[outlier] == 0.0)
+    assert rms(seeded.p_world, truth.p_world) < rms(own.p_world, truth.p_world) / 5
+
+
+def test_seed_model_of_the_same_name_changes_nothing():
+    scene, _, obs, _ = _two_d_bounces_with_outliers(4)
+    a, b = smooth(obs, scene, "cv"), smooth(obs, scene, "cv", seed_model="cv")
+    assert a.p_world.tobytes() == b.p_world.tobytes()
+
+
+@pytest.mark.parametrize("seed_model, message", [("none", "no RANSAC"),
+                                                 ("bullet-local", "not built yet"),
+                                                 ("kalman", "unknown model")])
+def test_seed_model_that_cannot_seed_is_an_input_error(seed_model, message):
+    from fgphys.errors import InputError
+
+    scene, _, obs, _ = _two_d_bounces_with_outliers(4)
+    with pytest.raises(InputError, match=message):
+        smooth(obs, scene, "cv", seed_model=seed_model)

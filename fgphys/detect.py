@@ -24,6 +24,8 @@ MAX_RAW_PEAKS = 500  # local maxima looked at per frame, strongest first
 WEIGHT_POWER = 4.0  # weight ~ distance^-4: see match_weights
 MIN_TYPICAL_DISTANCE = 0.02  # a perfect match everywhere must not make every weight tiny
 MIN_WEIGHT = 1e-4  # weights stay positive (an observation's sigma finite)
+BLOB_REACH_RADII = 4.0  # a blur streak up to about three diameters long is followed whole
+BLOB_MAX_AREAS = 4.0  # a blob bigger than this many ball discs is not one ball
 BLOB_LEVEL = 25  # back-projection (of 255) above which a pixel in the box counts as ball
 
 
@@ -215,9 +217,11 @@ def detect(frame_bgr: np.ndarray, model: BallModel) -> Candidates:
     height, width = bp.shape
     r = model.radius_px
     disc = _disc(r)
+    disc_area = float(np.count_nonzero(disc))
     uv, scores = [], []
     for u0, v0 in peaks:
         u, v = _centroid(bp, float(u0), float(v0), r, s.centroid_iterations)
+        u, v = _blob_centroid(bp, u, v, r)
         if any((u - a) ** 2 + (v - b) ** 2 < r ** 2 for a, b in uv):
             continue  # two peaks converged on one blob
         patch, mask = _patch(hsv, disc, u, v)
@@ -226,8 +230,14 @@ def detect(frame_bgr: np.ndarray, model: BallModel) -> Candidates:
         hist = _histogram(patch, s, mask)
         distance = cv2.compareHist(model.histogram, hist.astype(np.float32),
                                    cv2.HISTCMP_BHATTACHARYYA)
+        # Where the disc runs off the frame, its missing part is not known to be ball: as
+        # pixels matching nothing, they scale the Bhattacharyya coefficient by the square
+        # root of the fraction inside (else a ball half out of the frame matches fully,
+        # its centroid half a radius inwards).
+        inside = float(np.count_nonzero(mask)) / disc_area
+        coefficient = (1.0 - float(distance) ** 2) * math.sqrt(inside)
         uv.append((u, v))
-        scores.append(1.0 - float(distance))
+        scores.append(1.0 - math.sqrt(max(1.0 - coefficient, 0.0)))
     # The density proposes, the match decides: a big ball-coloured blob has the densest
     # windows of all, but a window on the ball itself matches the model best.
     scores = np.asarray(scores, dtype=float)
@@ -295,6 +305,35 @@ def _centroid(bp, u, v, r, iterations):
             break
         u, v = u_new, v_new
     return u, v
+
+
+def _blob_centroid(bp, u, v, r):
+    """The centroid of the whole ball-coloured blob under (u, v), if it is ball-sized: a
+    motion-blurred ball is a streak longer than the mean-shift window, and any point
+    along its middle is a fixed point of the mean shift, while the streak's centroid is
+    the ball at mid-exposure. A blob much bigger than a ball (the ball against a
+    same-coloured object) keeps the mean-shift position."""
+    height, width = bp.shape
+    reach = int(math.ceil(BLOB_REACH_RADII * r))
+    cu, cv_ = int(round(u)), int(round(v))
+    x0, y0 = max(cu - reach, 0), max(cv_ - reach, 0)
+    x1, y1 = min(cu + reach + 1, width), min(cv_ + reach + 1, height)
+    if not (x0 <= cu < x1 and y0 <= cv_ < y1):
+        return u, v
+    roi = bp[y0:y1, x0:x1]
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((roi > BLOB_LEVEL).astype(np.uint8), connectivity=8)
+    label = labels[cv_ - y0, cu - x0]
+    if label == 0:
+        return u, v
+    left, top, bw, bh, area = stats[label]
+    touches_edge = (left == 0 and x0 > 0) or (top == 0 and y0 > 0) or \
+        (left + bw == x1 - x0 and x1 < width) or (top + bh == y1 - y0 and y1 < height)
+    if touches_edge or area > BLOB_MAX_AREAS * math.pi * r * r:
+        return u, v
+    weight = np.where(labels == label, roi, 0).astype(np.float32)
+    total = float(weight.sum())
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    return float((weight * xs).sum() / total), float((weight * ys).sum() / total)
 
 
 def _disc(r: float) -> np.ndarray:

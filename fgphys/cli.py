@@ -5,8 +5,6 @@ stderr and exit status 2, never a traceback, never a partial output file."""
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
 import sys
 from pathlib import Path
 
@@ -36,8 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     smooth = sub.add_parser("smooth", help="batch-smooth one observations CSV")
     smooth.add_argument("observations", help="OBS.csv")
     smooth.add_argument("--config", required=True, help="SCENE.toml")
-    smooth.add_argument("--model", required=True, help="none, cd, cv, ballistic, "
-                        "bounce-local, bounce-global, bullet-local, bullet-global")
+    smooth_models = ("none, cd, cv, ballistic, bounce-local, bounce-global, bullet-local, "
+                     "bullet-global")
+    smooth.add_argument("--model", required=True, help=smooth_models)
     smooth.add_argument("--out", required=True, help="EST.csv to write")
     smooth.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
     smooth.add_argument("--params-out", help="estimated physical parameters (JSON)")
@@ -53,12 +52,13 @@ def build_parser() -> argparse.ArgumentParser:
     stream.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
     stream.set_defaults(run=_stream)
 
-    track = sub.add_parser("track", help="estimate from a video (not available yet)")
-    track.add_argument("video", help="VIDEO")
-    track.add_argument("--config", help="SCENE.toml")
-    track.add_argument("--model")
-    track.add_argument("--out")
-    track.add_argument("--rrd", nargs="?", const="")
+    track = sub.add_parser("track", help="estimate the ball's trajectory in a video")
+    track.add_argument("video", help="VIDEO (any format OpenCV decodes)")
+    track.add_argument("--config", required=True, help="SCENE.toml with [camera] and [track]")
+    track.add_argument("--model", required=True, help=smooth_models)
+    track.add_argument("--out", required=True, help="EST.csv to write: frame,t,u,v, then x,y,...")
+    track.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
+    track.add_argument("--params-out", help="estimated physical parameters (JSON)")
     track.set_defaults(run=_track)
 
     inspect = sub.add_parser("inspect", help="summarise a rerun log (.rrd)")
@@ -167,37 +167,41 @@ def _rrd_path(args) -> str | None:
 
 
 def _track(args) -> int:
-    import cv2
+    from fgphys.estimate_io import write_track_estimate
+    from fgphys.progress import ProgressBar
+    from fgphys.scene import load_scene
+    from fgphys.video import check_track_scene, track
 
-    if args.config:
-        from fgphys.scene import load_scene
-
-        load_scene(args.config)
-    if not Path(args.video).is_file():
-        raise InputError("no such file", args.video)
-    with _native_stderr_silenced():  # FFmpeg logs its own complaints straight to fd 2
-        capture = cv2.VideoCapture(args.video)
-        try:
-            readable = capture.isOpened() and capture.read()[0]
-        finally:
-            capture.release()
-    if not readable:
-        raise InputError("cannot read a frame: not a video OpenCV can decode", args.video)
-    raise InputError("fgphys track: the video front end is not available yet")
-
-
-@contextlib.contextmanager
-def _native_stderr_silenced():
-    sys.stderr.flush()
-    saved = os.dup(2)
-    devnull = os.open(os.devnull, os.O_WRONLY)
+    scene = load_scene(args.config)
+    check_track_scene(scene, args.config)
+    if args.params_out:
+        raise InputError("--params-out: estimating physical parameters is not supported yet")
+    _check_out_dir(args.out)
+    rrd = _rrd_path(args)
+    bar = ProgressBar(f"{Path(args.video).name}: detecting")
     try:
-        os.dup2(devnull, 2)
-        yield
+        result = track(args.video, scene, args.model, progress=bar, covariances=rrd is not None,
+                       source=args.config)
     finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
+        bar.close()
+    if rrd:
+        from fgphys.rerun_log import RunLog
+
+        with RunLog(rrd, 2, focus=(args.model,)) as log:
+            log.log_track(args.video, result)
+    estimate = result.estimate
+    write_track_estimate(args.out, range(result.detections.n_frames), result.uv_px, estimate)
+    for note in result.notes:
+        print(f"fgphys: {note}", file=sys.stderr)
+    detected = int((estimate.inlier == estimate.inlier).sum())
+    inliers = int((estimate.inlier == 1.0).sum())
+    noise = ("" if estimate.obs_sigma != estimate.obs_sigma
+             else f", sigma {estimate.obs_sigma * result.camera.px_per_m:.3g} px")
+    print(f"{args.model}: {result.detections.n_frames} frames, {detected} with a detection, "
+          f"{inliers} inliers{noise} -> {args.out}", file=sys.stderr)
+    if rrd:
+        print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
+    return 0
 
 
 def _later(args, what: str) -> int:

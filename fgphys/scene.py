@@ -44,7 +44,7 @@ _WORLD_KEYS = {"gravity", "floor_height", "box"}
 _BALL_KEYS = {"radius", "mass", "restitution", "linear_damping", "friction", "drag"}
 _BOX_KEYS = {"center", "half_extents", "restitution"}
 _CAMERA_KEYS = {"kind", "px_per_m", "origin_px", "fps"}
-_TRACK_KEYS = {"first_bbox"}
+_TRACK_KEYS = {"first_bbox", "bbox_frame"}
 _TOP_KEYS = {"world", "ball", "camera", "track", "estimator"}
 
 

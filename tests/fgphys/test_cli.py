@@ -1,12 +1,15 @@
 import csv
+import io
 import os
 import subprocess
 import sys
+from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fgphys.cli import main
 from tests.fgphys.helpers import paper_case
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -136,8 +139,10 @@ def test_missing_files_and_arguments_exit_2(tmp_path):
     assert done.returncode == 2 and "no such file" in done.stderr
     done = run("smooth", "x.csv")
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
-    done = run("track", "x.mp4")
-    assert done.returncode == 2 and "no such file" in done.stderr
+    (tmp_path / "scene.toml").write_text(TRACK_SCENE + "[track]\nfirst_bbox = [1, 1, 9, 9]\n")
+    done = run("track", tmp_path / "x.mp4", "--config", tmp_path / "scene.toml", "--model", "cv",
+               "--out", tmp_path / "e.csv")
+    assert done.returncode == 2 and "x.mp4: no such file" in done.stderr
 
 
 def test_demo_prints_every_model_and_writes_its_log(tmp_path):
@@ -260,17 +265,6 @@ def test_inspect_bad_logs_exit_2(tmp_path):
         assert "Traceback" not in done.stderr
 
 
-def test_track_says_what_is_wrong_with_a_video(tmp_path):
-    (tmp_path / "junk.mp4").write_bytes(b"\x00\x01not a video" * 100)
-    done = run("track", tmp_path / "junk.mp4")
-    assert done.returncode == 2 and "cannot read a frame" in done.stderr
-    assert len(done.stderr.strip().splitlines()) == 1
-    real = ROOT.parent / "shared" / "data" / "real" / "thrown-green-ball.mp4"
-    if real.exists():
-        done = run("track", real)
-        assert done.returncode == 2 and "not available yet" in done.stderr
-
-
 def test_a_batch_beyond_its_limit_refuses_at_once(tmp_path):
     from fgphys.smoother import MAX_BATCH_TIMES
 
@@ -281,3 +275,89 @@ def test_a_batch_beyond_its_limit_refuses_at_once(tmp_path):
                "cv", "--out", tmp_path / "e.csv")
     assert done.returncode == 2 and "fgphys stream" in done.stderr
     assert not (tmp_path / "e.csv").exists()
+
+
+# -- fgphys track -----------------------------------------------------------------------
+def _track_files(rendered, tmp_path, scene_text=None):
+    seq = rendered("b", frames=30)
+    scene = tmp_path / "scene.toml"
+    scene.write_text(seq.scene.read_text() if scene_text is None else scene_text)
+    return seq, scene
+
+
+def test_track_round_trip(rendered, tmp_path):
+    seq, scene = _track_files(rendered, tmp_path)
+    outputs = []
+    for i in range(2):
+        out = tmp_path / f"est{i}.csv"
+        done = run("track", seq.video, "--config", scene, "--model", "bounce-local", "--out", out,
+                   "--rrd", tmp_path / f"run{i}.rrd")
+        assert done.returncode == 0, done.stderr
+        outputs.append(out.read_bytes())
+    assert outputs[0] == outputs[1]  # same video and scene, same bytes
+    rows = list(csv.DictReader(open(tmp_path / "est0.csv")))
+    assert list(rows[0]) == ["frame", "t", "u", "v", "x", "y", "vx", "vy", "inlier"]
+    assert [int(r["frame"]) for r in rows] == list(range(30))  # every frame, hidden ones too
+    assert {r["inlier"] for r in rows} <= {"0", "1", ""} and "" in {r["inlier"] for r in rows}
+    uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
+    assert np.sqrt(np.mean(np.sum((uv - seq.truth.uv_px) ** 2, axis=1))) < 4.0
+    xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
+    np.testing.assert_allclose(uv, np.column_stack([200 * xy[:, 0], 480 - 200 * xy[:, 1]]))
+    assert (tmp_path / "run0.rrd").stat().st_size > 10_000
+    assert not list(tmp_path.glob(".*.tmp"))
+    assert "bounce-local: 30 frames" in done.stderr
+
+
+TRACK_SCENE = """[world]
+gravity = [0.0, -9.81]
+floor_height = 0.4
+[ball]
+radius = 0.1
+[camera]
+kind = "planar"
+origin_px = [0.0, 480.0]
+px_per_m = 200.0
+"""
+
+
+@pytest.mark.parametrize("scene_text, args, message", [
+    (TRACK_SCENE, (), "track.first_bbox: missing"),
+    (TRACK_SCENE + "[track]\nfirst_bbox = [620, 100, 60, 60]\n", (), "not inside the 640x480 frame"),
+    (TRACK_SCENE + "[track]\nfirst_bbox = [300, 430, 40, 40]\n", (), "nothing in the box stands out"),
+    (TRACK_SCENE + "[track]\nfirst_bbox = [10, 10, 40]\n", (), "track.first_bbox: expected"),
+    (TRACK_SCENE + "[track]\nfirst_bbox = [10, 10, 40, 40]\nbbox_frame = -1\n", (), "bbox_frame"),
+    (TRACK_SCENE + "[track]\nfirst_box = [10, 10, 40, 40]\n", (), "unknown key 'track.first_box'"),
+    (TRACK_SCENE.split("[camera]")[0] + "[track]\nfirst_bbox = [10, 10, 40, 40]\n", (),
+     "needs a [camera] table"),
+    (TRACK_SCENE.replace('"planar"', '"pinhole"') + "[track]\nfirst_bbox = [1, 1, 9, 9]\n", (),
+     "camera.kind"),
+    (TRACK_SCENE.replace("[0.0, -9.81]", "[0.0, 0.0, -9.81]"), (), "world.gravity needs 2"),
+    (None, ("--model", "kalman"), "unknown model 'kalman'"),
+    (None, ("--model", "bullet-global"), "not built yet"),
+    (None, ("--params-out", "p.json"), "--params-out"),
+])
+def test_track_bad_input_exits_2_with_one_line(rendered, tmp_path, scene_text, args, message):
+    seq, scene = _track_files(rendered, tmp_path, scene_text)
+    out = tmp_path / "est.csv"
+    argv = ["track", str(seq.video), "--config", str(scene), "--model", "bounce-local",
+            "--out", str(out)]
+    for i in range(0, len(args), 2):  # later options override earlier ones
+        argv += [args[i], str(tmp_path / args[i + 1]) if args[i] == "--params-out" else args[i + 1]]
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        code = main(argv)
+    assert code == 2 and message in err.getvalue(), err.getvalue()
+    assert len(err.getvalue().strip().splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content", [b"", b"\x00\x01not a video at all" * 100],
+                         ids=["empty", "garbage"])
+def test_track_unreadable_video_exits_2_with_one_line(rendered, tmp_path, content):
+    _, scene = _track_files(rendered, tmp_path)
+    video = tmp_path / "clip.mp4"
+    video.write_bytes(content)
+    out = tmp_path / "est.csv"
+    done = run("track", video, "--config", scene, "--model", "cv", "--out", out)
+    assert done.returncode == 2 and "not a video OpenCV can decode" in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not out.exists()

@@ -1,0 +1,227 @@
+"""The video front end: a video file in, a trajectory out. Frames are read with OpenCV
+(any container and codec its FFmpeg decodes), the ball's colour model is learnt from the
+scene's `[track] first_bbox`, every frame's candidates are found (`fgphys.detect`), mapped
+to metres by the planar camera and smoothed by the chosen model; every frame, detected or
+not, gets an estimate. Frames stream through one at a time: memory does not grow with the
+video's length."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable, Iterator
+
+import cv2
+import numpy as np
+
+from fgphys.camera import PlanarCamera, camera_table, scale_from_ball
+from fgphys.detect import BallModel, DetectorSettings, detect, learn_ball, match_weights
+from fgphys.errors import InputError
+from fgphys.observations import Observations
+from fgphys.scene import Scene
+from fgphys.smoother import SmootherResult, smooth
+
+# The paper's Table I(g) threshold was 40 px; in ball radii it holds at any resolution.
+RANSAC_THRESHOLD_RADII = 2.0
+Progress = Callable[[int, int], None]  # (frames done, frames expected; 0 if unknown)
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Every frame's candidates, as rows: frames without any have one row of NaNs."""
+
+    frame: np.ndarray  # (N,) frame index of each row, non-decreasing
+    uv_px: np.ndarray  # (N, 2) pixels; NaN where the frame has no candidate
+    score: np.ndarray  # (N,) in (0, 1]; 1 on the NaN rows
+    n_frames: int
+    frame_size: tuple[int, int]  # (width, height)
+    video_fps: float  # what the file says; 0 if it says nothing
+    model: BallModel
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    camera: PlanarCamera
+    detections: Detections
+    observations: Observations  # the detections in metres, t = frame / fps
+    estimate: SmootherResult  # one state per frame
+    uv_px: np.ndarray  # (n_frames, 2): the estimate in pixels
+    notes: tuple[str, ...] = ()  # what was derived rather than given (e.g. the scale)
+
+
+@contextlib.contextmanager
+def _native_stderr_silenced():
+    """FFmpeg reports a broken file on file descriptor 2 itself, past Python: the user gets
+    one line from us instead."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def open_video(path: str | Path) -> cv2.VideoCapture:
+    """An OpenCV capture of `path`, at its first frame; InputError if the file is missing,
+    empty or not something OpenCV can decode a frame of."""
+    path = str(path)
+    if not Path(path).is_file():
+        raise InputError("no such file", path)
+    with _native_stderr_silenced():
+        probe = cv2.VideoCapture(path)
+        try:
+            readable = probe.isOpened() and probe.read()[0]
+        finally:
+            probe.release()
+        if not readable:
+            raise InputError("cannot read a frame: not a video OpenCV can decode (or empty)", path)
+        return cv2.VideoCapture(path)
+
+
+def frames(path: str | Path) -> Iterator[np.ndarray]:
+    """The video's frames (BGR, uint8) in order."""
+    capture = open_video(path)
+    try:
+        while True:
+            with _native_stderr_silenced():
+                ok, frame = capture.read()
+            if not ok:
+                return
+            yield frame
+    finally:
+        capture.release()
+
+
+def detect_video(path: str | Path, first_bbox, bbox_frame: int = 0,
+                 settings: DetectorSettings = DetectorSettings(), progress: Progress | None = None,
+                 source: str = "scene") -> Detections:
+    """The ball's model from `first_bbox` in frame `bbox_frame`, then every frame's
+    candidates. Frames before the model's frame are kept aside until it is learnt (only
+    those: a box on frame 0, the usual case, keeps nothing)."""
+    capture = open_video(path)
+    expected = max(int(capture.get(cv2.CAP_PROP_FRAME_COUNT)), 0)
+    video_fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
+    capture.release()
+    model = None
+    early: list[np.ndarray] = []
+    rows_frame, rows_uv, rows_score = [], [], []
+    size = (0, 0)
+
+    def add(k: int, frame: np.ndarray) -> None:
+        found = detect(frame, model)
+        if len(found):
+            rows_frame.extend([k] * len(found))
+            rows_uv.extend(found.uv_px)
+            rows_score.extend(found.score)
+        else:
+            rows_frame.append(k)
+            rows_uv.append((np.nan, np.nan))
+            rows_score.append(1.0)
+
+    count = 0
+    for k, frame in enumerate(frames(path)):
+        count = k + 1
+        size = (frame.shape[1], frame.shape[0])
+        if model is None:
+            if k < bbox_frame:
+                early.append(frame)
+                continue
+            model = learn_ball(frame, first_bbox, settings, source)
+            for j, kept in enumerate(early):
+                add(j, kept)
+            early = []
+        add(k, frame)
+        if progress is not None:
+            progress(count, expected)
+    if model is None:
+        raise InputError(f"track.bbox_frame: {bbox_frame} is beyond the video's {count} frames",
+                         source)
+    return Detections(np.asarray(rows_frame, dtype=np.int64),
+                      np.asarray(rows_uv, dtype=float).reshape(-1, 2),
+                      np.asarray(rows_score, dtype=float), count, size, video_fps, model)
+
+
+def planar_camera(scene: Scene, detections: Detections,
+                  source: str = "scene") -> tuple[PlanarCamera, tuple[str, ...]]:
+    """The scene's camera, with the video's frame rate and, where `px_per_m` is missing, the
+    scale from the ball's apparent radius; and notes saying what was derived."""
+    table = camera_table(scene.camera, source)
+    notes = []
+    fps = table.fps or detections.video_fps
+    if not fps or not np.isfinite(fps) or fps <= 0:
+        raise InputError("camera.fps: the video does not say its frame rate; set it", source)
+    px_per_m = table.px_per_m
+    if px_per_m is None:
+        px_per_m = scale_from_ball(detections.model.radius_px, scene.radius, source)
+        notes.append(f"camera.px_per_m not given: {px_per_m:.4g} px/m from the ball's apparent "
+                     f"radius ({detections.model.radius_px:.3g} px) and ball.radius "
+                     f"({scene.radius:g} m)")
+    return PlanarCamera(px_per_m, table.origin_px, fps), tuple(notes)
+
+
+def to_observations(detections: Detections, camera: PlanarCamera) -> Observations:
+    """The candidates in metres at t = frame / fps, weighted by their match (rows sharing a
+    frame are alternatives; frames without a candidate have one unobserved row)."""
+    t_s = detections.frame / camera.fps
+    found = ~np.isnan(detections.uv_px[:, 0])
+    weight = np.ones(len(t_s))
+    weight[found] = match_weights(detections.score[found], detections.frame[found])
+    return Observations(t_s, camera.to_world(detections.uv_px), weight, detections.frame.copy())
+
+
+def video_scene(scene: Scene, camera: PlanarCamera, radius_px: float) -> Scene:
+    """The scene as the smoother should see a video: where the scene gives no RANSAC
+    threshold, RANSAC_THRESHOLD_RADII ball radii (a detection off by more is not on the
+    ball); with `dynamics_noise = "paper"`, the paper's weights from the camera wherever
+    the scene gives no k1 or k2."""
+    settings = scene.estimator
+    if settings.ransac_threshold is None:
+        settings = replace(settings, ransac_threshold=RANSAC_THRESHOLD_RADII * radius_px
+                           / camera.px_per_m)
+    if settings.dynamics_noise == "paper":
+        k1, k2 = camera.paper_weights()
+        settings = replace(settings, k1=settings.k1 or k1, k2=settings.k2 or k2)
+    return replace(scene, estimator=settings)
+
+
+def check_track_scene(scene: Scene, source: str = "scene") -> tuple[list, int]:
+    """What `track` needs of a scene beyond what every scene has: 2D, a camera, a box.
+    Returns the box and the frame it is drawn on."""
+    if scene.dim != 2:
+        raise InputError("fgphys track estimates in the image plane: world.gravity needs 2 "
+                         "numbers (gravity along -y)", source)
+    camera_table(scene.camera, source)
+    if "first_bbox" not in scene.track:
+        raise InputError("track.first_bbox: missing (the ball's box [x, y, w, h] in pixels)",
+                         source)
+    bbox_frame = scene.track.get("bbox_frame", 0)
+    if isinstance(bbox_frame, bool) or not isinstance(bbox_frame, int) or bbox_frame < 0:
+        raise InputError(f"track.bbox_frame: expected a frame index (0 or more), got "
+                         f"{bbox_frame!r}", source)
+    return scene.track["first_bbox"], bbox_frame
+
+
+def track(video: str | Path, scene: Scene, model_name: str, progress: Progress | None = None,
+          seed_model: str | None = None, covariances: bool = False,
+          settings: DetectorSettings = DetectorSettings(), source: str = "scene") -> TrackResult:
+    """The whole pipeline: detections, camera, observations, smoothing, pixels back."""
+    bbox, bbox_frame = check_track_scene(scene, source)
+    detections = detect_video(video, bbox, bbox_frame, settings, progress, source)
+    camera, notes = planar_camera(scene, detections, source)
+    obs = to_observations(detections, camera)
+    if not obs.observed.any():
+        raise InputError("the ball was not found in any frame", str(video))
+    estimate = smooth(obs, video_scene(scene, camera, detections.model.radius_px), model_name,
+                      covariances, seed_model)
+    return TrackResult(camera, detections, obs, estimate, camera.to_px(estimate.p_world), notes)

@@ -1,0 +1,123 @@
+"""The video front end end to end on rendered videos (hold-out seeds) and the real throw:
+every frame gets an estimate; the best physics model within 4 px of the labels where the
+ball bounces; on the tilted roll, better than a constant-velocity RTS smoother tuned to its
+best by an oracle; the real flight a parabola with its apex near frame 26."""
+
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fgphys.baselines import first_candidate, tuned_cv_rts
+from fgphys.errors import InputError
+from fgphys.scene import load_scene
+from fgphys.video import detect_video, planar_camera, to_observations, track
+
+ROOT = Path(__file__).resolve().parents[2]
+REAL = ROOT.parent / "shared" / "data" / "real" / "thrown-green-ball.mp4"
+BOUNCE_MODELS = ("bounce-local", "bounce-global")
+# The contract: the best physics model within this of the labels (RMS over all frames,
+# hidden ones included) on the bouncing sequences.
+BOUNCE_BOUND_PX = 4.0
+
+
+def _rms_px(result, truth):
+    return float(np.sqrt(np.mean(np.sum((result.uv_px - truth.uv_px) ** 2, axis=1))))
+
+
+def test_every_frame_gets_a_row_and_the_observations_follow_the_detections(rendered):
+    seq = rendered("b", frames=40)
+    scene = load_scene(seq.scene)
+    detections = detect_video(seq.video, scene.track["first_bbox"])
+    assert detections.n_frames == 40 and detections.frame_size == (640, 480)
+    assert set(detections.frame) == set(range(40))
+    camera, notes = planar_camera(scene, detections)
+    assert notes == () and camera.fps == 30.0
+    obs = to_observations(detections, camera)
+    np.testing.assert_allclose(obs.t_s, detections.frame / 30.0)
+    hidden_frames = np.flatnonzero(seq.truth.visible == 0.0)
+    assert len(hidden_frames) and np.all(np.isnan(obs.p_world[np.isin(obs.frame, hidden_frames), 0]))
+    assert np.all((obs.score > 0) & (obs.score <= 1))
+    result = track(seq.video, scene, "bounce-local")
+    assert result.uv_px.shape == (40, 2) and np.all(np.isfinite(result.uv_px))
+    assert np.all(np.isnan(result.estimate.inlier[hidden_frames]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["a", "b", "d"])
+def test_bouncing_best_physics_model_within_4_px(rendered, name):
+    seq = rendered(name, frames=60)
+    scene = load_scene(seq.scene)
+    errors = {m: _rms_px(track(seq.video, scene, m), seq.truth) for m in BOUNCE_MODELS}
+    assert min(errors.values()) < BOUNCE_BOUND_PX, errors
+
+
+@pytest.mark.slow
+def test_tilted_roll_beats_the_oracle_tuned_cv_rts(rendered):
+    """The paper's finding holds too: on a floor tilted against the model's level one,
+    constant velocity is the best model here, not the bounce models."""
+    seq = rendered("c", frames=60)
+    scene = load_scene(seq.scene)
+    errors = {m: _rms_px(track(seq.video, scene, m), seq.truth) for m in ("cv",) + BOUNCE_MODELS}
+    result = track(seq.video, scene, "cv")
+    camera = result.camera
+    times, z = first_candidate(result.observations.t_s, result.observations.p_world)
+    rts, _, _ = tuned_cv_rts(times, z, 1.0 / camera.px_per_m, lambda p: float(np.sqrt(np.mean(
+        np.sum((camera.to_px(p) - seq.truth.uv_px) ** 2, axis=1)))))
+    oracle = float(np.sqrt(np.mean(np.sum((camera.to_px(rts) - seq.truth.uv_px) ** 2, axis=1))))
+    assert min(errors.values()) < oracle, (errors, oracle)
+    assert errors["cv"] < min(errors[m] for m in BOUNCE_MODELS), errors
+
+
+def test_scale_from_the_ball_when_px_per_m_is_missing(rendered):
+    seq = rendered("b", frames=40)
+    scene = load_scene(seq.scene)
+    camera_table = {k: v for k, v in scene.camera.items() if k != "px_per_m"}
+    scene = dataclasses.replace(scene, camera=camera_table)
+    detections = detect_video(seq.video, scene.track["first_bbox"])
+    camera, notes = planar_camera(scene, detections)
+    assert camera.px_per_m == pytest.approx(200.0, rel=0.08)
+    assert len(notes) == 1 and "px_per_m not given" in notes[0] and "ball.radius" in notes[0]
+
+
+def test_the_model_box_may_be_on_a_later_frame(rendered):
+    seq = rendered("b", frames=40)
+    scene = load_scene(seq.scene)
+    later = 10
+    u, v = seq.truth.uv_px[later]
+    r = 1.4 * 20.0
+    box = [int(u - r), int(v - r), int(2 * r), int(2 * r)]
+    detections = detect_video(seq.video, box, bbox_frame=later)
+    first = detections.uv_px[detections.frame == 0]
+    assert np.min(np.linalg.norm(first - seq.truth.uv_px[0], axis=1)) < 1.5
+    with pytest.raises(InputError, match="bbox_frame: 99 is beyond the video's 40 frames"):
+        detect_video(seq.video, box, bbox_frame=99)
+
+
+def _real_video():
+    if not REAL.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"the real recordings are missing: {REAL}")
+        pytest.skip("shared/data/real is not beside this checkout")
+    return REAL
+
+
+def test_real_throw_is_a_parabola_with_its_apex_near_frame_26():
+    scene = load_scene(ROOT / "examples" / "green-ball.toml")
+    result = track(_real_video(), scene, "ballistic")
+    v = result.uv_px[:, 1]
+    flight = np.arange(22, 32)  # free flight (the README of shared/data/real)
+    detected = result.estimate.chosen_row[flight]
+    assert np.all(detected >= 0)  # the ball is found in every frame of its flight
+    z_v = result.camera.to_px(result.observations.p_world[detected])[:, 1]
+    a, b, c = np.polyfit(flight, z_v, 2)
+    apex = -b / (2 * a)
+    assert 25.5 < apex < 27.5
+    assert abs(int(np.argmin(v)) - 26) <= 1  # the estimate's own apex, over all 60 frames
+    # the detections follow a parabola to within the blur of a 50 px/frame streak
+    assert np.sqrt(np.mean((np.polyval([a, b, c], flight) - z_v) ** 2)) < 4.0
+    # and the estimate follows the detections
+    assert np.sqrt(np.mean((v[flight] - z_v) ** 2)) < 4.0
+    assert a > 0  # image v grows downwards: the ball decelerates up, accelerates down

@@ -4,7 +4,6 @@ rows and points, every timeline with its range, and the final optimiser cost per
 
 from __future__ import annotations
 
-import datetime
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,7 +56,7 @@ def summarize(path: str | Path) -> LogSummary:
                                       for s in (row or ()))
         for timeline in OWN_TIMELINES:
             if timeline in batch.schema.names:
-                values = [_seconds(v) for v in batch.column(timeline).to_pylist()]
+                values = _timeline_values(batch.column(timeline))
                 low, high = timelines.get(timeline, (min(values), max(values)))
                 timelines[timeline] = (min(low, *values), max(high, *values))
         if name.startswith("/plots/") and name.endswith("/cost") and "iteration" in batch.schema.names:
@@ -71,8 +70,14 @@ def summarize(path: str | Path) -> LogSummary:
     return LogSummary(entities, timelines, {m: v for m, (_, v) in sorted(last_cost.items())})
 
 
-def _seconds(value):
-    return value.total_seconds() if isinstance(value, datetime.timedelta) else value
+def _timeline_values(column) -> list:
+    """Sequence numbers as they are, durations in seconds (read as integer nanoseconds:
+    a time such as 1/30 s has no exact microsecond timedelta)."""
+    import pyarrow as pa
+
+    if pa.types.is_duration(column.type):
+        return [ns / 1e9 for ns in column.cast(pa.duration("ns")).cast(pa.int64()).to_pylist()]
+    return column.to_pylist()
 
 
 def format_summary(path: str, summary: LogSummary) -> list[str]:

@@ -19,6 +19,15 @@ Entity layout (timelines: `frame`, the index of each distinct time, and `time`, 
   plots/<model>/cost                  graph error per Levenberg-Marquardt iteration
   plots/<model>/cost_by_iteration     the same as a bar chart (static: shown on any timeline)
   plots/<model>/step_ms               stream: wall time of each fixed-lag step (frame, time)
+  video/frame                         track: the video's frames, JPEG, a subsample of at most
+                                      MAX_VIDEO_FRAMES (frame, time)
+  video/detections/chosen, /others    track: the candidate the model used at each frame, and
+                                      the rest (pixels; frame, time)
+  video/<model>/estimate              track: the estimate in pixels (static line strip)
+  video/<model>/position              track: the estimate at each frame, a ball-sized circle
+  video/<model>/uncertainty           track: its 2-sigma ellipse in pixels
+Pixel coordinates are OpenCV's (pixel centres at whole numbers) shifted by half a pixel to
+rerun's (pixel centres at halves), so points sit on the image where OpenCV found them.
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
+import cv2
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
@@ -41,25 +51,32 @@ MODEL_COLORS = {
     "ballistic": (0, 200, 255), "bounce-local": (60, 120, 255), "bounce-global": (20, 40, 200),
 }
 ELLIPSE_POINTS = 33
+MAX_VIDEO_FRAMES = 30  # logged frames of a tracked video: enough to see it, a small file
+JPEG_QUALITY = 75
+CHOSEN_COLOR = (255, 60, 60)
 
 
 def blueprint(dim: int, models: list[str], focus: list[str], costs: list[str],
-              stream: bool) -> rrb.Blueprint:
+              stream: bool, video: bool = False) -> rrb.Blueprint:
     """The world view opens on the observations, the truth and the `focus` models (the
     viewer frames everything it shows, and a failing model's estimate can be metres off);
-    a second tab shows every model. Beside it: each model's cost per iteration (a bar
-    chart, visible on any timeline) and, for streams, the step times."""
+    a second tab shows every model; a tracked video comes first, in pixels. Beside it:
+    each model's cost per iteration (a bar chart, visible on any timeline) and, for
+    streams, the step times."""
     view = rrb.Spatial2DView if dim == 2 else rrb.Spatial3DView
     shown = ["/world/observations/**", "/world/truth"] + [f"/world/{m}/**" for m in focus]
     hidden = [f"- /world/{m}/ransac/hypothesis" for m in focus]  # no mid-path wildcards
     world = view(origin="/world", contents=shown + hidden, name="world: " + ", ".join(focus))
     everything = view(origin="/world", name="world: every model")
+    tabs = [world, everything]
+    if video:
+        tabs.insert(0, rrb.Spatial2DView(origin="/video", name="video (pixels)"))
     plots = [rrb.BarChartView(origin=f"/plots/{m}/cost_by_iteration", name=f"{m}: cost")
              for m in costs]
     if stream:
         plots.append(rrb.TimeSeriesView(origin="/plots", name="stream step (ms)",
                                         contents=[f"/plots/{m}/step_ms" for m in models]))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(world, everything), rrb.Vertical(*plots),
+    return rrb.Blueprint(rrb.Horizontal(rrb.Tabs(*tabs), rrb.Vertical(*plots),
                                         column_shares=[3, 1]), collapse_panels=True)
 
 
@@ -72,6 +89,7 @@ class RunLog:
         self.models: list[str] = []
         self.costs: list[str] = []  # models with an optimiser cost
         self.stream = False
+        self.video = False
         self._causal: dict[str, list] = {}  # stream: the estimates as they were
         self._tmp = temporary_beside(self.path)
         self.rec = rr.RecordingStream(application_id, recording_id="fgphys-run")
@@ -155,6 +173,48 @@ class RunLog:
                      self._points(candidates[~taken], colors=OUTLIER_COLOR))
         self.rec.log(f"plots/{model}/step_ms", rr.Scalars(float(step_ms)))
 
+    def log_track(self, video_path, result) -> None:
+        """A tracked video: the world view of its observations and estimate, and in pixels
+        a subsample of its frames with every frame's candidates and the estimate drawn."""
+        from fgphys.video import frames
+
+        obs, estimate, camera = result.observations, result.estimate, result.camera
+        self.video = True
+        self.log_observations(obs)
+        self.log_estimate(obs, estimate)
+        name = estimate.model
+        color = MODEL_COLORS.get(name, (255, 255, 255))
+        half = np.array([0.5, 0.5])  # OpenCV pixel centres to rerun's
+        self.rec.log(f"video/{name}/estimate",
+                     rr.LineStrips2D([result.uv_px + half], colors=color), static=True)
+        n_frames = result.detections.n_frames
+        step = max(1, -(-n_frames // MAX_VIDEO_FRAMES))
+        for k, frame in enumerate(frames(video_path)):
+            if k % step == 0:
+                self._at(k, estimate.t_s[k])
+                ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+                self.rec.log("video/frame", rr.EncodedImage(contents=jpeg.tobytes(),
+                                                            media_type="image/jpeg"))
+        uv_obs = camera.to_px(obs.p_world) + half
+        _, row_time = obs.times()
+        radius = result.detections.model.radius_px
+        scale = np.diag([camera.px_per_m, -camera.px_per_m])
+        for k in range(n_frames):
+            self._at(k, estimate.t_s[k])
+            rows = np.flatnonzero((row_time == k) & obs.observed)
+            chosen = rows == estimate.chosen_row[k] if estimate.inlier[k] == 1.0 else rows < 0
+            self.rec.log("video/detections/chosen",
+                         rr.Points2D(uv_obs[rows[chosen]], colors=CHOSEN_COLOR, radii=3.0))
+            self.rec.log("video/detections/others",
+                         rr.Points2D(uv_obs[rows[~chosen]], colors=OUTLIER_COLOR, radii=3.0))
+            self.rec.log(f"video/{name}/position", rr.Ellipses2D(
+                centers=[result.uv_px[k] + half], half_sizes=[[radius, radius]], colors=color))
+            if estimate.covariance is not None:
+                cov_px = scale @ estimate.covariance[k][:2, :2] @ scale.T
+                self.rec.log(f"video/{name}/uncertainty",
+                             self._uncertainty(result.uv_px[k] + half, cov_px, color))
+        self.rec.reset_time()
+
     def _uncertainty(self, center, covariance, color):
         """Two-sigma ellipsoid (3D) or ellipse (2D) of the position part of a covariance."""
         d = self.dim
@@ -167,7 +227,8 @@ class RunLog:
                                    quaternions=[rr.Quaternion(xyzw=_quaternion_xyzw(vectors))],
                                    colors=color)
         angle = np.linspace(0.0, 2.0 * np.pi, ELLIPSE_POINTS)
-        ring = center + (vectors * half) @ np.vstack([np.cos(angle), np.sin(angle)])
+        ring = np.asarray(center, dtype=float)[:, None] + (vectors * half) @ np.vstack(
+            [np.cos(angle), np.sin(angle)])
         return rr.LineStrips2D([ring.T], colors=color)
 
     def _seen(self, model: str) -> None:
@@ -179,7 +240,7 @@ class RunLog:
             self.rec.log(f"world/{model}/estimate", self._strips(
                 [np.array(path)], colors=MODEL_COLORS.get(model, (255, 255, 255))), static=True)
         self.rec.send_blueprint(blueprint(self.dim, self.models, self.focus or self.models,
-                                          self.costs, self.stream))
+                                          self.costs, self.stream, self.video))
         self.rec.flush()
         self.rec.disconnect()
         commit(self._tmp, self.path)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from rerun.chunk import RrdReader
 
 from fgphys.rerun_log import RunLog
@@ -62,3 +63,33 @@ def test_uncertainty_ellipsoids_follow_the_covariance(tmp_path):
     half = np.array(batch.column("Ellipsoids3D:half_sizes").to_pylist()[5][0])
     expected = 2.0 * np.sqrt(np.linalg.eigvalsh(result.covariance[5][:3, :3]))
     np.testing.assert_allclose(np.sort(half), np.sort(expected), rtol=1e-5)
+
+
+def test_track_log_holds_a_subsample_of_frames_and_pixel_space_drawings(rendered, tmp_path):
+    from fgphys.rerun_log import MAX_VIDEO_FRAMES
+    from fgphys.scene import load_scene
+    from fgphys.video import track
+
+    seq = rendered("b", frames=40)
+    result = track(seq.video, load_scene(seq.scene), "bounce-local", covariances=True)
+    with RunLog(tmp_path / "run.rrd", 2, focus=("bounce-local",)) as log:
+        log.log_track(seq.video, result)
+    entities = _read(tmp_path / "run.rrd")
+    frames = sum(len(batch) for _, batch in entities["/video/frame"])
+    assert 0 < frames <= MAX_VIDEO_FRAMES
+    (_, strip), = entities["/video/bounce-local/estimate"]
+    column = [n for n in strip.schema.names if n.endswith(":strips")][0]
+    points = np.array(strip.column(column).to_pylist()[0][0])
+    np.testing.assert_allclose(points, result.uv_px + 0.5, atol=1e-4)  # rerun's pixel centres
+    positions = sum(len(batch) for _, batch in entities["/video/bounce-local/position"])
+    assert positions == 40 and "/video/bounce-local/uncertainty" in entities
+    chosen = sum(len(row) for _, batch in entities["/video/detections/chosen"]
+                 for row in batch.column([n for n in batch.schema.names
+                                          if n.endswith(":positions")][0]).to_pylist())
+    assert chosen == int((result.estimate.inlier == 1.0).sum())
+    assert "/world/bounce-local/estimate" in entities  # the world view as for smooth
+    assert RrdReader(str(tmp_path / "run.rrd")).blueprints()
+    from fgphys.inspect_log import summarize
+
+    # frame times of 1/30 s have no exact microsecond timedelta: read as nanoseconds
+    assert summarize(tmp_path / "run.rrd").timelines["time"] == pytest.approx((0.0, 39 / 30))

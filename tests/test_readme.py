@@ -39,3 +39,21 @@ def test_worked_smooth_example_output_is_real(tmp_path):
     assert block.splitlines() == lines[0:2] + lines[10:15]
     summary = re.search(r"(bounce-global: 30 times.*) -> est.csv", text).group(1)
     assert summary in done.stderr
+
+
+def test_worked_track_example_output_is_real(tmp_path):
+    import subprocess
+    import sys
+
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"\$ sed -n '1,2p;40,43p' est.csv\n(.*?)```", text, re.S).group(1)
+    out = tmp_path / "est.csv"
+    done = subprocess.run([sys.executable, "-m", "fgphys", "track", "examples/bounce2d.mp4",
+                           "--config", "examples/bounce2d.toml", "--model", "bounce-local",
+                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert done.returncode == 0, done.stderr
+    lines = out.read_text().splitlines()
+    assert block.splitlines() == lines[0:2] + lines[39:43]
+    summary = re.search(r"(bounce-local: 60 frames.*) -> est.csv", text).group(1)
+    assert summary in done.stderr

@@ -1,0 +1,58 @@
+"""Detection speed at 640x480 on one core: `fgphys.detect.detect` over the frames of a
+rendered sequence (the paper's (d): blur, glare, a distractor), beside a plain OpenCV loop
+of colour conversion and calcBackProject on the same frames in the same process (the floor
+any colour-histogram detector pays), so the ratio says what the detector adds.
+
+    python scripts/bench_detect.py [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import cv2
+import numpy as np
+
+from fgphys.detect import detect, learn_ball
+from fgphys.render import first_bbox, paper_sequence, render_frames
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="passes over the frames")
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    spec = paper_sequence("d", seed=0)
+    frames = [frame for frame, _ in render_frames(spec)]
+    model = learn_ball(frames[0], first_bbox(spec))
+    height, width = frames[0].shape[:2]
+
+    def plain(frame):
+        hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
+        return cv2.calcBackProject([hsv], [0, 1], model.backprojection, [0, 180, 0, 256], 1)
+
+    for _ in range(2):  # warm caches and OpenCV's dispatch
+        detect(frames[0], model)
+        plain(frames[0])
+    timings = {}
+    for name, work in (("detect", lambda f: detect(f, model)), ("plain OpenCV", plain)):
+        best = np.inf
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            for frame in frames:
+                work(frame)
+            best = min(best, time.perf_counter() - start)
+        timings[name] = len(frames) / best
+    print(f"{len(frames)} frames of {width}x{height}, one core, best of {args.repeats} passes")
+    print(f"detect                      {timings['detect']:7.0f} frames/s")
+    print(f"cvtColor + calcBackProject  {timings['plain OpenCV']:7.0f} frames/s  "
+          f"(detect takes {timings['plain OpenCV'] / timings['detect']:.2f}x its time)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

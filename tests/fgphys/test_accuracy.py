@@ -4,9 +4,6 @@ models against a constant-velocity RTS smoother tuned to its best by an oracle (
 noise and gate chosen by the error against the truth). Known shortfalls are strict xfails:
 they document what does not hold yet and fail loudly the day it does."""
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -15,10 +12,10 @@ from fgphys.cases import BASKETBALL_HOLDOUTS, SIGMA_M, SYNTHETIC_CASES, basketba
 from fgphys.metrics import global_crb_mse, rms
 from fgphys.models import make_model
 from fgphys.smoother import smooth
+from tests.fgphys.helpers import real_recording
 
 pytestmark = pytest.mark.slow
 SEEDS = range(2000, 2006)
-REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real" / "basketball-throw-60fps.csv"
 # Unmodelled drag (0.05/m, about 13% of g at these speeds) biases a trajectory that must obey
 # the drag-free model exactly; estimating drag is the physical-parameters issue.
 GLOBAL_SHORTFALL = {"drag": "bounce-global cannot follow unmodelled drag"}
@@ -65,18 +62,10 @@ def test_bounce_global_within_1_5x_cramer_rao(name):
     assert np.sqrt(np.mean(mse) / np.mean(bound)) < 1.5
 
 
-def _real_path():
-    if not REAL.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"the real recordings are missing: {REAL}")
-        pytest.skip("shared/data/real is not beside this checkout")
-    return REAL
-
-
 def _real_errors(model):
     ours, reference = [], []
     for _, hold in BASKETBALL_HOLDOUTS:
-        scene, t, p, obs, held = basketball(_real_path(), hold)
+        scene, t, p, obs, held = basketball(real_recording("basketball-throw-60fps.csv"), hold)
         ours.append(rms(smooth(obs, scene, model).p_world[held], p[held]))
         cv, _, _ = tuned_cv_rts(t, obs.p_world, 0.002, lambda q: rms(q[held], p[held]))
         reference.append(rms(cv[held], p[held]))

@@ -4,7 +4,6 @@ ball bounces; on the tilted roll, better than a constant-velocity RTS smoother t
 best by an oracle; the real flight a parabola with its apex near frame 26."""
 
 import dataclasses
-import os
 from pathlib import Path
 
 import numpy as np
@@ -14,9 +13,9 @@ from fgphys.baselines import first_candidate, tuned_cv_rts
 from fgphys.errors import InputError
 from fgphys.scene import load_scene
 from fgphys.video import detect_video, planar_camera, to_observations, track
+from tests.fgphys.helpers import real_recording
 
 ROOT = Path(__file__).resolve().parents[2]
-REAL = ROOT.parent / "shared" / "data" / "real" / "thrown-green-ball.mp4"
 BOUNCE_MODELS = ("bounce-local", "bounce-global")
 # The contract: the best physics model within this of the labels (RMS over all frames,
 # hidden ones included) on the bouncing sequences.
@@ -84,10 +83,9 @@ def test_scale_from_the_ball_when_px_per_m_is_missing(rendered):
 
 def test_the_model_box_may_be_on_a_later_frame(rendered):
     seq = rendered("b", frames=40)
-    scene = load_scene(seq.scene)
     later = 10
     u, v = seq.truth.uv_px[later]
-    r = 1.4 * 20.0
+    r = 1.4 * 20.0  # a loose box: 1.4 radii of the 20 px ball each side
     box = [int(u - r), int(v - r), int(2 * r), int(2 * r)]
     detections = detect_video(seq.video, box, bbox_frame=later)
     first = detections.uv_px[detections.frame == 0]
@@ -96,17 +94,9 @@ def test_the_model_box_may_be_on_a_later_frame(rendered):
         detect_video(seq.video, box, bbox_frame=99)
 
 
-def _real_video():
-    if not REAL.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"the real recordings are missing: {REAL}")
-        pytest.skip("shared/data/real is not beside this checkout")
-    return REAL
-
-
 def test_real_throw_is_a_parabola_with_its_apex_near_frame_26():
     scene = load_scene(ROOT / "examples" / "green-ball.toml")
-    result = track(_real_video(), scene, "ballistic")
+    result = track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
     v = result.uv_px[:, 1]
     flight = np.arange(22, 32)  # free flight (the README of shared/data/real)
     detected = result.estimate.chosen_row[flight]
@@ -121,3 +111,36 @@ def test_real_throw_is_a_parabola_with_its_apex_near_frame_26():
     # and the estimate follows the detections
     assert np.sqrt(np.mean((v[flight] - z_v) ** 2)) < 4.0
     assert a > 0  # image v grows downwards: the ball decelerates up, accelerates down
+
+
+def test_video_scene_thresholds_in_ball_radii_and_the_papers_weights_from_the_camera():
+    from fgphys.camera import PlanarCamera
+    from fgphys.scene import parse_scene
+    from fgphys.video import RANSAC_THRESHOLD_RADII, video_scene
+
+    camera = PlanarCamera(250.0, (0.0, 480.0), 25.0)
+    plain = video_scene(parse_scene({"world": {"gravity": [0.0, -9.81]}}), camera, 20.0)
+    assert plain.estimator.ransac_threshold == pytest.approx(RANSAC_THRESHOLD_RADII * 20.0 / 250.0)
+    assert plain.estimator.k1 is None  # adaptive dynamics noise: no paper weights
+    paper = video_scene(parse_scene({"world": {"gravity": [0.0, -9.81]}, "estimator": {
+        "dynamics_noise": "paper", "ransac_threshold": 0.3}}), camera, 20.0)
+    assert paper.estimator.ransac_threshold == 0.3  # the scene's own wins
+    assert paper.estimator.k1 == pytest.approx(250.0 ** 2)
+    assert paper.estimator.k2 == pytest.approx(250.0 ** 2 * (0.5 * 25.0) ** 2)
+
+
+def test_any_container_opencv_reads(rendered, tmp_path):
+    import cv2
+
+    from fgphys.video import frames
+
+    seq = rendered("b", frames=40)
+    avi = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(avi), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    for frame in frames(seq.video):
+        writer.write(frame)
+    writer.release()
+    scene = load_scene(seq.scene)
+    mp4, mjpg = (track(path, scene, "bounce-global") for path in (seq.video, avi))
+    assert mjpg.detections.n_frames == 40
+    assert np.max(np.abs(mjpg.uv_px - mp4.uv_px)) < 1.0

@@ -2,8 +2,9 @@
 (any container and codec its FFmpeg decodes), the ball's colour model is learnt from the
 scene's `[track] first_bbox`, every frame's candidates are found (`fgphys.detect`), mapped
 to metres by the planar camera and smoothed by the chosen model; every frame, detected or
-not, gets an estimate. Frames stream through one at a time: memory does not grow with the
-video's length."""
+not, gets an estimate. Frames stream through one at a time and are not kept (only those
+before the model's frame, when the box is not on the first), so a long video costs its
+detections' memory, not its frames'."""
 
 from __future__ import annotations
 

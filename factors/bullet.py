@@ -56,6 +56,7 @@ FD_STEP = 1e-2
 _OUT_OF_PLANE_HALF_EXTENT = 1e3  # a 2D box is a long 3D box across the y axis
 _IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
 _NEAR_FLOOR, _NEAR_BOX = 1, 2
+_NO_SPIN = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,7 @@ class BulletSimulator:
     def _build(self):
         pb, c, w = self._pb, self._client, self.world
         self._gravity3 = np.array(self._to3(w.gravity))
+        self._gravity_tuple = tuple(float(g) for g in self._gravity3)
         pb.setGravity(*self._gravity3, physicsClientId=c)
         pb.setPhysicsEngineParameter(numSubSteps=0, restitutionVelocityThreshold=0.0, erp=0.0,
                                      contactERP=0.0, frictionERP=0.0, warmStartingFactor=0.0,
@@ -153,17 +155,19 @@ class BulletSimulator:
         """The states after each of the successive `durations` (seconds, >= 0), from
         `state` = [p_world, v_world]."""
         d = self.dim
-        out = np.empty((len(durations), 2 * d))
         p3 = self._to3(state[:d])
         v3 = self._to3(state[d:])
-        for i, dt in enumerate(durations):
+        rows = []
+        for dt in durations.tolist() if isinstance(durations, np.ndarray) else durations:
             dt = float(dt)
             if not dt >= 0.0:
                 raise FactorError(f"the bullet model runs forwards only (a step of {dt} s)")
             if dt > 0.0:
                 p3, v3 = self._frame(p3, v3, dt)
-            out[i, :d] = (p3[0], p3[2]) if d == 2 else p3
-            out[i, d:] = (v3[0], v3[2]) if d == 2 else v3
+            rows.append((*p3, *v3))
+        out = np.array(rows, dtype=float).reshape(len(rows), 6)
+        if d == 2:
+            out = out[:, [0, 2, 3, 5]]
         if not np.all(np.isfinite(out)):
             raise FactorError("the bullet simulation produced non-finite values")
         return out
@@ -212,17 +216,19 @@ class BulletSimulator:
         if h != self._h:
             pb.setPhysicsEngineParameter(fixedTimeStep=h, physicsClientId=c)
             self._h = h
-        gx, gy, gz = self._gravity3
+        gx, gy, gz = self._gravity_tuple
         half = 0.5 * h
+        spin = _NO_SPIN if self.world.friction == 0.0 else self._spin(p3, v3)
         pb.resetBasePositionAndOrientation(ball, p3, _IDENTITY_QUATERNION, physicsClientId=c)
-        pb.resetBaseVelocity(ball, [v3[0] - half * gx, v3[1] - half * gy, v3[2] - half * gz],
-                             self._spin(p3, v3), physicsClientId=c)
+        pb.resetBaseVelocity(ball, (v3[0] - half * gx, v3[1] - half * gy, v3[2] - half * gz),
+                             spin, physicsClientId=c)
+        step = pb.stepSimulation
         for _ in range(n):
-            pb.stepSimulation(physicsClientId=c)
+            step(physicsClientId=c)
         self.substeps += n
-        p3 = list(pb.getBasePositionAndOrientation(ball, physicsClientId=c)[0])
+        p3 = pb.getBasePositionAndOrientation(ball, physicsClientId=c)[0]
         vx, vy, vz = pb.getBaseVelocity(ball, physicsClientId=c)[0]
-        return p3, [vx + half * gx, vy + half * gy, vz + half * gz]
+        return p3, (vx + half * gx, vy + half * gy, vz + half * gz)
 
     def _touches(self, p3, v3, dt) -> int:
         """Whether the ball's free-flight sweep over dt, grown by the radius and
@@ -331,17 +337,17 @@ class BulletDynamics:
         run = self.simulator.run
         nominal = run(state, durations)
         n = state.size
-        jac = np.empty((len(durations), n, n))
+        plus = np.empty((n, len(durations), n))  # [column, time, row]
+        minus = np.empty_like(plus)
         for j in range(n):
             h = self.fd_step * max(1.0, abs(state[j]))
             x = state.copy()
             x[j] += h
-            plus = (run(x, durations) - nominal) / h
+            plus[j] = (run(x, durations) - nominal) / h
             x[j] = state[j] - h
-            minus = (nominal - run(x, durations)) / h
-            jac[:, :, j] = _guarded(plus, minus)
+            minus[j] = (nominal - run(x, durations)) / h
         self.simulations += 1 + 2 * n
-        return nominal, jac
+        return nominal, _guarded(plus, minus).transpose(1, 2, 0)
 
 
 def _guarded(plus: np.ndarray, minus: np.ndarray) -> np.ndarray:

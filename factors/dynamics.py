@@ -74,6 +74,9 @@ class ConstantDisplacement:
     def affine_at(self, state, dt, margin=0.0):
         return np.eye(self.state_dim), np.zeros(self.state_dim)
 
+    def free_steps(self, states, dts, margin=0.0):
+        return np.ones(len(dts), dtype=bool)
+
 
 class LinearFlight:
     """Free flight under constant gravity with linear damping: affine in the state.
@@ -104,9 +107,11 @@ class LinearFlight:
         return self.step(state, dt), self.jacobian(state, dt)
 
     def affine_at(self, state, dt, margin=0.0):
-        d = self.dim
         a, b, _ = flight_coefficients(dt, self.damping)
         return self.jacobian(state, dt), np.concatenate([b * self.gravity, a * self.gravity])
+
+    def free_steps(self, states, dts, margin=0.0):
+        return np.ones(len(dts), dtype=bool)
 
 
 def constant_velocity(dim: int) -> LinearFlight:
@@ -178,6 +183,21 @@ class Bounce:
         if min(h0, h1) - self.contact_height <= margin * (1.0 + a):
             return None
         return self._flight.affine_at(state, dt)
+
+    def free_steps(self, states, dts, margin=0.0) -> np.ndarray:
+        """affine_at's test for many steps at once: which are free flight within margin."""
+        d = self.dim
+        dts = np.asarray(dts, dtype=float)
+        h0 = states[:, :d] @ self.up
+        vn = states[:, d:] @ self.up
+        coefficients = {dt: flight_coefficients(dt, self.damping) for dt in set(dts.tolist())}
+        a = np.array([coefficients[dt][0] for dt in dts.tolist()])
+        b = np.array([coefficients[dt][1] for dt in dts.tolist()])
+        h1 = h0 + a * vn - b * self.g_norm
+        free = (dts > 0.0) & (np.minimum(h0, h1) - self.contact_height > margin * (1.0 + a))
+        if self.damping > 0.0:
+            free &= vn > -self.g_norm / self.damping
+        return free
 
     def _saltation_jacobian(self, record, dt):
         """Exact Jacobian through contacts: free-flight maps chained with a saltation

@@ -55,18 +55,22 @@ def dynamics_factor(model: DynamicsModel, key_i: int, key_j: int, dt: float,
     return gtsam.CustomFactor(noise, [key_i, key_j], partial(dynamics_error, model, float(dt)))
 
 
-def linear_dynamics_factor(key_i: int, key_j: int, A: np.ndarray, b: np.ndarray,
-                           noise: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
-    """x_j = A x_i + b: the same error as dynamics_factor for an affine model, as a linear
-    factor whitened by the noise's square-root information R (its error is exact at any
-    state, and linearising it is free)."""
+def whitened_affine(A: np.ndarray, b: np.ndarray, noise: gtsam.noiseModel.Base):
+    """The blocks of x_j = A x_i + b whitened by the noise's square-root information R:
+    (R A, -R, -R b); shared by every step of one length."""
     n = A.shape[0]
     A = checked(A, n, n, "affine dynamics")
     b = checked(b, n, None, "affine dynamics offset")
     R = noise.R()
-    linear = gtsam.JacobianFactor(key_i, R @ A, key_j, -R, -(R @ b),
-                                  gtsam.noiseModel.Unit.Create(n))
-    origin = gtsam.Values()
-    origin.insert(key_i, np.zeros(n))
-    origin.insert(key_j, np.zeros(n))
+    return R @ A, -R, -(R @ b)
+
+
+def linear_dynamics_factor(key_i: int, key_j: int, blocks, origin: gtsam.Values
+                           ) -> gtsam.NonlinearFactor:
+    """x_j = A x_i + b with the same error as dynamics_factor for an affine model, as a
+    linear factor on whitened `blocks` (whitened_affine) about `origin` (zero states): its
+    error is exact at any state, and linearising it is free."""
+    RA, minus_R, minus_Rb = blocks
+    linear = gtsam.JacobianFactor(key_i, RA, key_j, minus_R, minus_Rb,
+                                  gtsam.noiseModel.Unit.Create(RA.shape[0]))
     return gtsam.LinearContainerFactor(linear, origin)

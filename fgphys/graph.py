@@ -11,7 +11,8 @@ import numpy as np
 
 from factors.dynamics import DynamicsModel
 from factors.dynamics_factor import (dynamics_factor, dynamics_noise, linear_dynamics_factor,
-                                     white_acceleration_covariance, white_acceleration_noise)
+                                     white_acceleration_covariance, white_acceleration_noise,
+                                     whitened_affine)
 from factors.observation import observation_noise, point_factor
 from factors.rollout import Rollout, rollout_point_factor
 
@@ -72,12 +73,27 @@ class DynamicsNoise:
 def affine_steps(model: DynamicsModel, t_s: np.ndarray, states: np.ndarray,
                  margin: float) -> list:
     """Per step, the model's affine map (A, b) where it has one for every state within
-    `margin` metres of `states`, else None."""
+    `margin` metres of `states`, else None. Vectorised where the model can say at once
+    which steps are free flight (`free_steps`); one map per distinct step length."""
     affine_at = getattr(model, "affine_at", None)
+    dts = np.diff(np.asarray(t_s, dtype=float))
     if affine_at is None:
-        return [None] * (len(t_s) - 1)
-    return [affine_at(np.asarray(states[k], dtype=float), float(t_s[k + 1] - t_s[k]), margin)
-            for k in range(len(t_s) - 1)]
+        return [None] * len(dts)
+    states = np.asarray(states, dtype=float)
+    free_steps = getattr(model, "free_steps", None)
+    if free_steps is None:
+        return [affine_at(states[k], float(dts[k]), margin) for k in range(len(dts))]
+    free = free_steps(states[:-1], dts, margin)
+    maps = {}
+    out = []
+    for k, dt in enumerate(dts.tolist()):
+        if not free[k]:
+            out.append(None)
+            continue
+        if dt not in maps:
+            maps[dt] = affine_at(states[k], dt, margin)
+        out.append(maps[dt])
+    return out
 
 
 def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
@@ -85,14 +101,30 @@ def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
     """A factor per consecutive pair: GTSAM's own linear factor where `affine` gives the
     step's map (see affine_steps), the model's CustomFactor elsewhere."""
     graph = gtsam.NonlinearFactorGraph()
+    origin = None
+    blocks = {}
     for k in range(len(t_s) - 1):
         dt = float(t_s[k + 1] - t_s[k])
         step = None if affine is None else affine[k]
         if step is None:
             graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise_for_dt(dt)))
-        else:
-            graph.add(linear_dynamics_factor(state_key(k), state_key(k + 1), *step, noise_for_dt(dt)))
+            continue
+        if origin is None:
+            origin = zero_values(model.state_dim, len(t_s))
+        key = (dt, id(step))
+        if key not in blocks:
+            blocks[key] = whitened_affine(*step, noise_for_dt(dt))
+        graph.add(linear_dynamics_factor(state_key(k), state_key(k + 1), blocks[key], origin))
     return graph
+
+
+def zero_values(state_dim: int, count: int) -> gtsam.Values:
+    """Every state at zero: the linearisation point of the linear dynamics factors."""
+    values = gtsam.Values()
+    zero = np.zeros(state_dim)
+    for k in range(count):
+        values.insert(state_key(k), zero)
+    return values
 
 
 def _noise(dim, obs_sigma, score, kernel, kernel_scale, state_dim=None):
@@ -103,9 +135,12 @@ def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sig
                               kernel_scale) -> gtsam.NonlinearFactorGraph:
     graph = gtsam.NonlinearFactorGraph()
     dim = z_world.shape[1]
+    noises = {}  # one noise model per distinct score (video scores repeat, points are all 1)
     for r in rows:
-        graph.add(point_factor(state_key(int(row_time[r])), z_world[r], state_dim,
-                               _noise(dim, obs_sigma, score[r], kernel, kernel_scale, state_dim)))
+        w = float(score[r])
+        if w not in noises:
+            noises[w] = _noise(dim, obs_sigma, w, kernel, kernel_scale, state_dim)
+        graph.add(point_factor(state_key(int(row_time[r])), z_world[r], state_dim, noises[w]))
     return graph
 
 

@@ -15,8 +15,8 @@ Keys (also printed as a table):
   a tight loop on the same client.
 - stream_step_ms_p50, stream_step_ms_p95: a fixed-lag step, bounce-local, 30 Hz, 0.5 s lag.
 - global_sims_per_linearization: bullet-global's simulations per linearisation.
-- detect_fps_640x480: colour-histogram detection, frames per second (once the video front
-  end exists; null before).
+- detect_fps_640x480: colour-histogram detection on one core, frames per second, beside a
+  plain cvtColor + calcBackProject loop over the same frames.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import scipy.optimize
@@ -266,14 +267,12 @@ def stream_steps(steps: int):
             "stream_causal_rms_m": rms(p[ok], truth.p_world[ok])}
 
 
-def detection():
-    try:
-        from fgphys import detect  # noqa: F401  (the video front end)
-    except ImportError:
-        return {"detect_fps_640x480": None}
-    from scripts.bench_detect import measure  # the front end's own benchmark
+def detection(repeats: int):
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_detect import measure  # the front end's own benchmark
 
-    return measure()
+    m = measure(repeats)
+    return {k: float(m[k]) for k in ("detect_fps_640x480", "plain_opencv_fps_640x480")}
 
 
 def main(argv=None) -> int:
@@ -286,7 +285,7 @@ def main(argv=None) -> int:
                       ("batch scaling", batch_scaling),
                       ("bullet in the estimator", lambda: bullet_efficiency(2 if args.quick else 6)),
                       ("stream", lambda: stream_steps(600 if args.quick else 3000)),
-                      ("detection", detection)):
+                      ("detection", lambda: detection(2 if args.quick else 5))):
         print(f"... {what}", file=sys.stderr, flush=True)
         results.update(run())
     width = max(len(k) for k in results)

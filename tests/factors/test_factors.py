@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from factors.dynamics import Bounce, LinearFlight
-from factors.dynamics_factor import dynamics_factor, linear_dynamics_factor, white_acceleration_noise
+from factors.dynamics_factor import (dynamics_factor, linear_dynamics_factor, white_acceleration_noise,
+                                     whitened_affine)
 from factors.jacobians import FactorError
 from factors.observation import DEFAULT_KERNEL_SCALE, observation_noise, point_factor
 from factors.rollout import Rollout, rollout_point_factor
@@ -139,7 +140,8 @@ def test_native_linear_factor_is_the_dynamics_factor_where_the_step_is_affine(na
         assert model.step_with_events(state, dt)[1] > 0 or model.affine_at(state, dt, 0.0) is None
         return
     values = _values(a=state, b=np.asarray(state) + 0.1)
-    native = linear_dynamics_factor(0, 1, *affine, noise)
+    origin = _values(a=np.zeros(model.state_dim), b=np.zeros(model.state_dim))
+    native = linear_dynamics_factor(0, 1, whitened_affine(*affine, noise), origin)
     custom = dynamics_factor(model, 0, 1, dt, noise)
     assert native.error(values) == pytest.approx(custom.error(values), rel=1e-12)
     (a_n, b_n), (a_c, b_c) = native.linearize(values).jacobian(), custom.linearize(values).jacobian()
@@ -158,3 +160,15 @@ def test_bounce_is_affine_only_clear_of_the_floor():
     assert model.affine_at(high, 0.75, 0.0) is None  # it lands within the step
     assert model.affine_at(np.array([0.0, 0.0, 0.55, 0.0, 0.0, 0.0]), 0.01, 0.1) is None
     assert model.affine_at(high, -0.1, 0.0) is None
+
+
+def test_free_steps_agrees_with_affine_at_step_by_step():
+    model = Bounce(G3, 0.0, 0.5, 0.8, damping=0.2)
+    rng = np.random.default_rng(3)
+    states = np.column_stack([rng.uniform(-1, 1, (200, 2)), rng.uniform(0.3, 2.0, 200),
+                              rng.uniform(-3, 3, (200, 3))])
+    dts = rng.choice([0.01, 0.05, 0.2], 200)
+    free = model.free_steps(states, dts, 0.05)
+    expected = [model.affine_at(s, dt, 0.05) is not None for s, dt in zip(states, dts)]
+    np.testing.assert_array_equal(free, expected)
+    assert 0 < free.sum() < len(free)

@@ -106,14 +106,7 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     rows = np.flatnonzero(seed.inlier_rows)
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
-    if model.parametrisation == "local":
-        # RANSAC's threshold is wide (14% of the track); an outlier inside it but off the
-        # refitted seed would pull the first solve across a bounce into a wrong basin
-        _, gated = _gate(obs, row_time, len(times), estimate, None, noise.sigma, gate, rows)
-        if len(np.unique(row_time[gated])) > model.min_sample:
-            rows = gated
     solve = None
-    earlier = None  # the inlier set two passes back: a gate flipping between two sets
     for passes in range(1, MAX_PASSES + 1):
         solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate)
         estimate = solve.states
@@ -121,13 +114,11 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
         updated = _variance_components(obs, model, settings, times, row_time, rows, noise,
                                        solve, cov)
         _, new_rows = _gate(obs, row_time, len(times), estimate, cov, updated.sigma, gate, rows)
-        repeats = np.array_equal(new_rows, rows) or (
-            earlier is not None and np.array_equal(new_rows, earlier))
-        settled = repeats and updated.settled(noise)
+        settled = np.array_equal(new_rows, rows) and updated.settled(noise)
         noise = updated
         if len(new_rows) <= model.min_sample or settled:
             break
-        earlier, rows = rows, new_rows
+        rows = new_rows
     chosen, rows = _gate(obs, row_time, len(times), estimate, cov, noise.sigma, gate, rows)
     if len(np.unique(row_time[rows])) < model.min_sample:
         raise EstimationError(f"model '{model.name}': only {len(rows)} observations are "

@@ -31,3 +31,14 @@ def commit(tmp: str, path: str | Path) -> None:
 def discard(tmp: str) -> None:
     if os.path.exists(tmp):
         os.unlink(tmp)
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    tmp = temporary_beside(path)
+    try:
+        with open(tmp, "w", newline="") as handle:
+            handle.write(text)
+        commit(tmp, path)
+    except BaseException:
+        discard(tmp)
+        raise

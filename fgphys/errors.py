@@ -1,6 +1,8 @@
 """The one error type for bad input: the CLI turns it into one line on stderr and exit
-status 2. Its message names the file, line and field where it can."""
+status 2. Its message names the file, line and field where it can. Reading an input file's
+bytes lives here too, so that every input reports a missing or unreadable file alike."""
 
+from pathlib import Path
 
 MAX_MESSAGE = 300  # characters: a field quoted from a bad file can be any length
 
@@ -13,8 +15,26 @@ class InputError(ValueError):
         where = source or ""
         if source and line is not None:
             where = f"{source}:{line}"
-        text = f"{where}: {message}" if where else message
-        text = text.replace("\r", "\\r").replace("\n", "\\n")
-        if len(text) > MAX_MESSAGE:
-            text = text[:MAX_MESSAGE - 3] + "..."
-        super().__init__(text)
+        super().__init__(one_line(f"{where}: {message}" if where else message))
+
+
+def one_line(text: str) -> str:
+    """`text` as one line of at most MAX_MESSAGE characters."""
+    text = text.replace("\r", "\\r").replace("\n", "\\n")
+    if len(text) > MAX_MESSAGE:
+        text = text[:MAX_MESSAGE - 3] + "..."
+    return text
+
+
+def read_input_file(path: str | Path, kind: str) -> bytes:
+    """The bytes of an input file; `kind` ("a CSV file", "a scene file") names what was
+    expected where a folder is found instead."""
+    source = str(path)
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError("no such file", source) from None
+    except IsADirectoryError:
+        raise InputError(f"is a directory, not {kind}", source) from None
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", source) from None

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fgphys.atomic import commit, discard, temporary_beside
-from fgphys.observations import AXES, format_number, write_csv_atomic
+from fgphys.atomic import commit, discard, temporary_beside, write_text_atomic
+from fgphys.observations import AXES, csv_text, format_number
 
 
 def estimate_header(dim: int) -> list[str]:
@@ -30,9 +30,13 @@ def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
     return estimate_header(result.p_world.shape[1]), rows
 
 
+def estimate_csv(result) -> str:
+    """The whole EST.csv of a batch result, as text."""
+    return csv_text(*estimate_rows(result))
+
+
 def write_estimate(path: str | Path, result) -> None:
-    header, rows = estimate_rows(result)
-    write_csv_atomic(path, header, rows)
+    write_text_atomic(path, estimate_csv(result))
 
 
 def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,

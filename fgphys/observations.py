@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fgphys.atomic import commit, discard, temporary_beside
-from fgphys.errors import InputError
+from fgphys.atomic import write_text_atomic
+from fgphys.errors import InputError, read_input_file
 
 AXES = ("x", "y", "z")
 # Beyond these no scene is physical, and squares of them would no longer be finite.
@@ -58,15 +58,11 @@ def cheapest_per_time(cost: np.ndarray, row_time: np.ndarray) -> np.ndarray:
 
 def read_observations(path: str | Path, dim: int) -> Observations:
     """Read and check OBS.csv for a scene of dimension `dim`."""
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", source) from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a CSV file", source) from None
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", source) from None
+    return decode_observations(read_input_file(path, "a CSV file"), dim, str(path))
+
+
+def decode_observations(raw: bytes, dim: int, source: str = "observations") -> Observations:
+    """Check and parse the bytes of an OBS.csv; `source` names it in errors."""
     if b"\x00" in raw:
         raise InputError("not a text CSV file (binary data)", source)
     try:
@@ -174,15 +170,28 @@ def format_number(value: float) -> str:
     return "" if value is None or (isinstance(value, float) and math.isnan(value)) else repr(float(value))
 
 
+def csv_text(header: list[str], rows: list[list[str]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
 def write_csv_atomic(path: str | Path, header: list[str], rows: list[list[str]]) -> None:
     """Write a CSV to a temporary file beside `path`, then rename it into place."""
-    tmp = temporary_beside(path)
-    try:
-        with open(tmp, "w", newline="") as handle:
-            writer = csv.writer(handle, lineterminator="\n")
-            writer.writerow(header)
-            writer.writerows(rows)
-        commit(tmp, path)
-    except BaseException:
-        discard(tmp)
-        raise
+    write_text_atomic(path, csv_text(header, rows))
+
+
+def write_observations(path: str | Path, obs: Observations) -> None:
+    """OBS.csv for `obs`: `score` only where some row is not weight 1, `frame` if known."""
+    header = ["t", *AXES[:obs.dim]]
+    columns = [obs.t_s, *obs.p_world.T]
+    if np.any(obs.score != 1.0):
+        header.append("score")
+        columns.append(obs.score)
+    rows = [[format_number(v) for v in values] for values in zip(*columns)]
+    if obs.frame is not None:
+        header.append("frame")
+        rows = [row + [str(int(f))] for row, f in zip(rows, obs.frame)]
+    write_csv_atomic(path, header, rows)

@@ -9,7 +9,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fgphys.errors import InputError
+from fgphys.errors import InputError, read_input_file
 from fgphys.settings import DYNAMICS_NOISE, KERNELS, EstimatorSettings, settings_keys
 
 
@@ -49,22 +49,20 @@ _TOP_KEYS = {"world", "ball", "camera", "track", "estimator"}
 
 
 def load_scene(path: str | Path) -> Scene:
-    path = Path(path)
+    return decode_scene(read_input_file(path, "a scene file"), str(path))
+
+
+def decode_scene(raw: bytes, source: str = "scene") -> Scene:
+    """Check and parse the bytes of a SCENE.toml; `source` names it in errors."""
     try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", str(path)) from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a scene file", str(path)) from None
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
-        raise InputError("not a text file (not UTF-8)", str(path)) from None
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", str(path)) from None
+        raise InputError("not a text file (not UTF-8)", source) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"malformed TOML: {exc}", str(path)) from None
-    return parse_scene(data, str(path))
+        raise InputError(f"malformed TOML: {exc}", source) from None
+    return parse_scene(data, source)
 
 
 def parse_scene(data: dict, source: str = "scene") -> Scene:

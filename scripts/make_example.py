@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from fgphys.estimate_io import write_estimate
-from fgphys.observations import format_number, write_csv_atomic
+from fgphys.observations import write_observations
 from fgphys.smoother import SmootherResult
 from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
 
@@ -33,8 +33,7 @@ def main() -> None:
     p0, v0 = paper_3d_start(rng)
     truth = simulate(scene, p0, v0, np.arange(30) / 10.0)
     obs, _ = observe(truth, rng, 0.10, 0.10, gaps=((1.05, 1.35),))
-    rows = [[format_number(t), *(format_number(x) for x in p)] for t, p in zip(obs.t_s, obs.p_world)]
-    write_csv_atomic(OUT / "throw3d.csv", ["t", "x", "y", "z"], rows)
+    write_observations(OUT / "throw3d.csv", obs)
     (OUT / "throw3d.toml").write_text(SCENE)
     write_estimate(OUT / "throw3d.truth.csv", SmootherResult(
         model="truth", t_s=truth.t_s, p_world=truth.p_world, v_world=truth.v_world,

@@ -13,9 +13,6 @@ from pathlib import Path
 from fgphys.errors import InputError
 from fgphys.smoother import EstimationError
 
-LATER = {
-    "smooth-batch": "batch smoothing of many files",
-}
 RRD_HELP = "rerun log to write (alone: logs/<stem of --out>.rrd)"
 
 
@@ -65,10 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("rrd", help="FILE.rrd")
     inspect.set_defaults(run=_inspect)
 
-    for name, what in LATER.items():
-        later = sub.add_parser(name, help=f"{what} (not available yet)")
-        later.add_argument("rest", nargs=argparse.REMAINDER)
-        later.set_defaults(run=lambda args, what=what: _later(args, what))
+    batch = sub.add_parser("smooth-batch", help="batch-smooth every *.csv of a folder, on "
+                           "local processes or a Dask cluster")
+    batch.add_argument("input_dir", help="INPUT_DIR: OBS.csv files (and <stem>.toml overrides)")
+    batch.add_argument("--config", required=True, help="SCENE.toml shared by the files")
+    batch.add_argument("--model", required=True, help="as for smooth")
+    batch.add_argument("--out-dir", required=True, help="OUT: <stem>.est.csv and summary.csv")
+    batch.add_argument("--jobs", type=int, help="local worker processes (default: one per core)")
+    batch.add_argument("--scheduler", help="tcp://HOST:PORT of a running Dask scheduler")
+    batch.set_defaults(run=_smooth_batch)
     return parser
 
 
@@ -148,6 +150,50 @@ def _stream(args) -> int:
     return 0
 
 
+def _smooth_batch(args) -> int:
+    """Exit status 0 when every file was smoothed (or already was), 1 when some failed
+    (their errors are in the summary), 2 when the batch could not start."""
+    from fgphys.batch import SUMMARY, smooth_batch
+
+    bar = ProgressBar(sys.stderr)
+    try:
+        summary = smooth_batch(args.input_dir, args.config, args.model, args.out_dir,
+                               args.jobs, args.scheduler, progress=bar.update)
+    finally:
+        bar.close()
+    print(f"fgphys smooth-batch: {summary.describe()} -> {Path(args.out_dir) / SUMMARY}",
+          file=sys.stderr)
+    return 1 if summary.count("error") else 0
+
+
+class ProgressBar:
+    """A bar redrawn in place on a terminal; nothing on a pipe or a file, where the final
+    line says it all."""
+
+    WIDTH = 30
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.live = stream.isatty()
+        self.errors = 0
+
+    def update(self, result, finished: int, total: int) -> None:
+        self.errors += result.status == "error"
+        if self.live:
+            print(f"\r{progress_line(finished, total, self.errors, self.WIDTH)}", end="",
+                  file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.live:
+            print(file=self.stream)
+
+
+def progress_line(finished: int, total: int, errors: int, width: int) -> str:
+    filled = width * finished // total
+    return (f"[{'#' * filled}{'.' * (width - filled)}] {finished}/{total} files"
+            f"{f', {errors} failed' if errors else ''}")
+
+
 def _inspect(args) -> int:
     from fgphys.inspect_log import format_summary, summarize
 
@@ -198,10 +244,6 @@ def _native_stderr_silenced():
         os.dup2(saved, 2)
         os.close(saved)
         os.close(devnull)
-
-
-def _later(args, what: str) -> int:
-    raise InputError(f"fgphys {args.command}: {what} is not available yet")
 
 
 def _check_out_dir(path: str) -> None:

@@ -6,6 +6,16 @@ import numpy as np
 
 from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
 
+# The paper's 3D scene as a SCENE.toml
+SCENE = """[world]
+gravity = [0.0, 0.0, -9.81]
+floor_height = 0.0
+
+[ball]
+radius = 0.5
+restitution = 1.0
+"""
+
 
 def paper_case(seed: int, sigma=0.1, outlier_rate=0.1, steps=30, dt=0.1, restitution=1.0, **kw):
     rng = np.random.default_rng(seed)

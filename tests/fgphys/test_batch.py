@@ -14,18 +14,10 @@ from fgphys.estimate_io import write_estimate
 from fgphys.observations import read_observations, write_observations
 from fgphys.scene import load_scene
 from fgphys.smoother import smooth
-from tests.fgphys.helpers import paper_case
+from tests.fgphys.helpers import SCENE, paper_case
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = "bounce-global"  # the fastest model with dynamics: keeps each batch short
-SCENE = """[world]
-gravity = [0.0, 0.0, -9.81]
-floor_height = 0.0
-
-[ball]
-radius = 0.5
-restitution = 1.0
-"""
 OWN_SCENE = SCENE.replace("restitution = 1.0", "restitution = 0.8")
 GOOD = ["a.csv", "b.csv", "c.csv", "d.csv"]  # d.csv has its own scene, d.toml
 CORRUPT = "bad.csv"

@@ -7,17 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.fgphys.helpers import paper_case
+from tests.fgphys.helpers import SCENE, paper_case
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENE = """[world]
-gravity = [0.0, 0.0, -9.81]
-floor_height = 0.0
-
-[ball]
-radius = 0.5
-restitution = 1.0
-"""
 
 
 def run(*args, cwd=None):

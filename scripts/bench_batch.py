@@ -1,0 +1,100 @@
+"""Throughput of `smooth_batch` on generated sequences: the same folder smoothed with one
+local process, with two, and on a Dask LocalCluster of two single-threaded worker processes
+(started beforehand, as a user's cluster would be), then again with two processes over the
+complete outputs (everything skipped). The sequences are the evaluation cases of
+`fgphys.cases` in turn (bounces, outliers, heavy tails, gaps, inelastic bounces with their
+own `<stem>.toml`, drag, jittered times); one file is corrupt. Prints a table with the
+throughput of each run, its ratio to one process, and whether its outputs are byte-identical
+to the one-process run's.
+
+    PYTHONPATH=. .venv/bin/python scripts/bench_batch.py [--count 200] [--model bounce-local]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from fgphys.batch import smooth_batch
+from fgphys.cases import SYNTHETIC_CASES, synthetic_case
+from fgphys.observations import write_observations
+from fgphys.scene import Scene
+from fgphys.synthetic import paper_3d_scene
+
+CORRUPT_INDEX = 57
+
+
+def scene_toml(scene: Scene) -> str:
+    return (f"[world]\ngravity = {list(scene.gravity)}\nfloor_height = {scene.floor_height}\n\n"
+            f"[ball]\nradius = {scene.radius}\nmass = {scene.mass}\n"
+            f"restitution = {scene.restitution}\n")
+
+
+def make_inputs(folder: Path, count: int) -> Path:
+    folder.mkdir()
+    shared = paper_3d_scene()
+    for k in range(count):
+        name = f"seq{k:04d}"
+        if k == CORRUPT_INDEX:
+            (folder / f"{name}.csv").write_bytes(b"t,x,y,z\n0.0,1.0,\x00\x17\x80garbage\n")
+            continue
+        case = synthetic_case(SYNTHETIC_CASES[k % len(SYNTHETIC_CASES)],
+                              np.random.default_rng(5000 + k))
+        write_observations(folder / f"{name}.csv", case.obs)
+        if case.scene != shared:
+            (folder / f"{name}.toml").write_text(scene_toml(case.scene))
+    config = folder.parent / "scene.toml"
+    config.write_text(scene_toml(shared))
+    return config
+
+
+def outputs(out: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(out.glob("*.est.csv"))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--count", type=int, default=200, help="sequences (default 200)")
+    parser.add_argument("--model", default="bounce-local")
+    args = parser.parse_args()
+    from distributed import LocalCluster
+
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp)
+        config = make_inputs(base / "in", args.count)
+        print(f"{args.count} sequences ({args.model}), {os.cpu_count()} cores, "
+              f"load average {os.getloadavg()[0]:.2f} before")
+        runs = []
+        for jobs in (1, 2):
+            runs.append((f"local, --jobs {jobs}", base / f"jobs{jobs}",
+                         smooth_batch(base / "in", config, args.model, base / f"jobs{jobs}",
+                                      jobs=jobs)))
+        with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1",
+                          dashboard_address=":0") as cluster:
+            runs.append(("Dask, 2 workers", base / "dask",
+                         smooth_batch(base / "in", config, args.model, base / "dask",
+                                      scheduler=cluster.scheduler_address)))
+        resumed = smooth_batch(base / "in", config, args.model, base / "jobs2", jobs=2)
+        print(f"load average {os.getloadavg()[0]:.2f} after")
+        reference = outputs(base / "jobs1")
+        first = runs[0][2]
+        print(f"{'run':18} {'seconds':>8} {'files/s':>8} {'vs 1':>6}  done  failed  "
+              "bytes as --jobs 1")
+        for label, out, summary in runs:
+            same = "yes" if outputs(out) == reference else "NO"
+            print(f"{label:18} {summary.seconds:8.2f} {summary.throughput:8.2f} "
+                  f"{summary.throughput / first.throughput:5.2f}x  {summary.count('done'):4d} "
+                  f"{summary.count('error'):7d}  {same}")
+        failed = [f for f in first.files if f.status == "error"]
+        for f in failed:
+            print(f"failed: {f.error}")
+        print(f"resumed, --jobs 2: {resumed.count('skipped')} skipped, "
+              f"{resumed.count('error')} failed again, in {resumed.seconds:.2f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -4,8 +4,9 @@ local process, with two, and on a Dask LocalCluster of two single-threaded worke
 complete outputs (everything skipped). The sequences are the evaluation cases of
 `fgphys.cases` in turn (bounces, outliers, heavy tails, gaps, inelastic bounces with their
 own `<stem>.toml`, drag, jittered times); one file is corrupt. Prints a table with the
-throughput of each run, its ratio to one process, and whether its outputs are byte-identical
-to the one-process run's.
+throughput of each run, its ratio to one process, whether its outputs are byte-identical to
+the one-process run's, and the 1-minute load average as it ended (the machine may be shared:
+a load above the run's own processes is someone else's).
 
     PYTHONPATH=. .venv/bin/python scripts/bench_batch.py [--count 200] [--model bounce-local]
 """
@@ -69,26 +70,26 @@ def main() -> None:
         print(f"{args.count} sequences ({args.model}), {os.cpu_count()} cores, "
               f"load average {os.getloadavg()[0]:.2f} before")
         runs = []
-        for jobs in (1, 2):
-            runs.append((f"local, --jobs {jobs}", base / f"jobs{jobs}",
-                         smooth_batch(base / "in", config, args.model, base / f"jobs{jobs}",
-                                      jobs=jobs)))
+
+        def run(label: str, out: str, **where) -> None:
+            summary = smooth_batch(base / "in", config, args.model, base / out, **where)
+            runs.append((label, base / out, summary, os.getloadavg()[0]))
+
+        run("local, --jobs 1", "jobs1", jobs=1)
+        run("local, --jobs 2", "jobs2", jobs=2)
         with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1",
                           dashboard_address=":0") as cluster:
-            runs.append(("Dask, 2 workers", base / "dask",
-                         smooth_batch(base / "in", config, args.model, base / "dask",
-                                      scheduler=cluster.scheduler_address)))
+            run("Dask, 2 workers", "dask", scheduler=cluster.scheduler_address)
         resumed = smooth_batch(base / "in", config, args.model, base / "jobs2", jobs=2)
-        print(f"load average {os.getloadavg()[0]:.2f} after")
         reference = outputs(base / "jobs1")
         first = runs[0][2]
         print(f"{'run':18} {'seconds':>8} {'files/s':>8} {'vs 1':>6}  done  failed  "
-              "bytes as --jobs 1")
-        for label, out, summary in runs:
-            same = "yes" if outputs(out) == reference else "NO"
+              "bytes as --jobs 1  load")
+        for label, out, summary, load in runs:
+            same = "yes" if outputs(out) == reference else "NO "
             print(f"{label:18} {summary.seconds:8.2f} {summary.throughput:8.2f} "
                   f"{summary.throughput / first.throughput:5.2f}x  {summary.count('done'):4d} "
-                  f"{summary.count('error'):7d}  {same}")
+                  f"{summary.count('error'):7d}  {same:17}  {load:4.2f}")
         failed = [f for f in first.files if f.status == "error"]
         for f in failed:
             print(f"failed: {f.error}")

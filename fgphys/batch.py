@@ -222,8 +222,8 @@ def _plan(inputs: list[Path], shared: tuple[str, bytes], model: str, out_dir: Pa
         fingerprint = _fingerprint(code, model, scene[1], raw)
         done = _complete(out_dir, path.stem, fingerprint)
         if done is not None:
-            record(FileResult(path.name, "skipped", "", done["observations"], done["inliers"],
-                              done["seconds"]))
+            record(FileResult(path.name, "skipped", "", done.get("observations"),
+                              done.get("inliers"), done.get("seconds")))
             continue
         _forget(out_dir, path.stem)  # a stale estimate must not outlive its inputs
         yield Task(path.name, raw, scene[0], scene[1], model, fingerprint)

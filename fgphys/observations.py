@@ -1,5 +1,5 @@
 """Observation and estimate CSV files: reading `OBS.csv` into an `Observations` value,
-checked row by row (errors name file, line and column), and writing `EST.csv` atomically
+checked row by row (errors name file, line and column), and writing CSV files atomically
 (a temporary file renamed into place, so a failure never leaves half a file)."""
 
 from __future__ import annotations

@@ -193,6 +193,7 @@ def crash_on_purpose(task: Task):
     return solve(task)
 
 
+@pytest.mark.slow
 def test_a_worker_process_that_dies_costs_only_its_file(reference, tmp_path):
     base, config, _, _ = reference
     raw = (base / "in" / "a.csv").read_bytes()
@@ -292,6 +293,7 @@ def test_cli_bad_batch_exit_2_with_one_line_and_no_output(reference, tmp_path, m
     assert not Path("out").exists()
 
 
+@pytest.mark.slow
 def test_cli_unreachable_scheduler_exit_2_quickly(reference, tmp_path):
     import socket
 

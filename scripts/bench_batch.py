@@ -9,12 +9,14 @@ the one-process run's, and the 1-minute load average as it ended (the machine ma
 a load above the run's own processes is someone else's).
 
     PYTHONPATH=. .venv/bin/python scripts/bench_batch.py [--count 200] [--model bounce-local]
+        [--repeat 1]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -61,40 +63,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--count", type=int, default=200, help="sequences (default 200)")
     parser.add_argument("--model", default="bounce-local")
+    parser.add_argument("--repeat", type=int, default=1, help="runs of each, interleaved; "
+                        "the fastest is shown (on a shared machine, the least disturbed)")
     args = parser.parse_args()
     from distributed import LocalCluster
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, LocalCluster(
+            n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1",
+            dashboard_address=":0") as cluster:
         base = Path(tmp)
         config = make_inputs(base / "in", args.count)
-        print(f"{args.count} sequences ({args.model}), {os.cpu_count()} cores, "
-              f"load average {os.getloadavg()[0]:.2f} before")
-        runs = []
-
-        def run(label: str, out: str, **where) -> None:
-            summary = smooth_batch(base / "in", config, args.model, base / out, **where)
-            runs.append((label, base / out, summary, os.getloadavg()[0]))
-
-        run("local, --jobs 1", "jobs1", jobs=1)
-        run("local, --jobs 2", "jobs2", jobs=2)
-        with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1",
-                          dashboard_address=":0") as cluster:
-            run("Dask, 2 workers", "dask", scheduler=cluster.scheduler_address)
-        resumed = smooth_batch(base / "in", config, args.model, base / "jobs2", jobs=2)
-        reference = outputs(base / "jobs1")
-        first = runs[0][2]
-        print(f"{'run':18} {'seconds':>8} {'files/s':>8} {'vs 1':>6}  done  failed  "
-              "bytes as --jobs 1  load")
-        for label, out, summary, load in runs:
-            same = "yes" if outputs(out) == reference else "NO "
-            print(f"{label:18} {summary.seconds:8.2f} {summary.throughput:8.2f} "
-                  f"{summary.throughput / first.throughput:5.2f}x  {summary.count('done'):4d} "
-                  f"{summary.count('error'):7d}  {same:17}  {load:4.2f}")
-        failed = [f for f in first.files if f.status == "error"]
-        for f in failed:
+        print(f"{args.count} sequences ({args.model}), {os.cpu_count()} cores, best of "
+              f"{args.repeat}, load average {os.getloadavg()[0]:.2f} before")
+        where = {"local, --jobs 1": {"jobs": 1}, "local, --jobs 2": {"jobs": 2},
+                 "Dask, 2 workers": {"scheduler": cluster.scheduler_address}}
+        best = {}
+        for _ in range(args.repeat):
+            for k, (label, options) in enumerate(where.items()):
+                out = base / f"out{k}"
+                shutil.rmtree(out, ignore_errors=True)  # from scratch, not resumed
+                summary = smooth_batch(base / "in", config, args.model, out, **options)
+                if label not in best or summary.seconds < best[label][0].seconds:
+                    best[label] = (summary, os.getloadavg()[0], outputs(out))
+        resumed = smooth_batch(base / "in", config, args.model, base / "out1", jobs=2)
+    first, _, reference = best["local, --jobs 1"]
+    print(f"{'run':18} {'seconds':>8} {'files/s':>8} {'vs 1':>6}  done  failed  "
+          "bytes as --jobs 1  load")
+    for label, (summary, load, made) in best.items():
+        same = "yes" if made == reference else "NO "
+        print(f"{label:18} {summary.seconds:8.2f} {summary.throughput:8.2f} "
+              f"{summary.throughput / first.throughput:5.2f}x  {summary.count('done'):4d} "
+              f"{summary.count('error'):7d}  {same:17}  {load:4.2f}")
+    for f in first.files:
+        if f.status == "error":
             print(f"failed: {f.error}")
-        print(f"resumed, --jobs 2: {resumed.count('skipped')} skipped, "
-              f"{resumed.count('error')} failed again, in {resumed.seconds:.2f} s")
+    print(f"resumed, --jobs 2: {resumed.count('skipped')} skipped, "
+          f"{resumed.count('error')} failed again, in {resumed.seconds:.2f} s")
 
 
 if __name__ == "__main__":

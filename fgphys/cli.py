@@ -175,6 +175,7 @@ class ProgressBar:
     def __init__(self, stream):
         self.stream = stream
         self.live = stream.isatty()
+        self.drawn = False
         self.errors = 0
 
     def update(self, result, finished: int, total: int) -> None:
@@ -182,9 +183,10 @@ class ProgressBar:
         if self.live:
             print(f"\r{progress_line(finished, total, self.errors, self.WIDTH)}", end="",
                   file=self.stream, flush=True)
+            self.drawn = True
 
     def close(self) -> None:
-        if self.live:
+        if self.drawn:
             print(file=self.stream)
 
 

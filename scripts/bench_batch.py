@@ -5,8 +5,9 @@ complete outputs (everything skipped). The sequences are the evaluation cases of
 `fgphys.cases` in turn (bounces, outliers, heavy tails, gaps, inelastic bounces with their
 own `<stem>.toml`, drag, jittered times); one file is corrupt. Prints a table with the
 throughput of each run, its ratio to one process, whether its outputs are byte-identical to
-the one-process run's, and the 1-minute load average as it ended (the machine may be shared:
-a load above the run's own processes is someone else's).
+the one-process run's, how busy its workers were (their solving time over the run's wall time
+and workers: what dispatch and start-up leave them), and the 1-minute load average as it
+ended (the machine may be shared: a load above the run's own processes is someone else's).
 
     PYTHONPATH=. .venv/bin/python scripts/bench_batch.py [--count 200] [--model bounce-local]
         [--repeat 1]
@@ -18,6 +19,7 @@ import argparse
 import os
 import shutil
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +79,7 @@ def main() -> None:
               f"{args.repeat}, load average {os.getloadavg()[0]:.2f} before")
         where = {"local, --jobs 1": {"jobs": 1}, "local, --jobs 2": {"jobs": 2},
                  "Dask, 2 workers": {"scheduler": cluster.scheduler_address}}
+        workers = {"local, --jobs 1": 1, "local, --jobs 2": 2, "Dask, 2 workers": 2}
         best = {}
         for _ in range(args.repeat):
             for k, (label, options) in enumerate(where.items()):
@@ -88,15 +91,17 @@ def main() -> None:
         resumed = smooth_batch(base / "in", config, args.model, base / "out1", jobs=2)
     first, _, reference = best["local, --jobs 1"]
     print(f"{'run':18} {'seconds':>8} {'files/s':>8} {'vs 1':>6}  done  failed  "
-          "bytes as --jobs 1  load")
+          "bytes as --jobs 1  busy  load")
     for label, (summary, load, made) in best.items():
         same = "yes" if made == reference else "NO "
+        # the share of the run its workers spent solving: what dispatch leaves them
+        solving = sum(f.seconds or 0.0 for f in summary.files if f.status != "skipped")
+        busy = solving / (summary.seconds * workers[label])
         print(f"{label:18} {summary.seconds:8.2f} {summary.throughput:8.2f} "
               f"{summary.throughput / first.throughput:5.2f}x  {summary.count('done'):4d} "
-              f"{summary.count('error'):7d}  {same:17}  {load:4.2f}")
-    for f in first.files:
-        if f.status == "error":
-            print(f"failed: {f.error}")
+              f"{summary.count('error'):7d}  {same:17}  {busy:4.0%}  {load:4.2f}")
+    for error, count in Counter(f.error for f in first.files if f.status == "error").items():
+        print(f"failed{f' ({count} files)' if count > 1 else ''}: {error}")
     print(f"resumed, --jobs 2: {resumed.count('skipped')} skipped, "
           f"{resumed.count('error')} failed again, in {resumed.seconds:.2f} s")
 

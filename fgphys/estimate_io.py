@@ -43,8 +43,9 @@ def write_track_estimate(path: str | Path, frame: np.ndarray, uv_px: np.ndarray,
     """`track`'s EST.csv: `frame,t,u,v` (the estimate in pixels), then the world columns."""
     header, rows = estimate_rows(result)
     pixels = [[str(int(k)), *(format_number(c) for c in uv)] for k, uv in zip(frame, uv_px)]
-    write_csv_atomic(path, ["frame", header[0], "u", "v", *header[1:]],
-                     [[p[0], row[0], *p[1:], *row[1:]] for p, row in zip(pixels, rows)])
+    write_text_atomic(path, csv_text(["frame", header[0], "u", "v", *header[1:]],
+                                     [[p[0], row[0], *p[1:], *row[1:]]
+                                      for p, row in zip(pixels, rows)]))
 
 
 def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,

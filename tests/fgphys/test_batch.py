@@ -270,10 +270,9 @@ def test_cli_exit_1_when_a_file_failed_0_when_none(reference, tmp_path):
     (["in", "--config", "nope.toml"], "nope.toml: no such file"),
     (["in", "--config", "broken.toml"], "broken.toml: malformed TOML"),
     (["in", "--model", "kalman"], "unknown model 'kalman'"),
-    (["in", "--model", "bullet-local"], "not built yet"),
     (["in", "--out-dir", "in"], "--out-dir must differ from INPUT_DIR"),
 ], ids=["no-dir", "no-csv", "jobs-0", "jobs-text", "both", "bad-address", "no-config",
-        "bad-config", "bad-model", "unbuilt-model", "out-is-in"])
+        "bad-config", "bad-model", "out-is-in"])
 def test_cli_bad_batch_exit_2_with_one_line_and_no_output(reference, tmp_path, monkeypatch,
                                                            capsys, args, message):
     base, config, _, _ = reference

@@ -202,33 +202,37 @@ class Bounce:
     def _saltation_jacobian(self, record, dt):
         """Exact Jacobian through contacts: free-flight maps chained with a saltation
         matrix S = R + (f+ - R f-) grad(g)^T / (grad(g) . f-) at each contact, g the height
-        above contact, f the vector field just before and after, R the reflection."""
+        above contact, f the vector field just before and after, R the reflection. Applied
+        to the rows in place (this runs at every linearisation of a contact step)."""
         d, n = self.dim, self.up
         damping = self.damping if dt >= 0.0 else -self.damping
-        flip = np.diag(np.r_[np.ones(d), -np.ones(d)])
-
-        def flow(duration):
-            a, _, decay = flight_coefficients(duration, damping)
-            m = np.eye(2 * d)
-            m[:d, d:] = a * np.eye(d)
-            m[d:, d:] = decay * np.eye(d)
-            return m
-
         jac = np.eye(2 * d)
+        top, bottom = jac[:d], jac[d:]  # views: d position rows, d velocity rows
         for kind, value in record:
             if kind == "fly":
-                jac = flow(value) @ jac
+                if value:
+                    a, _, decay = flight_coefficients(value, damping)
+                    top += a * bottom  # [[I, a I], [0, decay I]]
+                    if decay != 1.0:
+                        bottom *= decay
                 continue
             v_minus, e = value
-            reflect = np.eye(2 * d)
-            reflect[d:, d:] -= (1.0 + e) * np.outer(n, n)
-            v_plus = v_minus - (1.0 + e) * (n @ v_minus) * n
-            f_minus = np.r_[v_minus, self.gravity - damping * v_minus]
-            f_plus = np.r_[v_plus, self.gravity - damping * v_plus]
-            grad = np.r_[n, np.zeros(d)]
-            jump = np.outer(f_plus - reflect @ f_minus, grad) / (n @ v_minus)
-            jac = (reflect + jump) @ jac
-        return jac if dt >= 0.0 else flip @ jac @ flip
+            vn = float(n @ v_minus)
+            accel = self.gravity - damping * v_minus
+            v_plus = v_minus - (1.0 + e) * vn * n
+            # f+ - R f-: the position rows differ by v+ - v-; the velocity rows by the
+            # field after minus the reflected field before
+            u_top = v_plus - v_minus
+            reflected = accel - (1.0 + e) * float(n @ accel) * n
+            u_bottom = (self.gravity - damping * v_plus) - reflected
+            slope = (n @ top) / vn  # grad(g)^T jac / (grad(g) . f-), grad(g) = [n, 0]
+            bottom -= (1.0 + e) * np.outer(n, n @ bottom)
+            top += np.outer(u_top, slope)
+            bottom += np.outer(u_bottom, slope)
+        if dt < 0.0:  # the time-reversed system's Jacobian, flipped back
+            jac[:d, d:] *= -1.0
+            jac[d:, :d] *= -1.0
+        return jac
 
     def _contact_jacobian(self, state, dt, nominal, events, resting, step=DEFAULT_STEP):
         """Central differences through contacts (piecewise smooth, as DESIGN.md says), but a

@@ -25,6 +25,7 @@ from fgphys.settings import EstimatorSettings
 # sqrt of the chi-square 0.999 quantile for 2 and 3 degrees of freedom: the final gate
 CHI_GATE = {2: 3.7169, 3: 4.0331}
 MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
+CYCLE_PASSES = 5
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
 Q_FLOOR = 1e-6  # lowest dynamics intensity, relative to the initial (paper-like) one
 MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as it is
@@ -107,6 +108,7 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
     solve = None
+    earlier = None  # the inlier set two passes back
     for passes in range(1, MAX_PASSES + 1):
         solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate)
         estimate = solve.states
@@ -114,11 +116,14 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
         updated = _variance_components(obs, model, settings, times, row_time, rows, noise,
                                        solve, cov)
         _, new_rows = _gate(obs, row_time, len(times), estimate, cov, updated.sigma, gate, rows)
-        settled = np.array_equal(new_rows, rows) and updated.settled(noise)
+        # A gate that has flipped between the same two sets since CYCLE_PASSES settles
+        # nothing more: a long sequence has a few observations on its threshold.
+        cycling = passes >= CYCLE_PASSES and earlier is not None and np.array_equal(new_rows, earlier)
+        settled = (np.array_equal(new_rows, rows) or cycling) and updated.settled(noise)
         noise = updated
         if len(new_rows) <= model.min_sample or settled:
             break
-        rows = new_rows
+        earlier, rows = rows, new_rows
     chosen, rows = _gate(obs, row_time, len(times), estimate, cov, noise.sigma, gate, rows)
     if len(np.unique(row_time[rows])) < model.min_sample:
         raise EstimationError(f"model '{model.name}': only {len(rows)} observations are "

@@ -152,6 +152,12 @@ class RunLog:
             self.costs.append(name)
             self.rec.log(f"plots/{name}/cost_by_iteration",
                          rr.BarChart(np.asarray(result.costs, dtype=float), color=color), static=True)
+        sims = getattr(result, "simulations_per_linearization", None)
+        if sims is not None and sims > 1:  # a simulator's rollouts, shared by every factor
+            self.rec.log(f"plots/{name}/simulations_per_linearization",
+                         rr.TextDocument(f"{sims:g} simulations per linearisation "
+                                         f"({result.rollouts} rollouts over the last solve)"),
+                         static=True)
 
     def log_stream_step(self, model: str, k: int, estimate, candidates, step_ms: float) -> None:
         self._seen(model)

@@ -41,6 +41,18 @@ def test_log_holds_observations_inliers_outliers_and_the_estimate(tmp_path):
     assert len(entities["/plots/bounce-global/cost"][0][1]) == len(result.costs)
 
 
+def test_a_simulator_run_logs_its_simulations_per_linearisation(tmp_path):
+    scene, _, obs, _, _ = paper_case(14, outlier_rate=0.1)
+    with RunLog(tmp_path / "run.rrd", 3) as log:
+        log.log_estimate(obs, smooth(obs, scene, "bullet-global"))
+        log.log_estimate(obs, smooth(obs, scene, "bounce-global"))
+    entities = _read(tmp_path / "run.rrd")
+    (_, batch), = entities["/plots/bullet-global/simulations_per_linearization"]
+    text = [c for c in batch.schema.names if c.endswith(":text")][0]
+    assert batch.column(text).to_pylist()[0][0].startswith("13 simulations per linearisation")
+    assert "/plots/bounce-global/simulations_per_linearization" not in entities
+
+
 def test_abandoned_log_leaves_no_file(tmp_path):
     log = RunLog(tmp_path / "run.rrd", 3)
     log.abandon()

@@ -33,7 +33,7 @@ with native_stderr_silenced():  # pybullet prints its build time to stderr on im
 # Substeps are chosen as a variable-step integrator with event detection would: a frame
 # whose free-flight sweep (grown by CLEARANCE_M) touches nothing is one substep, exact
 # with leapfrog velocities, or substeps of FREE_SUBSTEP_S under damping (pybullet damps
-# once per substep); any other frame is checked likewise in chunks of CHUNK_S, and a chunk
+# once per substep; drag is a force each substep); any other frame is checked likewise in chunks of CHUNK_S, and a chunk
 # that touches something runs in contact substeps. An impact is found up to one substep h
 # late, so the rebound starts up to (1 + e) |v_n| h off: h is chosen per chunk to keep that
 # under IMPACT_ERROR_M (v_n the speed toward the floor, or the whole speed near a box),
@@ -79,6 +79,7 @@ class BulletWorld:
     restitution: float = 1.0
     friction: float = 0.0
     linear_damping: float = 0.0  # 1/s: dv/dt = -linear_damping * v
+    drag: float = 0.0  # 1/m: quadratic air drag, dv/dt = -drag |v| v (a force each substep)
     boxes: tuple[Obstacle, ...] = ()
     impact_error_m: float = IMPACT_ERROR_M
 
@@ -204,7 +205,7 @@ class BulletSimulator:
         return min(max(h, MIN_SUBSTEP_S), REST_SUBSTEP_S)
 
     def _free_substeps(self, dt):
-        if self.world.linear_damping > 0.0:
+        if self.world.linear_damping > 0.0 or self.world.drag > 0.0:
             return max(1, math.ceil(dt / FREE_SUBSTEP_S - 1e-9))
         return 1
 
@@ -223,12 +224,30 @@ class BulletSimulator:
         pb.resetBaseVelocity(ball, (v3[0] - half * gx, v3[1] - half * gy, v3[2] - half * gz),
                              spin, physicsClientId=c)
         step = pb.stepSimulation
-        for _ in range(n):
-            step(physicsClientId=c)
+        if self.world.drag > 0.0:
+            self._drag_steps(n)
+        else:
+            for _ in range(n):
+                step(physicsClientId=c)
         self.substeps += n
         p3 = pb.getBasePositionAndOrientation(ball, physicsClientId=c)[0]
         vx, vy, vz = pb.getBaseVelocity(ball, physicsClientId=c)[0]
         return p3, (vx + half * gx, vy + half * gy, vz + half * gz)
+
+    def _drag_steps(self, n: int):
+        """n steps, each with the drag force of the velocity it starts from (pybullet
+        clears external forces after every step). The velocity is the leapfrog one, half a
+        step behind: the force lags by h/2, a first-order error of drag |v| |a| h per
+        unit time."""
+        pb, c, ball = self._pb, self._client, self._ball
+        k = self.world.mass * self.world.drag
+        for _ in range(n):
+            vx, vy, vz = pb.getBaseVelocity(ball, physicsClientId=c)[0]
+            scale = -k * math.sqrt(vx * vx + vy * vy + vz * vz)
+            position = pb.getBasePositionAndOrientation(ball, physicsClientId=c)[0]
+            pb.applyExternalForce(ball, -1, (scale * vx, scale * vy, scale * vz), position,
+                                  pb.WORLD_FRAME, physicsClientId=c)
+            pb.stepSimulation(physicsClientId=c)
 
     def _touches(self, p3, v3, dt) -> int:
         """Whether the ball's free-flight sweep over dt, grown by the radius and

@@ -58,16 +58,15 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
 
 
 def bullet_dynamics(scene: Scene) -> BulletDynamics:
-    """The pybullet model of the scene (floor, boxes, ball), with the analytic model of
-    the same world without its boxes as the surrogate that guesses RANSAC's samples."""
-    if scene.drag != 0.0:
-        raise InputError("ball.drag: the bullet models do not model air drag yet; set it to 0")
+    """The pybullet model of the scene (floor, boxes, ball, air drag), with the analytic
+    model of the same world without its boxes and drag as the surrogate that guesses
+    RANSAC's samples (the simulator's shooting then corrects the guess)."""
     if scene.radius <= 0.0:
         raise InputError("ball.radius: the bullet models simulate a sphere; give it a radius > 0")
     boxes = tuple(Obstacle(b.center, b.half_extents, 1.0 if b.restitution is None else b.restitution)
                   for b in scene.boxes)
     world = BulletWorld(scene.gravity, scene.floor_height, scene.radius, scene.mass,
-                        scene.restitution, scene.friction, scene.linear_damping, boxes)
+                        scene.restitution, scene.friction, scene.linear_damping, scene.drag, boxes)
     if scene.floor_height is not None and np.linalg.norm(scene.gravity) > 0.0:
         surrogate = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
                            scene.linear_damping)

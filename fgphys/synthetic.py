@@ -5,7 +5,7 @@ noise, uniform outliers, gaps and jittered timestamps, all from one seeded gener
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,9 +27,7 @@ def simulate(scene: Scene, p0, v0, t_s, drag: float = 0.0, substep: float = 2e-4
     t_s = np.asarray(t_s, dtype=float)
     state = np.concatenate([np.asarray(p0, float), np.asarray(v0, float)])
     if scene.boxes:
-        if drag:
-            raise ValueError("a scene with boxes is simulated by pybullet, which has no drag yet")
-        states = bullet_dynamics(scene).rollout(state, t_s)[0]
+        states = bullet_dynamics(replace(scene, drag=drag)).rollout(state, t_s)[0]
     elif drag == 0.0:
         model = _exact_model(scene)
         states = [state]

@@ -179,3 +179,27 @@ def test_rollout_factor_jacobians_and_one_rollout_set_per_linearisation():
 def test_rollout_is_anchored_at_the_earliest_time():
     with pytest.raises(ValueError, match="forwards only"):
         Rollout(bullet(G3, 0.0, 0.5, 0.8), np.arange(5) * 0.1, anchor_index=2)
+
+
+def test_air_drag_converges_to_the_exact_flight(monkeypatch):
+    """Quadratic drag is a force each substep, from the velocity the step starts with: a
+    first-order scheme. Against fine RK4 (fgphys.synthetic) its error must be within the
+    first-order bound 1/2 drag |v| |a| h T^2 and halve with the substep."""
+    import factors.bullet as bullet_module
+    from fgphys.scene import Scene
+    from fgphys.synthetic import simulate
+
+    drag, T = 0.1, 2.0
+    scene = Scene(gravity=G3, floor_height=None, radius=0.5)
+    times = np.linspace(0.0, T, 21)
+    truth = simulate(scene, [0.0, 0.0, 0.0], [8.0, 0.0, 6.0], times, drag=drag)
+    speed = np.linalg.norm(truth.v_world, axis=1).max()
+    accel = 9.81 + drag * speed ** 2
+    errors = []
+    for h in (1e-3, 5e-4):
+        monkeypatch.setattr(bullet_module, "FREE_SUBSTEP_S", h)
+        model = bullet(G3, None, 0.5, 1.0, drag=drag)
+        states, _ = model.rollout(np.r_[truth.p_world[0], truth.v_world[0]], times)
+        errors.append(np.abs(states[:, :3] - truth.p_world).max())
+        assert errors[-1] <= 0.5 * drag * speed * accel * h * T ** 2
+    assert errors[1] < 0.6 * errors[0]  # first order: half the substep, half the error

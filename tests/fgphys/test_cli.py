@@ -105,7 +105,6 @@ def test_bad_observations_exit_2_with_one_line(tmp_path, name, text, message):
     ("[world]\ngravity = [0.0, -9.81, 0.0, 1.0]\n", "cv", "world.gravity"),
     ("[world]\ncolour = 1\n", "cv", "unknown key 'world.colour'"),
     ("[ball\n", "cv", "malformed TOML"),
-    (SCENE + "drag = 0.1\n", "bullet-local", "ball.drag"),
     (SCENE.replace("radius = 0.5", "radius = 0.0"), "bullet-global", "radius > 0"),
     (SCENE.replace("[ball]", "[[world.box]]\ncenter = [1.0, 0.0, 0.5]\nhalf_extents = [0.1, 1.0, 0.5]\n"
                    "restitution = 1.5\n[ball]"), "bullet-local", "world.box[0].restitution"),

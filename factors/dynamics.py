@@ -168,24 +168,15 @@ class Bounce:
 
     def affine_at(self, state, dt, margin=0.0):
         """Free flight's map where the step forwards stays `margin` above the contact
-        height for every state within `margin` of this one. The height is concave in time
-        (unless falling faster than terminal speed), so its lowest point is an end."""
-        if not dt > 0.0:
-            return None
-        d = self.dim
-        h0 = float(self.up @ state[:d])
-        vn = float(self.up @ state[d:])
-        if self.damping > 0.0 and vn <= -self.g_norm / self.damping:
-            return None
-        a, b, _ = flight_coefficients(dt, self.damping)
-        # a margin on the position moves the height by it; on the velocity, by a times it
-        h1 = h0 + a * vn - b * self.g_norm
-        if min(h0, h1) - self.contact_height <= margin * (1.0 + a):
+        height for every state within `margin` of this one (see free_steps)."""
+        if not self.free_steps(np.asarray(state, dtype=float)[None], [dt], margin)[0]:
             return None
         return self._flight.affine_at(state, dt)
 
     def free_steps(self, states, dts, margin=0.0) -> np.ndarray:
-        """affine_at's test for many steps at once: which are free flight within margin."""
+        """Which steps are free flight within `margin`: the height is concave in time
+        (unless falling faster than terminal speed), so its lowest point is an end; a margin
+        on the position moves the height by it, on the velocity by a times it."""
         d = self.dim
         dts = np.asarray(dts, dtype=float)
         h0 = states[:, :d] @ self.up

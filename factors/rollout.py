@@ -77,10 +77,11 @@ class Rollout:
         """(states, Jacobians d state_k / d anchor) at this anchor."""
         key = anchor.tobytes()
         if key != self._full[0]:
-            before = getattr(self.model, "simulations", 0)
+            counted = getattr(self.model, "simulations", None)  # a simulator counts its runs
             self._full = (key, self._propagate(anchor, True))
             self.linearizations += 1
-            self.linearization_simulations += getattr(self.model, "simulations", 1) - before
+            self.linearization_simulations += (1 if counted is None
+                                               else self.model.simulations - counted)
             if key != self._states[0]:
                 self.rollouts += 1
         return self._full[1]

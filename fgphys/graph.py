@@ -46,15 +46,15 @@ class DynamicsNoise:
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def covariance(self, dt: float) -> np.ndarray:
-        key = ("covariance", dt)
-        if key not in self._cache:
-            self._cache[key] = self._covariance(dt)
-        return self._cache[key]
+        return self._cached(self._covariance, dt)
 
     def noise_model(self, dt: float) -> gtsam.noiseModel.Base:
-        key = ("noise", dt)
+        return self._cached(self._noise_model, dt)
+
+    def _cached(self, make, dt: float):
+        key = (make.__name__, dt)
         if key not in self._cache:
-            self._cache[key] = self._noise_model(dt)
+            self._cache[key] = make(dt)
         return self._cache[key]
 
     def _covariance(self, dt: float) -> np.ndarray:

@@ -22,6 +22,7 @@ Keys (also printed as a table):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -32,6 +33,7 @@ import scipy.optimize
 import scipy.sparse
 
 from factors.bullet import BulletSimulator
+from fgphys import models
 from fgphys import smoother as smoothing
 from fgphys.fixed_lag import FixedLagSmoother
 from fgphys.metrics import rms
@@ -69,8 +71,6 @@ def _same_problem(scene, obs):
 
 
 def _fgphys_solve(scene, obs, problem):
-    import dataclasses
-
     model, times, row_time, rows, noise, start = problem
     settings = dataclasses.replace(scene.estimator, kernel="none")
     began = time.perf_counter()
@@ -213,8 +213,6 @@ def bullet_efficiency(seeds: int):
             truth = simulate(scene, p0, v0, np.arange(30) * 0.1)
             obs, _ = observe(truth, rng, 0.1, 0.1)
             # the model smooth() builds, counted: patch the factory for this run
-            import fgphys.models as models
-
             made = []
             original = models.bullet_dynamics
 

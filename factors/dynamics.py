@@ -132,20 +132,41 @@ class Bounce:
     """
 
     MAX_EVENTS = 10_000  # a guard, not a physical limit: rest_speed ends bounce chains
+    # Drag has no closed form: flight is integrated by RK4 on substeps this long at most,
+    # and short enough that drag changes the speed by at most DRAG_SUBSTEP_CHANGE per
+    # substep (RK4's error is then about that change to the fifth, 3e-9, per substep).
+    MAX_SUBSTEP_S = 0.01
+    DRAG_SUBSTEP_CHANGE = 0.02
 
-    def __init__(self, gravity, floor_height: float, radius: float, restitution: float,
-                 damping: float = 0.0, rest_speed: float = 1e-3, name: str = "bounce"):
+    def __init__(self, gravity, floor_height: float | None, radius: float, restitution: float,
+                 damping: float = 0.0, rest_speed: float = 1e-3, name: str = "bounce",
+                 drag: float = 0.0, floor_normal=None):
         self.gravity = np.asarray(gravity, dtype=float)
         self.dim = self.gravity.size
         self.state_dim = 2 * self.dim
         g_norm = float(np.linalg.norm(self.gravity))
-        if g_norm <= 0.0:
+        if floor_normal is not None:
+            up = np.asarray(floor_normal, dtype=float)
+            up = up / np.linalg.norm(up)
+        elif g_norm > 0.0:
+            up = -self.gravity / g_norm
+        elif floor_height is None:
+            up = np.eye(self.dim)[-1]  # no floor, no gravity: the axis is never used
+        else:
             raise ValueError("the bounce model needs non-zero gravity to know where the floor is")
-        self.g_norm = g_norm
-        self.up = -self.gravity / g_norm
-        self.contact_height = float(floor_height) + float(radius)
+        self.up = up  # the floor's normal; along -gravity unless the floor is tilted
+        # gravity's pull into the floor (> 0) and its part along the floor (rolling downhill)
+        self.g_norm = -float(self.gravity @ up)
+        if floor_height is not None and self.g_norm <= 0.0:
+            raise ValueError("gravity must pull the ball towards the floor")
+        self.g_tan = self.gravity + self.g_norm * up
+        self.floor_height = None if floor_height is None else float(floor_height)
+        self.radius = float(radius)
+        self.contact_height = (-math.inf if floor_height is None
+                               else float(floor_height) + float(radius))
         self.restitution = float(restitution)
         self.damping = float(damping)
+        self.drag = float(drag)  # 1/m: quadratic air drag, acceleration -drag |v| v
         self.rest_speed = float(rest_speed)
         self.name = name
         self._flight = LinearFlight(self.gravity, self.damping)
@@ -162,6 +183,8 @@ class Bounce:
         nominal, events, resting = self.step_with_events(state, dt, record)
         inside = float(self.up @ state[:self.dim]) < self.contact_height
         if not resting and not (inside and events):
+            if self.drag:  # the integrator chained its own transition matrix
+                return nominal, _time_flipped(record[0], dt)
             return nominal, self._saltation_jacobian(record, dt)
         return nominal, self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal,
                                                events, resting)
@@ -186,6 +209,8 @@ class Bounce:
         b = np.array([coefficients[dt][1] for dt in dts.tolist()])
         h1 = h0 + a * vn - b * self.g_norm
         free = (dts > 0.0) & (np.minimum(h0, h1) - self.contact_height > margin * (1.0 + a))
+        if self.drag:
+            free[:] = False  # drag is not affine in the velocity
         if self.damping > 0.0:
             free &= vn > -self.g_norm / self.damping
         return free
@@ -220,10 +245,7 @@ class Bounce:
             bottom -= (1.0 + e) * np.outer(n, n @ bottom)
             top += np.outer(u_top, slope)
             bottom += np.outer(u_bottom, slope)
-        if dt < 0.0:  # the time-reversed system's Jacobian, flipped back
-            jac[:d, d:] *= -1.0
-            jac[d:, :d] *= -1.0
-        return jac
+        return _time_flipped(jac, dt)
 
     def _contact_jacobian(self, state, dt, nominal, events, resting, step=DEFAULT_STEP):
         """Central differences through contacts (piecewise smooth, as DESIGN.md says), but a
@@ -255,15 +277,21 @@ class Bounce:
         d = self.dim
         p = np.asarray(state[:d], dtype=float)
         v = np.asarray(state[d:], dtype=float)
+        if dt == 0.0:  # exactly: the split along the floor's normal would round
+            if record is not None and self.drag:
+                record.append(np.eye(2 * d))
+            return np.concatenate([p, v]), 0, False
+        advance = self._advance_with_drag if self.drag else self._advance
         if dt >= 0.0:
-            p, v, events, resting = self._advance(p, v, dt, self.damping, self.restitution, record)
+            p, v, events, resting = advance(p, v, dt, self.damping, self.restitution, record,
+                                            self.drag)
             return np.concatenate([p, v]), events, resting
         e_back = 1.0 / self.restitution if self.restitution > 0.0 else 0.0
-        p, v, events, resting = self._advance(p, -v, -dt, -self.damping, e_back, record)
+        p, v, events, resting = advance(p, -v, -dt, -self.damping, e_back, record, -self.drag)
         return np.concatenate([p, -v]), events, resting
 
-    def _advance(self, p, v, duration, damping, restitution, record=None):
-        up, g_n = self.up, -self.g_norm
+    def _advance(self, p, v, duration, damping, restitution, record=None, drag=0.0):
+        up, g_n, g_tan = self.up, -self.g_norm, self.g_tan
         h = float(up @ p)
         vn = float(up @ v)
         # A ball found inside the floor (a noisy estimate can be) meets it where it is:
@@ -275,15 +303,15 @@ class Bounce:
         events = 0
         resting = False
         while t_left > 0.0:
-            if resting:
-                a, _, decay = flight_coefficients(t_left, damping)
-                p_tan, v_tan = p_tan + a * v_tan, decay * v_tan
+            if resting:  # sliding on the floor: downhill if it is tilted
+                a, b, decay = flight_coefficients(t_left, damping)
+                p_tan, v_tan = p_tan + a * v_tan + b * g_tan, decay * v_tan + a * g_tan
                 break
             t_hit = self._time_to_contact(h - floor, vn, t_left, damping)
             t_fly = t_left if t_hit is None else t_hit
             a, b, decay = flight_coefficients(t_fly, damping)
             h, vn = h + a * vn + b * g_n, decay * vn + a * g_n
-            p_tan, v_tan = p_tan + a * v_tan, decay * v_tan
+            p_tan, v_tan = p_tan + a * v_tan + b * g_tan, decay * v_tan + a * g_tan
             if record is not None:
                 record.append(("fly", t_fly))
             if t_hit is None:
@@ -298,6 +326,72 @@ class Bounce:
                 resting = True
             t_left -= t_hit
         return p_tan + h * up, v_tan + vn * up, events, resting
+
+    def _advance_with_drag(self, p, v, duration, damping, restitution, record=None, drag=0.0):
+        """`_advance` under quadratic drag: RK4 on substeps (see MAX_SUBSTEP_S), a contact
+        located inside its substep by root finding on the partial step's height, so it stays
+        event-exact to the integrator's precision. `record`, if given, receives one item:
+        the exact derivative of the discrete map (RK4's own chained with a saltation matrix
+        at each contact); not kept while the ball rests on the floor."""
+        d, up = self.dim, self.up
+        floor = min(self.contact_height, float(up @ p))  # inside the floor: meet it there
+        jac = np.eye(2 * d) if record is not None else None
+        t_left, events, resting = float(duration), 0, False
+        while t_left > 0.0:
+            if resting:
+                p, v = self._slide_with_drag(p, v, t_left, damping, drag)
+                break
+            hit = None
+            while t_left > 0.0:
+                h = min(self._substep(v, drag), t_left)
+                gap0 = float(up @ p) - floor
+                p1, v1, m = _rk4(p, v, h, self.gravity, damping, drag, jac is not None)
+                if float(up @ p1) - floor < 0.0 and (gap0 > 0.0 or float(up @ v) < 0.0):
+                    hit = _contact_within(p, v, h, self.gravity, damping, drag, up, floor)
+                    p1, v1, m = _rk4(p, v, hit, self.gravity, damping, drag, jac is not None)
+                if jac is not None:
+                    jac = m @ jac
+                p, v = p1, v1
+                t_left -= h if hit is None else hit
+                if hit is not None:
+                    break
+            if hit is None:
+                break
+            events += 1
+            vn = float(up @ v)
+            p = p + (floor - float(up @ p)) * up  # exactly on the floor
+            v_plus = v - (1.0 + restitution) * vn * up
+            if jac is not None:  # the saltation matrix, as in _saltation_jacobian
+                reflect = np.eye(2 * d)
+                reflect[d:, d:] -= (1.0 + restitution) * np.outer(up, up)
+                field_minus = np.concatenate([v, _drag_accel(v, self.gravity, damping, drag)])
+                field_plus = np.concatenate([v_plus, _drag_accel(v_plus, self.gravity, damping, drag)])
+                jump = field_plus - reflect @ field_minus
+                jac = reflect @ jac + np.outer(jump, up @ jac[:d]) / vn
+            v = v_plus
+            if -restitution * vn <= self.rest_speed or events >= self.MAX_EVENTS:
+                v = v - float(up @ v) * up
+                resting = True
+            t_left = max(t_left, 0.0)
+        if record is not None:
+            record.append(jac)
+        return p, v, events, resting
+
+    def _slide_with_drag(self, p, v, duration, damping, drag):
+        """On the floor: the motion along it under gravity's downhill part and drag."""
+        up = self.up
+        while duration > 0.0:
+            h = min(self._substep(v, drag), duration)
+            p, v, _ = _rk4(p, v, h, self.g_tan, damping, drag, False)
+            v = v - float(up @ v) * up  # rounding only: the field has no normal part
+            duration -= h
+        return p, v
+
+    def _substep(self, v, drag):
+        """RK4's substep: at most MAX_SUBSTEP_S, and short enough that drag changes the
+        speed by at most DRAG_SUBSTEP_CHANGE of itself (backwards in time it grows)."""
+        rate = abs(drag) * math.sqrt(float(v @ v))
+        return min(self.MAX_SUBSTEP_S, self.DRAG_SUBSTEP_CHANGE / rate) if rate > 0.0 else self.MAX_SUBSTEP_S
 
     def _time_to_contact(self, gap, vn, t_max, damping):
         """First time in [0, t_max] at which the height above contact (`gap`) reaches 0
@@ -345,6 +439,87 @@ class Bounce:
         if height(hi) > 0.0:
             return None
         return _bracketed_root(height, speed, lo, hi)
+
+
+def _time_flipped(jac, dt):
+    """The Jacobian of the time-reversed system (velocity negated), flipped back."""
+    if dt < 0.0:
+        d = jac.shape[0] // 2
+        jac[:d, d:] *= -1.0
+        jac[d:, :d] *= -1.0
+    return jac
+
+
+def _drag_accel(v, gravity, damping, drag):
+    return gravity - (damping + drag * math.sqrt(float(v @ v))) * v
+
+
+def _drag_accel_jac(v, damping, drag, eye):
+    speed = math.sqrt(float(v @ v))
+    jac = -(damping + drag * speed) * eye
+    if speed > 0.0:
+        jac -= (drag / speed) * (v[:, None] * v[None, :])
+    return jac
+
+
+_EYES = {2: np.eye(2), 3: np.eye(3)}
+
+
+def _rk4(p, v, h, gravity, damping, drag, with_jacobian):
+    """One classical RK4 step of p' = v, v' = g - damping v - drag |v| v; with the exact
+    derivative of this discrete map if asked (the field does not depend on p)."""
+    k1 = _drag_accel(v, gravity, damping, drag)
+    v2 = v + 0.5 * h * k1
+    k2 = _drag_accel(v2, gravity, damping, drag)
+    v3 = v + 0.5 * h * k2
+    k3 = _drag_accel(v3, gravity, damping, drag)
+    v4 = v + h * k3
+    k4 = _drag_accel(v4, gravity, damping, drag)
+    p1 = p + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+    v1 = v + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    if not with_jacobian:
+        return p1, v1, None
+    d = v.size
+    eye = _EYES.get(d) if d in _EYES else np.eye(d)
+    j1 = _drag_accel_jac(v, damping, drag, eye)
+    j2 = _drag_accel_jac(v2, damping, drag, eye) @ (eye + 0.5 * h * j1)
+    j3 = _drag_accel_jac(v3, damping, drag, eye) @ (eye + 0.5 * h * j2)
+    j4 = _drag_accel_jac(v4, damping, drag, eye) @ (eye + h * j3)
+    m = np.zeros((2 * d, 2 * d))
+    m[:d, :d] = eye
+    m[:d, d:] = h * eye + (h * h / 6.0) * (j1 + j2 + j3)
+    m[d:, d:] = eye + (h / 6.0) * (j1 + 2.0 * j2 + 2.0 * j3 + j4)
+    return p1, v1, m
+
+
+def _contact_within(p, v, h, gravity, damping, drag, up, floor):
+    """The length tau in (0, h] of the partial RK4 step that ends on the floor (its height
+    crosses it within the step): regula falsi (Illinois) on the partial step's height."""
+    def gap(tau):
+        return float(up @ _rk4(p, v, tau, gravity, damping, drag, False)[0]) - floor
+    lo, hi = 0.0, h
+    f_lo, f_hi = float(up @ p) - floor, gap(h)
+    if f_lo <= 0.0:
+        return 0.0  # on the floor and moving into it: contact now
+    side = 0
+    for _ in range(100):
+        tau = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        if not lo < tau < hi:
+            tau = 0.5 * (lo + hi)
+        f = gap(tau)
+        if f > 0.0:
+            lo, f_lo = tau, f
+            if side == 1:
+                f_hi *= 0.5
+            side = 1
+        else:
+            hi, f_hi = tau, f
+            if side == -1:
+                f_lo *= 0.5
+            side = -1
+        if hi - lo <= 4e-16 * max(1.0, hi) or f == 0.0:
+            break
+    return hi
 
 
 def _bracketed_root(f, df, lo, hi):

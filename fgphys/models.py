@@ -44,6 +44,10 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
         return ModelChoice(name, name.split("-")[1], bullet_dynamics(scene))
     _refuse_unmodelled(name, scene)
     if name == "ballistic":
+        if scene.drag:
+            return ModelChoice(name, "local", Bounce(scene.gravity, None, scene.radius, 1.0,
+                                                     scene.linear_damping, drag=scene.drag,
+                                                     name="ballistic"))
         return ModelChoice(name, "local", LinearFlight(scene.gravity, scene.linear_damping))
     if scene.floor_height is None:
         raise InputError(f"model '{name}' needs a floor: set world.floor_height in the scene")
@@ -53,14 +57,14 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
     if np.linalg.norm(scene.gravity) == 0.0:
         raise InputError(f"model '{name}' needs non-zero world.gravity")
     model = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
-                   scene.linear_damping, name="bounce")
+                   scene.linear_damping, name="bounce", drag=scene.drag)
     return ModelChoice(name, "global" if name.endswith("global") else "local", model)
 
 
 def bullet_dynamics(scene: Scene) -> BulletDynamics:
     """The pybullet model of the scene (floor, boxes, ball, air drag), with the analytic
-    model of the same world without its boxes and drag as the surrogate that guesses
-    RANSAC's samples (the simulator's shooting then corrects the guess)."""
+    model of the same world without its boxes as the surrogate that guesses RANSAC's
+    samples (the simulator's shooting then corrects the guess)."""
     if scene.radius <= 0.0:
         raise InputError("ball.radius: the bullet models simulate a sphere; give it a radius > 0")
     boxes = tuple(Obstacle(b.center, b.half_extents, 1.0 if b.restitution is None else b.restitution)
@@ -69,7 +73,10 @@ def bullet_dynamics(scene: Scene) -> BulletDynamics:
                         scene.restitution, scene.friction, scene.linear_damping, scene.drag, boxes)
     if scene.floor_height is not None and np.linalg.norm(scene.gravity) > 0.0:
         surrogate = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
-                           scene.linear_damping)
+                           scene.linear_damping, drag=scene.drag)
+    elif scene.drag:
+        surrogate = Bounce(scene.gravity, None, scene.radius, 1.0, scene.linear_damping,
+                           drag=scene.drag)
     else:
         surrogate = LinearFlight(scene.gravity, scene.linear_damping)
     fd_step = scene.estimator.fd_step or FD_STEP
@@ -77,7 +84,5 @@ def bullet_dynamics(scene: Scene) -> BulletDynamics:
 
 
 def _refuse_unmodelled(name: str, scene: Scene) -> None:
-    if scene.drag != 0.0:
-        raise InputError(f"ball.drag: model '{name}' does not model air drag yet; set it to 0")
     if scene.friction != 0.0:
         raise InputError(f"ball.friction: model '{name}' is frictionless; set it to 0")

@@ -167,12 +167,13 @@ def solve_two_points(dyn, z_a, z_b, dt, iterations: int = 30):
     scale = max(1.0, float(np.linalg.norm(z_b - z_a)))
     for _ in range(iterations):
         state = np.concatenate([z_a, v])
-        miss = dyn.step(state, dt)[:d] - z_b
+        reached, jac = dyn.step_and_jacobian(state, dt)
+        miss = reached[:d] - z_b
         if not np.all(np.isfinite(miss)):
             return None
         if np.linalg.norm(miss) <= 1e-10 * scale:
             return state
-        jac_v = dyn.jacobian(state, dt)[:d, d:]
+        jac_v = jac[:d, d:]
         try:
             v = v - np.linalg.solve(jac_v, miss)
         except np.linalg.LinAlgError:

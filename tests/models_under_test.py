@@ -27,6 +27,14 @@ def _cases():
         ("bounce-two-contacts-2d", Bounce(G2, 0.0, 0.2, 0.9), flying2, 2.0),
         ("bounce-backwards-3d", Bounce(G3, 0.0, 0.5, 0.8, damping=0.2), flying3, -0.9),
         ("bounce-damped-contact-2d", Bounce(G2, 0.0, 0.2, 0.7, damping=0.4), flying2, 1.3),
+        # quadratic drag: integrated flight, event-exact contacts, a tilted floor
+        ("ballistic-drag-3d", Bounce(G3, None, 0.0, 1.0, drag=0.15, name="ballistic"), flying3, 0.4),
+        ("bounce-drag-contact-3d", Bounce(G3, 0.0, 0.5, 0.8, drag=0.1), flying3, 1.2),
+        ("bounce-drag-backwards-2d", Bounce(G2, 0.0, 0.2, 0.9, damping=0.1, drag=0.2), flying2, -1.1),
+        ("bounce-tilted-contact-3d", Bounce(G3, 0.0, 0.5, 0.8, floor_normal=(0.1, -0.05, 1.0)),
+         flying3, 1.2),
+        ("bounce-tilted-drag-2d", Bounce(G2, 0.0, 0.2, 0.8, drag=0.1, floor_normal=(0.08, 1.0)),
+         flying2, 1.4),
         # the simulator, where its map is smooth: in flight (contacts: tests/factors/test_bullet.py)
         ("bullet-flight-3d", bullet(G3, 0.0, 0.5, 0.8), flying3, 0.05),
         ("bullet-flight-2d", bullet(G2, None, 0.2, 0.8), flying2, 0.3),

@@ -127,3 +127,42 @@ def test_a_ball_inside_the_floor_is_continuous_and_differentiable(vn):
     down = model.step(np.array([0.0, 0.0, 0.49, 0.5, 0.0, -1e-9]), 0.05)
     up = model.step(np.array([0.0, 0.0, 0.49, 0.5, 0.0, 1e-9]), 0.05)
     np.testing.assert_allclose(down, up, atol=1e-8)
+
+
+def test_drag_fall_matches_closed_form():
+    """Falling from rest under quadratic drag: v(t) = -v_t tanh(g t / v_t), drop
+    (v_t^2 / g) ln cosh(g t / v_t), v_t = sqrt(g / drag)."""
+    drag, g, t = 0.2, 9.81, 1.7
+    v_t = np.sqrt(g / drag)
+    out = Bounce(G3, None, 0.0, 1.0, drag=drag).step(np.array([0.0, 0.0, 50.0, 0.0, 0.0, 0.0]), t)
+    np.testing.assert_allclose(out[5], -v_t * np.tanh(g * t / v_t), rtol=1e-9)
+    np.testing.assert_allclose(out[2], 50.0 - v_t ** 2 / g * np.log(np.cosh(g * t / v_t)), rtol=1e-9)
+
+
+def test_drag_bounces_match_an_independent_fine_integrator():
+    """Through three bounces on a level floor, against fgphys.synthetic's own RK4 at
+    0.2 ms with bisected contacts: the two agree to the finer one's error."""
+    from fgphys.scene import Scene
+    from fgphys.synthetic import simulate
+
+    scene = Scene(gravity=G3, floor_height=0.0, radius=0.2, restitution=0.8)
+    times = np.linspace(0.0, 3.0, 31)
+    truth = simulate(scene, [0.0, 0.0, 2.0], [3.0, 1.0, 4.0], times, drag=0.12)
+    model = Bounce(G3, 0.0, 0.2, 0.8, drag=0.12)
+    state, events = np.r_[truth.p_world[0], truth.v_world[0]], 0
+    for k, dt in enumerate(np.diff(times), start=1):
+        state, n, _ = model.step_with_events(state, float(dt))
+        events += n
+        np.testing.assert_allclose(state[:3], truth.p_world[k], atol=1e-6)
+    assert events >= 3
+
+
+def test_tilted_floor_rolls_downhill():
+    """At rest on a floor tilted by angle a the ball slides (frictionless) with g sin a."""
+    a = 0.05
+    model = Bounce(G2, 0.0, 0.1, 0.5, floor_normal=(-np.sin(a), np.cos(a)))
+    state = np.array([0.0, 0.1 / np.cos(a), 0.0, 0.0])  # on the floor at x = 0
+    out = model.step(state, 2.0)
+    downhill = np.array([np.cos(a), np.sin(a)])  # along the floor, which rises with x
+    np.testing.assert_allclose(out[2:] @ downhill, -9.81 * np.sin(a) * 2.0, rtol=1e-9)
+    assert abs(model.up @ out[:2] - 0.1) < 1e-12  # it stays on the floor

@@ -112,7 +112,7 @@ def test_bad_observations_exit_2_with_one_line(tmp_path, name, text, message):
                    "[ball]"), "bounce-local", "need a bullet model"),
     (SCENE, "kalman", "unknown model 'kalman'"),
     ("[world]\ngravity = [0.0, 0.0, -9.81]\n", "bounce-local", "needs a floor"),
-    (SCENE + "drag = 0.1\n", "bounce-global", "ball.drag"),
+    (SCENE + "drag = -0.1\n", "bounce-global", "ball.drag: -0.1 is negative"),
     (SCENE.replace("radius = 0.5", "radius = -0.5"), "cv", "ball.radius"),
     (SCENE + "mass = -1.0\n", "cv", "ball.mass"),
     (SCENE.replace("restitution = 1.0", "restitution = 1.2"), "cv", "outside [0, 1]"),

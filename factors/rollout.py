@@ -45,46 +45,71 @@ class Rollout:
     """The trajectory as a function of the anchor state, cached on the anchor's value:
     states alone for an error evaluation, states and Jacobians for a linearisation. A
     model with its own `rollout` (a simulator: forwards only, its Jacobian from perturbed
-    rollouts) is anchored at the earliest time and rolled out by it."""
+    rollouts) is anchored at the earliest time and rolled out by it. With `parameters`
+    (factors.parameters.ParameterSpace) the trajectory depends on theta too: each call
+    then names theta, and `theta_jacobians` gives d state_k / d theta."""
 
-    def __init__(self, model: DynamicsModel, t_s: np.ndarray, anchor_index: int = 0):
+    def __init__(self, model: DynamicsModel, t_s: np.ndarray, anchor_index: int = 0,
+                 parameters=None):
         self.model = model
         self.t_s = np.asarray(t_s, dtype=float)
         if not getattr(model, "reversible", True) and anchor_index != 0:
             raise ValueError(f"{model.name} runs forwards only: anchor it at the earliest time")
         self.anchor_index = anchor_index
+        self.parameters = parameters
         self.rollouts = 0  # distinct anchors propagated: reported per solve
         self.linearizations = 0  # of them, with Jacobians
         self.linearization_simulations = 0  # a simulator's runs for those (nominal + perturbed)
         self._states = (None, None)
         self._full = (None, None)
+        self._theta_full = (None, None)
 
-    def _propagate(self, anchor, with_jacobians):
-        if hasattr(self.model, "rollout"):
-            return self.model.rollout(anchor, self.t_s, with_jacobians)
-        return propagate(self.model, anchor, self.t_s, self.anchor_index, with_jacobians)
+    def _model(self, theta):
+        return self.model if theta is None else self.parameters.model(theta)
 
-    def states(self, anchor: np.ndarray) -> np.ndarray:
-        key = anchor.tobytes()
+    def _propagate(self, model, anchor, with_jacobians):
+        if hasattr(model, "rollout"):
+            return model.rollout(anchor, self.t_s, with_jacobians)
+        return propagate(model, anchor, self.t_s, self.anchor_index, with_jacobians)
+
+    @staticmethod
+    def _key(anchor, theta):
+        return anchor.tobytes() if theta is None else anchor.tobytes() + b"|" + theta.tobytes()
+
+    def states(self, anchor: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
+        key = self._key(anchor, theta)
         if key == self._full[0]:
             return self._full[1][0]
         if key != self._states[0]:
-            self._states = (key, self._propagate(anchor, False)[0])
+            self._states = (key, self._propagate(self._model(theta), anchor, False)[0])
             self.rollouts += 1
         return self._states[1]
 
-    def at(self, anchor: np.ndarray):
-        """(states, Jacobians d state_k / d anchor) at this anchor."""
-        key = anchor.tobytes()
+    def at(self, anchor: np.ndarray, theta: np.ndarray | None = None):
+        """(states, Jacobians d state_k / d anchor) at this anchor (and theta)."""
+        key = self._key(anchor, theta)
         if key != self._full[0]:
-            counted = getattr(self.model, "simulations", None)  # a simulator counts its runs
-            self._full = (key, self._propagate(anchor, True))
+            model = self._model(theta)
+            counted = getattr(model, "simulations", None)  # a simulator counts its runs
+            self._full = (key, self._propagate(model, anchor, True))
             self.linearizations += 1
-            self.linearization_simulations += (1 if counted is None
-                                               else self.model.simulations - counted)
+            self.linearization_simulations += 1 if counted is None else model.simulations - counted
             if key != self._states[0]:
                 self.rollouts += 1
         return self._full[1]
+
+    def theta_jacobians(self, anchor: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """d state_k / d theta, (T, state_dim, size): central differences over rollouts of
+        the perturbed models, shared by every factor."""
+        key = self._key(anchor, theta)
+        if key != self._theta_full[0]:
+            T, n = len(self.t_s), self.model.state_dim
+            jac = np.empty((T, n, self.parameters.size))
+            for j, h, plus, minus in self.parameters.perturbed(theta):
+                jac[:, :, j] = (self._propagate(plus, anchor, False)[0]
+                                - self._propagate(minus, anchor, False)[0]) / (2.0 * h)
+            self._theta_full = (key, jac)
+        return self._theta_full[1]
 
     @property
     def simulations_per_linearization(self) -> float | None:
@@ -98,17 +123,25 @@ class Rollout:
 
 def rollout_point_error(rollout: Rollout, k: int, z_world: np.ndarray, this: gtsam.CustomFactor,
                         values: gtsam.Values, H: list | None) -> np.ndarray:
-    """Rolled-out position at time k minus the observed point."""
-    anchor = values.atVector(this.keys()[0])
+    """Rolled-out position at time k minus the observed point; with a second key, the
+    rollout's parameters theta."""
+    keys = this.keys()
+    anchor = values.atVector(keys[0])
+    theta = values.atVector(keys[1]) if len(keys) > 1 else None
     d = z_world.size
     if H is None:
-        return rollout.states(anchor)[k, :d] - z_world
-    states, jacobians = rollout.at(anchor)
+        return rollout.states(anchor, theta)[k, :d] - z_world
+    states, jacobians = rollout.at(anchor, theta)
     H[0] = checked(jacobians[k, :d, :], d, rollout.model.state_dim, "rollout Jacobian")
+    if theta is not None:
+        H[1] = checked(rollout.theta_jacobians(anchor, theta)[k, :d, :], d,
+                       rollout.parameters.size, "rollout parameter Jacobian")
     return states[k, :d] - z_world
 
 
 def rollout_point_factor(rollout: Rollout, anchor_key: int, k: int, z_world: np.ndarray,
-                         noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
-    return gtsam.CustomFactor(noise, [anchor_key],
+                         noise: gtsam.noiseModel.Base, theta_key: int | None = None
+                         ) -> gtsam.CustomFactor:
+    keys = [anchor_key] if theta_key is None else [anchor_key, theta_key]
+    return gtsam.CustomFactor(noise, keys,
                               partial(rollout_point_error, rollout, k, np.asarray(z_world, float)))

@@ -105,8 +105,7 @@ def _smooth(args) -> int:
     from fgphys.smoother import smooth
 
     scene = load_scene(args.config)
-    if args.params_out:
-        raise InputError("--params-out: estimating physical parameters is not supported yet")
+    _check_params_out(args, scene)
     _check_out_dir(args.out)
     rrd = _rrd_path(args)
     obs = read_observations(args.observations, scene.dim)
@@ -118,6 +117,7 @@ def _smooth(args) -> int:
             log.log_observations(obs)
             log.log_estimate(obs, result)
     write_estimate(args.out, result)
+    _write_params(args, result)
     observed = int((result.inlier == result.inlier).sum())
     inliers = int((result.inlier == 1.0).sum())
     noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
@@ -225,8 +225,7 @@ def _track(args) -> int:
 
     scene = load_scene(args.config)
     check_track_scene(scene, args.config)
-    if args.params_out:
-        raise InputError("--params-out: estimating physical parameters is not supported yet")
+    _check_params_out(args, scene)
     _check_out_dir(args.out)
     rrd = _rrd_path(args)
     bar = ProgressBar(f"{Path(args.video).name}: detecting")
@@ -242,6 +241,7 @@ def _track(args) -> int:
             log.log_track(args.video, result)
     estimate = result.estimate
     write_track_estimate(args.out, range(result.detections.n_frames), result.uv_px, estimate)
+    _write_params(args, estimate)
     for note in result.notes:
         print(f"fgphys: {note}", file=sys.stderr)
     detected = int((estimate.inlier == estimate.inlier).sum())
@@ -253,6 +253,35 @@ def _track(args) -> int:
     if rrd:
         print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
     return 0
+
+
+def _check_params_out(args, scene) -> None:
+    if args.params_out is None:
+        return
+    if not scene.estimator.estimate:
+        raise InputError("--params-out: the scene's [estimator] estimate names no parameters "
+                         "to estimate", args.config)
+    if args.model == "none":
+        raise InputError("--params-out: model 'none' estimates no parameters")
+    _check_out_dir(args.params_out)
+
+
+def _write_params(args, result) -> None:
+    """PARAMS.json: {"restitution": {"value": 0.74, "sigma": 0.01}, ...}; a vector
+    parameter (floor_tilt, gravity_direction) has lists; sigma is null where GTSAM could
+    not compute the marginals."""
+    if args.params_out is None:
+        return
+    import json
+
+    from fgphys.atomic import write_text_atomic
+
+    text = json.dumps({p.name: p.as_json() for p in result.parameters}, indent=2) + "\n"
+    write_text_atomic(args.params_out, text)
+    for p in result.parameters:
+        sigma = "" if p.sigma is None else " +- " + ", ".join(f"{s:.3g}" for s in p.sigma)
+        print(f"{p.name} = {', '.join(f'{v:.4g}' for v in p.value)}{sigma} {p.unit}".rstrip(),
+              file=sys.stderr)
 
 
 def _check_out_dir(path: str) -> None:

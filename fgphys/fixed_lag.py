@@ -59,6 +59,10 @@ class FixedLagSmoother:
                  backend: str = "isam2"):
         if not isinstance(scene, Scene):
             scene = load_scene(scene)  # a path to the scene's TOML
+        if scene.estimator.estimate:
+            raise InputError("estimator.estimate: the fixed-lag smoother takes the parameters as "
+                             "configured; estimate them with `fgphys smooth --params-out` and put "
+                             "the values in the scene")
         choice = make_model(model, scene)
         if choice.parametrisation != "local":
             raise InputError(f"model '{model}': the fixed-lag smoother needs a locally "

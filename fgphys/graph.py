@@ -14,6 +14,7 @@ from factors.dynamics_factor import (dynamics_factor, dynamics_noise, linear_dyn
                                      white_acceleration_covariance, white_acceleration_noise,
                                      whitened_affine)
 from factors.observation import observation_noise, point_factor
+from factors.parameters import ParameterSpace, parametrised_dynamics_factor
 from factors.rollout import Rollout, rollout_point_factor
 
 
@@ -22,6 +23,7 @@ def state_key(k: int) -> int:
 
 
 ANCHOR_KEY = gtsam.symbol("a", 0)
+THETA_KEY = gtsam.symbol("p", 0)  # the estimated physical parameters
 
 
 def paper_weights(obs_sigma: float, dt: float, k1: float | None, k2: float | None):
@@ -97,15 +99,21 @@ def affine_steps(model: DynamicsModel, t_s: np.ndarray, states: np.ndarray,
 
 
 def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
-                     affine: list | None = None) -> gtsam.NonlinearFactorGraph:
+                     affine: list | None = None, parameters: ParameterSpace | None = None
+                     ) -> gtsam.NonlinearFactorGraph:
     """A factor per consecutive pair: GTSAM's own linear factor where `affine` gives the
-    step's map (see affine_steps), the model's CustomFactor elsewhere."""
+    step's map (see affine_steps), the model's CustomFactor elsewhere; with `parameters`,
+    that CustomFactor also depends on theta (THETA_KEY)."""
     graph = gtsam.NonlinearFactorGraph()
     origin = None
     blocks = {}
     for k in range(len(t_s) - 1):
         dt = float(t_s[k + 1] - t_s[k])
         step = None if affine is None else affine[k]
+        if step is None and parameters is not None:
+            graph.add(parametrised_dynamics_factor(parameters, state_key(k), state_key(k + 1),
+                                                   THETA_KEY, dt, noise_for_dt(dt)))
+            continue
         if step is None:
             graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise_for_dt(dt)))
             continue
@@ -146,9 +154,13 @@ def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sig
 
 def rollout_observation_factors(rollout: Rollout, rows, row_time, z_world, score, obs_sigma,
                                 kernel, kernel_scale) -> gtsam.NonlinearFactorGraph:
+    """Observation factors on the shared rollout; on theta (THETA_KEY) too where the
+    rollout has parameters."""
     graph = gtsam.NonlinearFactorGraph()
     dim = z_world.shape[1]
+    theta_key = None if rollout.parameters is None else THETA_KEY
     for r in rows:
         graph.add(rollout_point_factor(rollout, ANCHOR_KEY, int(row_time[r]), z_world[r],
-                                       _noise(dim, obs_sigma, score[r], kernel, kernel_scale)))
+                                       _noise(dim, obs_sigma, score[r], kernel, kernel_scale),
+                                       theta_key))
     return graph

@@ -5,14 +5,15 @@ refused here, with the reason."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from factors.bullet import FD_STEP, BulletDynamics, BulletSimulator, BulletWorld, Obstacle
 from factors.dynamics import Bounce, ConstantDisplacement, DynamicsModel, LinearFlight, constant_velocity
+from factors.parameters import ParameterSpace
 from fgphys.errors import InputError
-from fgphys.scene import Scene
+from fgphys.scene import Scene, floor_normal
 
 MODEL_NAMES = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global",
                "bullet-local", "bullet-global")
@@ -23,6 +24,7 @@ class ModelChoice:
     name: str
     parametrisation: str  # "none", "local" or "global"
     dynamics: DynamicsModel | None
+    parameters: ParameterSpace | None = None  # what `[estimator] estimate` asks for
 
     @property
     def min_sample(self) -> int:
@@ -33,6 +35,14 @@ class ModelChoice:
 def make_model(name: str, scene: Scene) -> ModelChoice:
     if name not in MODEL_NAMES:
         raise InputError(f"unknown model '{name}' (one of: {', '.join(MODEL_NAMES)})")
+    choice = _model(name, scene)
+    if scene.estimator.estimate and choice.parametrisation != "none":
+        from fgphys.physical import parameter_space  # it builds models with _model
+        choice = replace(choice, parameters=parameter_space(name, scene))
+    return choice
+
+
+def _model(name: str, scene: Scene) -> ModelChoice:
     dim = scene.dim
     if name == "none":
         return ModelChoice(name, "none", None)
@@ -57,7 +67,8 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
     if np.linalg.norm(scene.gravity) == 0.0:
         raise InputError(f"model '{name}' needs non-zero world.gravity")
     model = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
-                   scene.linear_damping, name="bounce", drag=scene.drag)
+                   scene.linear_damping, name="bounce", drag=scene.drag,
+                   floor_normal=floor_normal(scene))
     return ModelChoice(name, "global" if name.endswith("global") else "local", model)
 
 

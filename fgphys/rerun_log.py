@@ -158,6 +158,16 @@ class RunLog:
                          rr.TextDocument(f"{sims:g} simulations per linearisation "
                                          f"({result.rollouts} rollouts over the last solve)"),
                          static=True)
+        parameters = getattr(result, "parameters", ())
+        if parameters:  # the estimated physical parameters, as --params-out writes them
+            lines = [f"| parameter | value | sigma | unit |", "|---|---|---|---|"]
+            for p in parameters:
+                sigma = "n/a" if p.sigma is None else ", ".join(f"{x:.4g}" for x in p.sigma)
+                lines.append(f"| {p.name} | {', '.join(f'{x:.4g}' for x in p.value)} | {sigma} "
+                             f"| {p.unit} |")
+            self.rec.log(f"plots/{name}/parameters",
+                         rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN),
+                         static=True)
 
     def log_stream_step(self, model: str, k: int, estimate, candidates, step_ms: float) -> None:
         self._seen(model)

@@ -9,8 +9,10 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from fgphys.errors import InputError, read_input_file
-from fgphys.settings import DYNAMICS_NOISE, KERNELS, EstimatorSettings, settings_keys
+from fgphys.settings import DYNAMICS_NOISE, KERNELS, PARAMETERS, EstimatorSettings, settings_keys
 
 
 @dataclass(frozen=True)
@@ -24,6 +26,9 @@ class Box:
 class Scene:
     gravity: tuple[float, ...] = (0.0, 0.0, -9.81)
     floor_height: float | None = None  # None: no floor
+    # radians: the floor's normal turned from -gravity (2D: one angle in the plane; 3D:
+    # about the world x axis, then y); () for a level floor
+    floor_tilt: tuple[float, ...] = ()
     radius: float = 0.5
     mass: float = 1.0
     restitution: float = 1.0
@@ -40,7 +45,7 @@ class Scene:
         return len(self.gravity)
 
 
-_WORLD_KEYS = {"gravity", "floor_height", "box"}
+_WORLD_KEYS = {"gravity", "floor_height", "floor_tilt", "box"}
 _BALL_KEYS = {"radius", "mass", "restitution", "linear_damping", "friction", "drag"}
 _BOX_KEYS = {"center", "half_extents", "restitution"}
 _CAMERA_KEYS = {"kind", "px_per_m", "origin_px", "fps"}
@@ -78,6 +83,19 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
         raise InputError(f"world.gravity: {len(gravity)} numbers; give 2 (2D) or 3 (3D)", source)
     floor = world.get("floor_height")
     floor = None if floor is None else _number(floor, "world.floor_height", source)
+    tilt = world.get("floor_tilt")
+    if tilt is not None:
+        tilt = _vector(tilt, "world.floor_tilt", source)
+        if len(tilt) != len(gravity) - 1:
+            raise InputError(f"world.floor_tilt: {len(tilt)} numbers; give {len(gravity) - 1} "
+                             f"angle{'s' if len(gravity) == 3 else ''} (radians) in "
+                             f"{len(gravity)}D", source)
+        if floor is None:
+            raise InputError("world.floor_tilt: there is no floor to tilt (set world.floor_height)",
+                             source)
+        if max(abs(a) for a in tilt) >= math.pi / 2:
+            raise InputError("world.floor_tilt: an angle of 90 degrees or more is a wall, not a "
+                             "floor", source)
 
     radius = _number(ball.get("radius", defaults.radius), "ball.radius", source)
     mass = _number(ball.get("mass", defaults.mass), "ball.mass", source)
@@ -125,7 +143,7 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     _no_unknown(track, _TRACK_KEYS, "track.", source)
 
     return Scene(
-        gravity=gravity, floor_height=floor, radius=radius, mass=mass,
+        gravity=gravity, floor_height=floor, floor_tilt=tuple(tilt or ()), radius=radius, mass=mass,
         restitution=restitution, linear_damping=damping, friction=friction, drag=drag,
         boxes=tuple(boxes), camera=dict(camera), track=dict(track),
         estimator=_estimator(_table(data, "estimator", source), source),
@@ -154,9 +172,23 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
         elif key == "estimate":
             if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
                 raise InputError(f"{name}: expected a list of parameter names", source)
-            if raw:
-                raise InputError(f"{name}: estimating physical parameters is not supported yet", source)
+            for param in raw:
+                if param not in PARAMETERS:
+                    raise InputError(f"{name}: unknown parameter '{param}' (one of: "
+                                     f"{', '.join(PARAMETERS)})", source)
+            if len(set(raw)) != len(raw):
+                raise InputError(f"{name}: a parameter is named twice", source)
             values[key] = tuple(raw)
+        elif key == "prior_sigma":
+            if not isinstance(raw, dict):
+                raise InputError(f"{name}: expected a table, e.g. {{drag = 0.1}}", source)
+            for param, sigma in raw.items():
+                if param not in PARAMETERS:
+                    raise InputError(f"{name}: unknown parameter '{param}' (one of: "
+                                     f"{', '.join(PARAMETERS)})", source)
+                if _number(sigma, f"{name}.{param}", source) <= 0:
+                    raise InputError(f"{name}.{param}: {sigma} must be positive", source)
+            values[key] = tuple((param, float(sigma)) for param, sigma in raw.items())
         elif key in _INT_SETTINGS:
             if isinstance(raw, bool) or not isinstance(raw, int):
                 raise InputError(f"{name}: expected a whole number, got {raw!r}", source)
@@ -172,6 +204,31 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
     if "process_noise" in values and values.get("dynamics_noise", "adaptive") != "adaptive":
         raise InputError("estimator.process_noise: goes with dynamics_noise = \"adaptive\"", source)
     return EstimatorSettings(**values)
+
+
+def rotated(vector, angles) -> np.ndarray:
+    """`vector` turned by `angles` (radians): in 2D one angle, anticlockwise in the plane;
+    in 3D about the world x axis, then about y. () leaves it as it is."""
+    v = np.asarray(vector, dtype=float)
+    if not len(angles):
+        return v
+    if v.size == 2:
+        c, s = math.cos(angles[0]), math.sin(angles[0])
+        return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+    a, b = angles
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0.0, math.sin(b)], [0.0, 1.0, 0.0], [-math.sin(b), 0.0, math.cos(b)]])
+    return ry @ (rx @ v)
+
+
+def floor_normal(scene: Scene) -> np.ndarray | None:
+    """The floor's unit normal: -gravity's direction turned by world.floor_tilt (None
+    without gravity, where the models need no floor direction)."""
+    g = np.asarray(scene.gravity, dtype=float)
+    norm = float(np.linalg.norm(g))
+    if norm == 0.0:
+        return None
+    return rotated(-g / norm, scene.floor_tilt)
 
 
 def _table(data: dict, key: str, source: str) -> dict:

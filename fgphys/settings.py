@@ -7,6 +7,8 @@ from dataclasses import dataclass, fields
 
 KERNELS = ("none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs")
 DYNAMICS_NOISE = ("adaptive", "paper")
+PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
+              "gravity_direction")  # what `estimate` may name (see fgphys.physical)
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,14 @@ class EstimatorSettings:
     # central-difference step of the simulator's Jacobians, relative (x max(1, |x|)); None:
     # the bullet model's own, which spans many contact substeps (see factors/bullet.py)
     fd_step: float | None = None
-    estimate: tuple[str, ...] = ()  # physical parameters to estimate (a later issue)
+    # physical parameters to estimate (fgphys.physical.PARAMETERS), each with a prior: the
+    # configured value, and a standard deviation from `prior_sigma` (a table by name) or
+    # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)
+    estimate: tuple[str, ...] = ()
+    prior_sigma: tuple[tuple[str, float], ...] = ()
+
+    def prior_sigma_of(self, name: str, default: float) -> float:
+        return dict(self.prior_sigma).get(name, default)
 
 
 def settings_keys() -> set[str]:

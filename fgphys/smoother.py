@@ -12,8 +12,10 @@ import gtsam
 import numpy as np
 
 from factors.jacobians import FactorError
+from factors.parameters import finite_theta, prior_factor
 from factors.rollout import Rollout
 from fgphys import graph as graphs
+from fgphys import physical
 from fgphys.errors import InputError
 from fgphys.models import ModelChoice, make_model
 from fgphys.noise import third_difference_sigma
@@ -33,6 +35,8 @@ MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as i
 # around its start; LM moves a seeded state by about one sigma.
 AFFINE_MARGIN_SIGMAS = 5.0
 SEED_WINDOW_TIMES = 100  # beyond twice this many times, a local model is seeded by windows
+# other starting values of a global model's parameters (see _multi_start): most balls'
+MULTI_START = {"restitution": (0.5, 0.8), "drag": (0.2,)}
 # Beyond this many distinct times a batch solve takes too long to be useful (its passes
 # re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
 MAX_BATCH_TIMES = 10_000
@@ -62,6 +66,8 @@ class SmootherResult:
     # (T, state_dim, state_dim) when asked for; None if GTSAM found the linearised system
     # too poorly conditioned to invert
     covariance: np.ndarray | None = None
+    # the physical parameters `[estimator] estimate` asked for, with their marginal sigmas
+    parameters: tuple[physical.ParameterEstimate, ...] = ()
 
 
 def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool = False,
@@ -86,7 +92,10 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         return _best_observation(obs, model.name)
     try:
         with np.errstate(over="raise", invalid="ignore"):
-            return _smooth(obs, model, scene.estimator, covariances, seeder)
+            result, theta, theta_cov = _smooth(obs, model, scene.estimator, covariances, seeder)
+        if theta is None:
+            return result
+        return _with_parameters(result, scene, theta, theta_cov)
     except FactorError as exc:
         raise EstimationError(f"model '{model.name}': {exc}") from None
     except EstimationError:
@@ -99,8 +108,19 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         raise EstimationError(f"model '{model.name}': the solver failed: {first}") from None
 
 
+def _with_parameters(result: SmootherResult, scene: Scene, theta, theta_cov) -> SmootherResult:
+    """The estimated parameters attached; in metres where the camera's scale was estimated
+    (the solve ran in the units observed through the configured scale)."""
+    scale = physical.metres_per_observed_unit(scene, theta)
+    covariance = None if result.covariance is None else result.covariance * scale ** 2
+    return replace(result, p_world=result.p_world * scale, v_world=result.v_world * scale,
+                   obs_sigma=result.obs_sigma * scale, covariance=covariance,
+                   parameters=physical.estimates(scene, theta, theta_cov))
+
+
 def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: bool,
             seeder: ModelChoice):
+    """(the result, theta, theta's covariance): the last two None without parameters."""
     times, row_time = obs.times()
     seed, estimate = _seeded(obs, seeder, settings)
     estimate = _states_for(model, estimate, times, obs.dim)
@@ -109,11 +129,20 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
     solve = None
     earlier = None  # the inlier set two passes back
+    space = model.parameters
+    theta = None if space is None else space.theta0.copy()
+    current = model  # the model at the current parameters
     for passes in range(1, MAX_PASSES + 1):
-        solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate)
-        estimate = solve.states
-        cov = _covariances(solve)
-        updated = _variance_components(obs, model, settings, times, row_time, rows, noise,
+        solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate, theta)
+        if passes == 1 and theta is not None and model.parametrisation == "global":
+            solve = _multi_start(obs, model, settings, times, row_time, rows, noise,
+                                    estimate, theta, solve)
+        estimate, theta = solve.states, solve.theta
+        if theta is not None:
+            current = replace(model, dynamics=space.model(theta))
+        marginals = _marginals(solve)
+        cov = _covariances(solve, marginals)
+        updated = _variance_components(obs, current, settings, times, row_time, rows, noise,
                                        solve, cov)
         _, new_rows = _gate(obs, row_time, len(times), estimate, cov, updated.sigma, gate, rows)
         # A gate that has flipped between the same two sets since CYCLE_PASSES settles
@@ -135,7 +164,7 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     d = obs.dim
     positions = estimate[:, :d]
     velocities = estimate[:, d:] if model.dynamics.state_dim > d else _gradient(times, positions)
-    return SmootherResult(
+    result = SmootherResult(
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
         chosen_row=chosen_row, obs_sigma=noise.sigma, process_noise=noise.q, costs=solve.costs,
         passes=passes, rollouts=solve.rollouts, ransac=seed,
@@ -143,6 +172,13 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
                                        else solve.rollout.simulations_per_linearization),
         covariance=cov if covariances else None,
     )
+    theta_cov = None
+    if theta is not None and marginals is not None:
+        try:
+            theta_cov = marginals.marginalCovariance(graphs.THETA_KEY)
+        except RuntimeError:
+            pass  # reported as no sigma
+    return result, theta, theta_cov
 
 
 @dataclass(frozen=True)
@@ -261,43 +297,92 @@ class _Solve:
     rollout: Rollout | None
     rollouts: int | None
     n_observation_factors: int
+    theta: np.ndarray | None = None  # the estimated parameters, where there are any
 
 
-def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_states) -> _Solve:
+def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_states,
+           theta: np.ndarray | None = None) -> _Solve:
     """Levenberg-Marquardt on the graph. A local model's steps that are free flight around
     the start (AFFINE_MARGIN_SIGMAS from any contact) are native linear factors; a step the
     solution then moves into contact gets the model's factor back, and the solve goes on
-    from there, until every linear step is still free flight at the solution."""
-    dyn = model.dynamics
+    from there, until every linear step is still free flight at the solution. With
+    `theta` (model.parameters' starting values) the parameters are a variable too, with
+    their prior; free flight stays linear only if no parameter acts on it."""
+    space = model.parameters if theta is not None else None
+    dyn = model.dynamics if space is None else space.model(theta)
     if model.parametrisation == "global":
-        rollout = Rollout(dyn, times, anchor_index=0)
+        rollout = Rollout(model.dynamics, times, anchor_index=0, parameters=space)
         graph = graphs.rollout_observation_factors(rollout, rows, row_time, obs.p_world, obs.score,
                                                    noise.sigma, settings.kernel, settings.kernel_scale)
         initial = gtsam.Values()
         initial.insert(graphs.ANCHOR_KEY, np.asarray(initial_states[0], dtype=float))
+        _with_prior(graph, initial, space, theta)
         values, costs = _optimize(graph, initial, settings)
-        states = rollout.states(values.atVector(graphs.ANCHOR_KEY)).copy()
-        return _Solve(_finite(states), graph, values, costs, rollout, rollout.rollouts, len(rows))
+        theta = _theta(values, space)
+        states = rollout.states(values.atVector(graphs.ANCHOR_KEY), theta).copy()
+        return _Solve(_finite(states), graph, values, costs, rollout, rollout.rollouts, len(rows),
+                      theta)
     observations = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
                                                     dyn.state_dim, noise.sigma, settings.kernel,
                                                     settings.kernel_scale)
     dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
     states = np.asarray(initial_states, dtype=float)
-    affine = graphs.affine_steps(dyn, times, states, AFFINE_MARGIN_SIGMAS * noise.sigma)
+    if space is None or set(p.split("[")[0] for p in space.names) <= physical.CONTACT_ONLY:
+        affine = graphs.affine_steps(dyn, times, states, AFFINE_MARGIN_SIGMAS * noise.sigma)
+    else:
+        affine = [None] * (len(times) - 1)
     while True:
         graph = gtsam.NonlinearFactorGraph(observations)
-        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine))
+        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine, space))
         initial = gtsam.Values()
         for k, state in enumerate(states):
             initial.insert(graphs.state_key(k), state)
+        _with_prior(graph, initial, space, theta)
         values, costs = _optimize(graph, initial, settings)
         states = _finite(np.array([values.atVector(graphs.state_key(k)) for k in range(len(times))]))
-        now = graphs.affine_steps(dyn, times, states, 0.0)
+        solved_theta = _theta(values, space)
+        now = graphs.affine_steps(dyn if space is None else space.model(solved_theta), times,
+                                  states, 0.0)
         moved = [k for k, step in enumerate(affine) if step is not None and now[k] is None]
         if not moved:
-            return _Solve(states, graph, values, costs, None, None, len(rows))
+            return _Solve(states, graph, values, costs, None, None, len(rows), solved_theta)
         for k in moved:
             affine[k] = None
+
+
+def _multi_start(obs, model, settings, times, row_time, rows, noise, states, theta,
+                    direct: _Solve) -> _Solve:
+    """A global model that estimates parameters, solved again from other starts, the best
+    kept: a start from the configured (wrong) parameters can sit in another basin of the
+    one-anchor problem (the bounce times shift with the parameters, and the whole rollout
+    with them). The other starts: each estimated parameter in turn set to the values of
+    MULTI_START, the anchor refitted to the seed with the parameters held there."""
+    best = direct
+    space = model.parameters
+    for j, name in enumerate(space.names):
+        for value in MULTI_START.get(name, ()):
+            if value == theta[j]:
+                continue
+            start = theta.copy()
+            start[j] = value
+            try:
+                solve = _solve(obs, model, settings, times, row_time, rows, noise, states, start)
+            except (FactorError, RuntimeError):
+                continue
+            if solve.costs[-1] < best.costs[-1]:
+                best = solve
+    return best
+
+
+def _with_prior(graph, initial, space, theta):
+    """theta as a variable with its prior, where parameters are estimated."""
+    if space is not None:
+        graph.add(prior_factor(space, graphs.THETA_KEY))
+        initial.insert(graphs.THETA_KEY, np.asarray(theta, dtype=float))
+
+
+def _theta(values, space):
+    return None if space is None else finite_theta(values.atVector(graphs.THETA_KEY).copy())
 
 
 def _optimize(graph, initial, settings):
@@ -396,17 +481,31 @@ def _sigma(obs, rows, settings, threshold) -> tuple[float, float]:
     return max(estimate, floor), floor
 
 
-def _covariances(solve: _Solve) -> np.ndarray | None:
-    """Marginal state covariances, or None where GTSAM finds the system too poorly
+def _marginals(solve: _Solve):
+    """GTSAM's marginals at the solution, or None where it finds the system too poorly
     conditioned to factor (a stiff dynamics at its floor next to a contact can be)."""
     try:
-        marginals = gtsam.Marginals(solve.graph, solve.values)
+        return gtsam.Marginals(solve.graph, solve.values)
     except RuntimeError:
         return None
+
+
+def _covariances(solve: _Solve, marginals) -> np.ndarray | None:
+    """Marginal state covariances (None without marginals): a global model's from its
+    anchor's (and parameters') through the rollout's Jacobians."""
+    if marginals is None:
+        return None
     if solve.rollout is not None:
-        anchor_cov = marginals.marginalCovariance(graphs.ANCHOR_KEY)
-        _, jacobians = solve.rollout.at(solve.values.atVector(graphs.ANCHOR_KEY))
-        return np.einsum("kij,jl,kml->kim", jacobians, anchor_cov, jacobians)
+        anchor = solve.values.atVector(graphs.ANCHOR_KEY)
+        _, jacobians = solve.rollout.at(anchor, solve.theta)
+        if solve.theta is None:
+            joint = marginals.marginalCovariance(graphs.ANCHOR_KEY)
+        else:
+            keys = gtsam.KeyVector([graphs.ANCHOR_KEY, graphs.THETA_KEY])
+            joint = marginals.jointMarginalCovariance(keys).fullMatrix()
+            jacobians = np.concatenate([jacobians, solve.rollout.theta_jacobians(anchor, solve.theta)],
+                                       axis=2)
+        return np.einsum("kij,jl,kml->kim", jacobians, joint, jacobians)
     return np.array([marginals.marginalCovariance(graphs.state_key(k))
                      for k in range(len(solve.states))])
 

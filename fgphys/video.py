@@ -171,7 +171,8 @@ def video_scene(scene: Scene, camera: PlanarCamera, radius_px: float) -> Scene:
     if settings.dynamics_noise == "paper":
         k1, k2 = camera.paper_weights()
         settings = replace(settings, k1=settings.k1 or k1, k2=settings.k2 or k2)
-    return replace(scene, estimator=settings)
+    # the scale the observations were made with: px_per_m's prior, if it is estimated
+    return replace(scene, estimator=settings, camera={**scene.camera, "px_per_m": camera.px_per_m})
 
 
 def check_track_scene(scene: Scene, source: str = "scene") -> tuple[list, int]:
@@ -203,4 +204,7 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
         raise InputError("the ball was not found in any frame", str(video))
     estimate = smooth(obs, video_scene(scene, camera, detections.model.radius_px), model_name,
                       covariances, seed_model)
+    scale = {p.name: p.value[0] for p in estimate.parameters}.get("px_per_m")
+    if scale is not None:  # the estimate is in metres of the estimated scale
+        camera = replace(camera, px_per_m=scale)
     return TrackResult(camera, detections, obs, estimate, camera.to_px(estimate.p_world), notes)

@@ -1,0 +1,100 @@
+"""Physical parameters as estimated variables: one GTSAM vector variable `theta`, shared by
+the whole trajectory, from which a dynamics model is built (`ParameterSpace.build`). The
+dynamics factors and the rollout then depend on theta as well as on the states; their
+Jacobians with respect to theta are central differences through rebuilt models (a model
+is cheap to build, and a handful of parameters costs a handful of extra steps), those
+with respect to the states stay the model's own. The models built are cached by theta's
+value: a linearisation asks for the same few again and again."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Callable
+
+import gtsam
+import numpy as np
+
+from factors.dynamics import DynamicsModel
+from factors.jacobians import FactorError, checked
+
+THETA_STEP = 1e-6  # central-difference step, relative: x max(1, |theta_i|)
+CACHED_MODELS = 64  # a linearisation uses 1 + 2 x size models; keep a few of them
+
+
+@dataclass(frozen=True)
+class ParameterSpace:
+    """The estimated parameters: their names (one per entry of theta, e.g. "floor_tilt[0]"),
+    the configured values (the prior's mean, and where LM starts), the prior's standard
+    deviations, and `build(theta) -> DynamicsModel`."""
+
+    names: tuple[str, ...]
+    theta0: np.ndarray
+    prior_sigmas: np.ndarray
+    build: Callable[[np.ndarray], DynamicsModel]
+    _models: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def model(self, theta: np.ndarray) -> DynamicsModel:
+        key = np.asarray(theta, dtype=float).tobytes()
+        model = self._models.get(key)
+        if model is None:
+            if len(self._models) >= CACHED_MODELS:
+                self._models.pop(next(iter(self._models)))
+            model = self._models[key] = self.build(np.asarray(theta, dtype=float).copy())
+        return model
+
+    def perturbed(self, theta: np.ndarray):
+        """(j, h, model at theta + h e_j, model at theta - h e_j) for each parameter j."""
+        for j in range(self.size):
+            h = THETA_STEP * max(1.0, abs(float(theta[j])))
+            plus, minus = theta.copy(), theta.copy()
+            plus[j] += h
+            minus[j] -= h
+            yield j, h, self.model(plus), self.model(minus)
+
+    def step_jacobian(self, state: np.ndarray, dt: float, theta: np.ndarray) -> np.ndarray:
+        """d step(state, dt) / d theta, (state_dim, size)."""
+        columns = [(plus.step(state, dt) - minus.step(state, dt)) / (2.0 * h)
+                   for _, h, plus, minus in self.perturbed(theta)]
+        return np.column_stack(columns)
+
+
+def prior_factor(space: ParameterSpace, key: int) -> gtsam.NonlinearFactor:
+    """The prior on theta: the configured values with the prior's standard deviations."""
+    return gtsam.PriorFactorVector(key, space.theta0,
+                                   gtsam.noiseModel.Diagonal.Sigmas(space.prior_sigmas))
+
+
+def parametrised_dynamics_error(space: ParameterSpace, dt: float, this: gtsam.CustomFactor,
+                                values: gtsam.Values, H: list | None) -> np.ndarray:
+    """dyn_theta(x_i, dt) - x_j, with the model built from theta (the factor's third key)."""
+    key_i, key_j, key_theta = this.keys()
+    x_i = values.atVector(key_i)
+    x_j = values.atVector(key_j)
+    theta = values.atVector(key_theta)
+    model = space.model(theta)
+    n = model.state_dim
+    if H is None:
+        return checked(model.step(x_i, dt), n, None, f"{model.name} step") - x_j
+    predicted, jac = model.step_and_jacobian(x_i, dt)
+    H[0] = checked(jac, n, n, f"{model.name} Jacobian")
+    H[1] = -np.eye(n)
+    H[2] = checked(space.step_jacobian(x_i, dt, theta), n, space.size,
+                   f"{model.name} parameter Jacobian")
+    return checked(predicted, n, None, f"{model.name} step") - x_j
+
+
+def parametrised_dynamics_factor(space: ParameterSpace, key_i: int, key_j: int, key_theta: int,
+                                 dt: float, noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    return gtsam.CustomFactor(noise, [key_i, key_j, key_theta],
+                              partial(parametrised_dynamics_error, space, float(dt)))
+
+
+def finite_theta(theta: np.ndarray) -> np.ndarray:
+    if not np.all(np.isfinite(theta)):
+        raise FactorError("the optimiser produced non-finite parameters")
+    return theta

@@ -1,0 +1,158 @@
+"""The physical parameters a scene can ask the estimator to estimate (`[estimator]
+estimate`): which ones each model has, their configured values (the prior's mean), the
+prior's widths, and the scene a value of theta stands for, from which the model is built
+as for any scene. `px_per_m` is the camera's scale: a wrong scale makes the observed
+world a scaled copy of the true one, so it is estimated as that scale acting on the
+dynamics (gravity, the floor, drag in observed units), and the estimate is mapped back to
+metres at the end (`metres_per_observed_unit`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from factors.parameters import ParameterSpace
+from fgphys.errors import InputError
+from fgphys.scene import Scene, rotated
+from fgphys.settings import PARAMETERS  # noqa: F401 (the names, kept with the settings)
+
+# The prior's standard deviation when `[estimator] prior_sigma` does not set it: wide, so
+# that the data decide; px_per_m's is relative to its configured value.
+DEFAULT_PRIOR_SIGMA = {"restitution": 0.3, "drag": 0.5, "floor_height": 0.5,
+                       "floor_tilt": 0.1, "px_per_m": 0.3, "gravity_direction": 0.1}
+UNITS = {"restitution": "", "drag": "1/m", "floor_height": "m", "floor_tilt": "rad",
+         "px_per_m": "px/m", "gravity_direction": "rad"}
+_NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt"}
+# Parameters that only act at a contact: a free-flight step does not depend on them, so it
+# can stay a native linear factor while they are estimated.
+CONTACT_ONLY = frozenset({"restitution", "floor_height", "floor_tilt"})
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    name: str
+    value: tuple[float, ...]  # one number, or one per angle
+    sigma: tuple[float, ...] | None  # marginal standard deviations; None if not computed
+    unit: str
+
+    def as_json(self) -> dict:
+        scalar = len(self.value) == 1
+        sigma = None if self.sigma is None else (self.sigma[0] if scalar else list(self.sigma))
+        return {"value": self.value[0] if scalar else list(self.value), "sigma": sigma}
+
+
+def parameter_layout(scene: Scene) -> list[tuple[str, int]]:
+    """(name, size) of each parameter asked for, in theta's order."""
+    return [(name, scene.dim - 1 if name in ("floor_tilt", "gravity_direction") else 1)
+            for name in scene.estimator.estimate]
+
+
+def parameter_space(name: str, scene: Scene) -> ParameterSpace:
+    from fgphys.models import _model  # a model is built from a scene as everywhere else
+
+    if name in ("cd", "cv"):
+        raise InputError(f"estimator.estimate: model '{name}' has no physical parameters; use "
+                         "ballistic, a bounce or a bullet model")
+    layout = parameter_layout(scene)
+    asked = {n for n, _ in layout}
+    if scene.floor_height is None and asked & _NEEDS_FLOOR:
+        raise InputError(f"estimator.estimate: {sorted(asked & _NEEDS_FLOOR)[0]} needs a floor "
+                         "(world.floor_height)")
+    if name == "ballistic" and asked & _NEEDS_FLOOR:
+        raise InputError(f"estimator.estimate: model 'ballistic' has no floor to estimate "
+                         f"{sorted(asked & _NEEDS_FLOOR)[0]} of; use a bounce model")
+    px_cfg = _camera_scale(scene) if "px_per_m" in asked else None
+    theta0, sigmas, names = [], [], []
+    for param, size in layout:
+        value = _configured(scene, param, px_cfg)
+        sigma = scene.estimator.prior_sigma_of(param, DEFAULT_PRIOR_SIGMA[param] * (
+            px_cfg if param == "px_per_m" else 1.0))
+        theta0 += list(value)
+        sigmas += [sigma] * size
+        names += [param] if size == 1 else [f"{param}[{i}]" for i in range(size)]
+
+    def build(theta: np.ndarray):
+        return _model(name, scene_at(scene, theta, px_cfg)).dynamics
+
+    return ParameterSpace(tuple(names), np.array(theta0, dtype=float),
+                          np.array(sigmas, dtype=float), build)
+
+
+def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, ...]:
+    if param == "restitution":
+        return (scene.restitution,)
+    if param == "drag":
+        return (scene.drag,)
+    if param == "floor_height":
+        return (scene.floor_height,)
+    if param == "floor_tilt":
+        return tuple(scene.floor_tilt) or (0.0,) * (scene.dim - 1)
+    if param == "gravity_direction":
+        return (0.0,) * (scene.dim - 1)
+    return (px_cfg,)
+
+
+def _camera_scale(scene: Scene) -> float:
+    px = scene.camera.get("px_per_m")
+    if px is None:
+        raise InputError("estimator.estimate: px_per_m is the camera's scale; set camera.px_per_m "
+                         "(fgphys track sets it from the ball's size when it is missing)")
+    return float(px)
+
+
+def scene_at(scene: Scene, theta: np.ndarray, px_cfg: float | None = None) -> Scene:
+    """The scene theta stands for, in observed units (see the module's note on px_per_m).
+    Values the physics cannot take (a negative restitution or drag, which LM may try on
+    the way) are held at the nearest it can."""
+    values = unpack(scene, theta)
+    changes = {}
+    if "restitution" in values:
+        changes["restitution"] = float(np.clip(values["restitution"][0], 0.0, 1.5))
+    if "drag" in values:
+        changes["drag"] = max(float(values["drag"][0]), 0.0)
+    if "floor_height" in values:
+        changes["floor_height"] = float(values["floor_height"][0])
+    if "floor_tilt" in values:
+        changes["floor_tilt"] = tuple(float(a) for a in values["floor_tilt"])
+    if "gravity_direction" in values:
+        # floor_tilt is relative to gravity's direction: the floor turns with it
+        angles = tuple(float(a) for a in values["gravity_direction"])
+        changes["gravity"] = tuple(rotated(scene.gravity, angles))
+    out = replace(scene, **changes)
+    if "px_per_m" in values:
+        scale = float(values["px_per_m"][0]) / px_cfg  # observed units per true metre
+        scale = max(scale, 1e-3)
+        out = replace(out, gravity=tuple(scale * np.asarray(out.gravity)),
+                      floor_height=None if out.floor_height is None else scale * out.floor_height,
+                      radius=scale * out.radius, drag=out.drag / scale)
+    return out
+
+
+def unpack(scene: Scene, theta: np.ndarray) -> dict[str, np.ndarray]:
+    """theta split by parameter name."""
+    out, i = {}, 0
+    for name, size in parameter_layout(scene):
+        out[name] = np.asarray(theta[i:i + size], dtype=float)
+        i += size
+    return out
+
+
+def metres_per_observed_unit(scene: Scene, theta: np.ndarray) -> float:
+    """1 where the camera's scale is not estimated; else configured / estimated px_per_m."""
+    values = unpack(scene, theta)
+    if "px_per_m" not in values:
+        return 1.0
+    return _camera_scale(scene) / float(values["px_per_m"][0])
+
+
+def estimates(scene: Scene, theta: np.ndarray, covariance: np.ndarray | None
+              ) -> tuple[ParameterEstimate, ...]:
+    out, i = [], 0
+    sigma = None if covariance is None else np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    for name, size in parameter_layout(scene):
+        out.append(ParameterEstimate(
+            name, tuple(float(x) for x in theta[i:i + size]),
+            None if sigma is None else tuple(float(x) for x in sigma[i:i + size]), UNITS[name]))
+        i += size
+    return tuple(out)

@@ -122,15 +122,17 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
             seeder: ModelChoice):
     """(the result, theta, theta's covariance): the last two None without parameters."""
     times, row_time = obs.times()
+    space = model.parameters
+    theta = None if space is None else space.theta0.copy()
     seed, estimate = _seeded(obs, seeder, settings)
+    if space is not None and seeder is model:
+        seed, estimate, theta = _best_seed(obs, model, settings, seed, estimate, theta)
     estimate = _states_for(model, estimate, times, obs.dim)
     rows = np.flatnonzero(seed.inlier_rows)
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
     solve = None
     earlier = None  # the inlier set two passes back
-    space = model.parameters
-    theta = None if space is None else space.theta0.copy()
     current = model  # the model at the current parameters
     for passes in range(1, MAX_PASSES + 1):
         solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate, theta)
@@ -348,6 +350,28 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
             return _Solve(states, graph, values, costs, None, None, len(rows), solved_theta)
         for k in moved:
             affine[k] = None
+
+
+def _best_seed(obs, model, settings, seed, estimate, theta):
+    """RANSAC at the configured parameters and at each MULTI_START value of restitution:
+    a wrong restitution fits only the flight before the first bounce, and the inliers
+    RANSAC then finds are too few to put it right. The seed with the most inliers wins
+    (the first of equals), with the parameters it was found at."""
+    space = model.parameters
+    best = (int(seed.inlier_rows.sum()), seed, estimate, theta)
+    for j, name in enumerate(space.names):
+        if name != "restitution":
+            continue
+        for value in MULTI_START[name]:
+            start = theta.copy()
+            start[j] = value
+            try:
+                other, states = _seeded(obs, replace(model, dynamics=space.model(start)), settings)
+            except InputError:
+                continue
+            if int(other.inlier_rows.sum()) > best[0]:
+                best = (int(other.inlier_rows.sum()), other, states, start)
+    return best[1:]
 
 
 def _multi_start(obs, model, settings, times, row_time, rows, noise, states, theta,

@@ -1,0 +1,142 @@
+"""Estimated physical parameters (fgphys.physical, issue 10): recovered from a wrong
+starting guess on synthetic flights, the trajectory then close to the oracle that knows
+them; the scene keys, --params-out and the refusals."""
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fgphys.errors import InputError
+from fgphys.observations import Observations, write_observations
+from fgphys.scene import parse_scene
+from fgphys.settings import EstimatorSettings
+from fgphys.smoother import smooth
+from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
+
+E_TRUE, DRAG_TRUE, SIGMA = 0.8, 0.1, 0.03
+SEEDS = range(6)
+
+
+def _flight(seed):
+    """3 s at 20 Hz in the paper's 3D setting, inelastic bounces and air drag, 3 cm noise,
+    10% outliers."""
+    rng = np.random.default_rng(seed)
+    scene = paper_3d_scene(restitution=E_TRUE)
+    p0, v0 = paper_3d_start(rng)
+    truth = simulate(scene, p0, v0, np.arange(60) * 0.05, drag=DRAG_TRUE)
+    obs, outlier = observe(truth, rng, SIGMA, 0.1)
+    return scene, truth, obs, outlier
+
+
+def _rms(result, truth):
+    return float(np.sqrt(np.mean(np.sum((result.p_world - truth.p_world) ** 2, axis=1))))
+
+
+@pytest.fixture(scope="module")
+def recovered():
+    """Per seed: (estimated parameters, squared error sum, the oracle's squared error sum).
+    The oracle: bounce-global told the true parameters, the true inliers and sigma."""
+    out = []
+    for seed in SEEDS:
+        scene, truth, obs, outlier = _flight(seed)
+        wrong = replace(scene, restitution=1.0, drag=0.0,
+                        estimator=EstimatorSettings(estimate=("restitution", "drag")))
+        result = smooth(obs, wrong, "bounce-global")
+        z = obs.p_world.copy()
+        z[outlier] = np.nan
+        oracle = smooth(Observations(obs.t_s, z, obs.score),
+                        replace(scene, drag=DRAG_TRUE, estimator=EstimatorSettings(obs_sigma=SIGMA)),
+                        "bounce-global")
+        params = {p.name: (p.value[0], p.sigma[0]) for p in result.parameters}
+        out.append((params, _rms(result, truth) ** 2, _rms(oracle, truth) ** 2))
+    return out
+
+
+def test_restitution_and_drag_recovered_from_a_wrong_guess(recovered):
+    """Within the issue's 0.03 and 10%, from restitution 1 and no drag; and the marginal
+    sigmas reported are honest: each error within three of them."""
+    for params, _, _ in recovered:
+        e, e_sigma = params["restitution"]
+        drag, drag_sigma = params["drag"]
+        assert abs(e - E_TRUE) < 0.03 and abs(e - E_TRUE) < 3.0 * e_sigma
+        assert abs(drag - DRAG_TRUE) < 0.1 * DRAG_TRUE and abs(drag - DRAG_TRUE) < 3.0 * drag_sigma
+
+
+def test_trajectory_within_one_and_a_half_of_the_oracle(recovered):
+    """RMS over the flights, against the oracle that knows the parameters and the inliers.
+    Two more unknowns on the anchor's six raise the error by sqrt(8/6) = 1.15 on average;
+    one flight alone scatters too much to bound (from 1.06 to 1.99 on these seeds)."""
+    est = np.sqrt(np.mean([e for _, e, _ in recovered]))
+    oracle = np.sqrt(np.mean([o for _, _, o in recovered]))
+    assert est <= 1.5 * oracle, (est, oracle)
+
+
+SCENE = """[world]
+gravity = [0.0, 0.0, -9.81]
+floor_height = 0.0
+[ball]
+radius = 0.5
+restitution = 1.0
+"""
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "fgphys", *map(str, args)], capture_output=True,
+                          text=True)
+
+
+def test_params_out_round_trip(tmp_path):
+    scene, truth, obs, _ = _flight(0)
+    write_observations(tmp_path / "obs.csv", obs)
+    (tmp_path / "scene.toml").write_text(SCENE + "drag = 0.1\n[estimator]\nestimate = [\"restitution\"]\n")
+    done = _run("smooth", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
+                "bounce-global", "--out", tmp_path / "est.csv", "--params-out", tmp_path / "p.json")
+    assert done.returncode == 0, done.stderr
+    params = json.loads((tmp_path / "p.json").read_text())
+    assert set(params) == {"restitution"}
+    assert abs(params["restitution"]["value"] - E_TRUE) < 0.03
+    assert 0.0 < params["restitution"]["sigma"] < 0.03
+    assert "restitution = " in done.stderr
+
+
+@pytest.mark.parametrize("extra, args, message", [
+    ("[estimator]\nestimate = [\"spin\"]\n", (), "unknown parameter 'spin'"),
+    ("[estimator]\nestimate = [\"drag\", \"drag\"]\n", (), "named twice"),
+    ("[estimator]\nestimate = [\"px_per_m\"]\n", (), "set camera.px_per_m"),
+    ("[estimator]\nprior_sigma = {drag = -1.0}\n", (), "must be positive"),
+    ("", ("--params-out", "p.json"), "names no parameters"),
+    ("[estimator]\nestimate = [\"drag\"]\n", ("--model", "cv"), "no physical parameters"),
+])
+def test_bad_parameter_requests_exit_2(tmp_path, extra, args, message):
+    _, _, obs, _ = _flight(0)
+    write_observations(tmp_path / "obs.csv", obs)
+    (tmp_path / "scene.toml").write_text(SCENE + extra)
+    model = list(args[1:2]) if args[:1] == ("--model",) else ["bounce-local"]
+    rest = [] if args[:1] == ("--model",) else [a if a != "p.json" else tmp_path / a for a in args]
+    done = _run("smooth", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
+                *model, "--out", tmp_path / "est.csv", *rest)
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "est.csv").exists() and not (tmp_path / "p.json").exists()
+
+
+def test_floor_tilt_in_the_scene():
+    scene = parse_scene({"world": {"gravity": [0.0, -9.81], "floor_height": 0.0,
+                                   "floor_tilt": [0.05]}})
+    assert scene.floor_tilt == (0.05,)
+    for bad, message in [([0.1, 0.2], "give 1 angle"), ([2.0], "a wall")]:
+        with pytest.raises(InputError, match=message):
+            parse_scene({"world": {"gravity": [0.0, -9.81], "floor_height": 0.0, "floor_tilt": bad}})
+
+
+def test_the_fixed_lag_smoother_refuses_to_estimate():
+    from fgphys.fixed_lag import FixedLagSmoother
+
+    scene = parse_scene({"world": {"gravity": [0.0, 0.0, -9.81], "floor_height": 0.0},
+                         "estimator": {"estimate": ["drag"]}})
+    with pytest.raises(InputError, match="fixed-lag smoother takes the parameters as configured"):
+        FixedLagSmoother(scene, "bounce-local", 0.5)

@@ -32,6 +32,8 @@ class ParameterSpace:
     theta0: np.ndarray
     prior_sigmas: np.ndarray
     build: Callable[[np.ndarray], DynamicsModel]
+    # relative central-difference step; a simulator's map needs a large one (factors/bullet.py)
+    step: float = THETA_STEP
     _models: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -43,6 +45,7 @@ class ParameterSpace:
         model = self._models.get(key)
         if model is None:
             if len(self._models) >= CACHED_MODELS:
+                # a simulator's world closes when the last user lets go of it (its __del__)
                 self._models.pop(next(iter(self._models)))
             model = self._models[key] = self.build(np.asarray(theta, dtype=float).copy())
         return model
@@ -50,7 +53,7 @@ class ParameterSpace:
     def perturbed(self, theta: np.ndarray):
         """(j, h, model at theta + h e_j, model at theta - h e_j) for each parameter j."""
         for j in range(self.size):
-            h = THETA_STEP * max(1.0, abs(float(theta[j])))
+            h = self.step * max(1.0, abs(float(theta[j])))
             plus, minus = theta.copy(), theta.copy()
             plus[j] += h
             minus[j] -= h

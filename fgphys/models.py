@@ -78,6 +78,9 @@ def bullet_dynamics(scene: Scene) -> BulletDynamics:
     samples (the simulator's shooting then corrects the guess)."""
     if scene.radius <= 0.0:
         raise InputError("ball.radius: the bullet models simulate a sphere; give it a radius > 0")
+    if any(scene.floor_tilt) or "floor_tilt" in scene.estimator.estimate:
+        raise InputError("world.floor_tilt: the bullet models keep the floor level (along "
+                         "-gravity); use a bounce model")
     boxes = tuple(Obstacle(b.center, b.half_extents, 1.0 if b.restitution is None else b.restitution)
                   for b in scene.boxes)
     world = BulletWorld(scene.gravity, scene.floor_height, scene.radius, scene.mass,

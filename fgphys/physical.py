@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from factors.parameters import ParameterSpace
+from factors.parameters import THETA_STEP, ParameterSpace
 from fgphys.errors import InputError
 from fgphys.scene import Scene, rotated
 from fgphys.settings import PARAMETERS  # noqa: F401 (the names, kept with the settings)
@@ -75,8 +75,10 @@ def parameter_space(name: str, scene: Scene) -> ParameterSpace:
     def build(theta: np.ndarray):
         return _model(name, scene_at(scene, theta, px_cfg)).dynamics
 
+    # a simulator's slope needs the step its own Jacobians take (see factors/bullet.py)
+    step = getattr(_model(name, scene).dynamics, "fd_step", THETA_STEP)
     return ParameterSpace(tuple(names), np.array(theta0, dtype=float),
-                          np.array(sigmas, dtype=float), build)
+                          np.array(sigmas, dtype=float), build, step)
 
 
 def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, ...]:

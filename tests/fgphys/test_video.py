@@ -12,7 +12,9 @@ import pytest
 from fgphys.baselines import first_candidate, tuned_cv_rts
 from fgphys.errors import InputError
 from fgphys.scene import load_scene
+from fgphys.render import paper_sequence
 from fgphys.video import detect_video, planar_camera, to_observations, track
+from tests.fgphys.conftest import HOLDOUT_SEED
 from tests.fgphys.helpers import real_recording
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,6 +26,16 @@ BOUNCE_BOUND_PX = 4.0
 
 def _rms_px(result, truth):
     return float(np.sqrt(np.mean(np.sum((result.uv_px - truth.uv_px) ** 2, axis=1))))
+
+
+def _oracle_rts_px(result, truth):
+    """RMS (px) of the constant-velocity RTS smoother on the first candidates, its noise
+    tuned by an oracle to its best against the labels."""
+    camera = result.camera
+    times, z = first_candidate(result.observations.t_s, result.observations.p_world)
+    error = lambda p: float(np.sqrt(np.mean(np.sum((camera.to_px(p) - truth.uv_px) ** 2, axis=1))))
+    rts, _, _ = tuned_cv_rts(times, z, 1.0 / camera.px_per_m, error)
+    return error(rts)
 
 
 def test_every_frame_gets_a_row_and_the_observations_follow_the_detections(rendered):
@@ -60,14 +72,27 @@ def test_tilted_roll_beats_the_oracle_tuned_cv_rts(rendered):
     seq = rendered("c", frames=60)
     scene = load_scene(seq.scene)
     errors = {m: _rms_px(track(seq.video, scene, m), seq.truth) for m in ("cv",) + BOUNCE_MODELS}
-    result = track(seq.video, scene, "cv")
-    camera = result.camera
-    times, z = first_candidate(result.observations.t_s, result.observations.p_world)
-    rts, _, _ = tuned_cv_rts(times, z, 1.0 / camera.px_per_m, lambda p: float(np.sqrt(np.mean(
-        np.sum((camera.to_px(p) - seq.truth.uv_px) ** 2, axis=1)))))
-    oracle = float(np.sqrt(np.mean(np.sum((camera.to_px(rts) - seq.truth.uv_px) ** 2, axis=1))))
+    oracle = _oracle_rts_px(track(seq.video, scene, "cv"), seq.truth)
     assert min(errors.values()) < oracle, (errors, oracle)
     assert errors["cv"] < min(errors[m] for m in BOUNCE_MODELS), errors
+
+
+@pytest.mark.slow
+def test_tilted_roll_with_the_tilt_estimated_beats_the_oracle_tuned_cv_rts(rendered):
+    """Issue 10: the floor's tilt estimated, bounce-global follows the roll behind the box
+    better than the constant-velocity RTS smoother at its oracle-tuned best (the level
+    floor's model is 8 px off), and the tilt found has the true one's sign and size: a
+    frictionless slide matching a ball rolling without slipping needs 5/7 of its sine."""
+    seq = rendered("c", frames=60)
+    scene = load_scene(seq.scene)
+    scene = dataclasses.replace(scene, estimator=dataclasses.replace(scene.estimator,
+                                                                     estimate=("floor_tilt",)))
+    result = track(seq.video, scene, "bounce-global")
+    assert _rms_px(result, seq.truth) < _oracle_rts_px(result, seq.truth)
+    (tilt,) = [p.value[0] for p in result.estimate.parameters]
+    true_tilt = np.radians(paper_sequence("c", HOLDOUT_SEED, 60).floor_tilt_deg)
+    rolling = np.arcsin(5.0 / 7.0 * np.sin(true_tilt))
+    assert abs(tilt - rolling) < 0.3 * abs(rolling)
 
 
 def test_scale_from_the_ball_when_px_per_m_is_missing(rendered):

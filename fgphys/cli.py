@@ -126,6 +126,7 @@ def _smooth(args) -> int:
     sims = "" if sims is None or sims <= 1 else f", {sims:g} simulations per linearisation"
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
           f"inliers{noise}{sims} -> {args.out}", file=sys.stderr)
+    _print_breaks(result)
     if rrd:
         print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
     return 0
@@ -250,9 +251,17 @@ def _track(args) -> int:
              else f", sigma {estimate.obs_sigma * result.camera.px_per_m:.3g} px")
     print(f"{args.model}: {result.detections.n_frames} frames, {detected} with a detection, "
           f"{inliers} inliers{noise} -> {args.out}", file=sys.stderr)
+    _print_breaks(estimate)
     if rrd:
         print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
     return 0
+
+
+def _print_breaks(result) -> None:
+    for before, after in result.breaks:
+        print(f"dynamics break between t = {before:.6g} and {after:.6g} s: the motion on each "
+              "side is its own trajectory (an unmodelled impulse, or the model's mismatch "
+              "growing beyond RANSAC's threshold)", file=sys.stderr)
 
 
 def _check_params_out(args, scene) -> None:

@@ -22,8 +22,14 @@ def state_key(k: int) -> int:
     return gtsam.symbol("x", k)
 
 
-ANCHOR_KEY = gtsam.symbol("a", 0)
+def anchor_key(segment: int = 0) -> int:
+    """A global model's anchor state: one per segment between unmodelled impulses."""
+    return gtsam.symbol("a", segment)
+
+
+ANCHOR_KEY = anchor_key(0)
 THETA_KEY = gtsam.symbol("p", 0)  # the estimated physical parameters
+BROKEN_VARIANCE = 1e6  # a broken step's dynamics covariance, relative to a sound one's
 
 
 def paper_weights(obs_sigma: float, dt: float, k1: float | None, k2: float | None):
@@ -58,6 +64,14 @@ class DynamicsNoise:
         if key not in self._cache:
             self._cache[key] = make(dt)
         return self._cache[key]
+
+    def broken_noise_model(self, dt: float) -> gtsam.noiseModel.Base:
+        """A step with an unmodelled impulse inside: the covariance times BROKEN_VARIANCE,
+        which leaves each side to its own observations while keeping the graph whole."""
+        return self._cached(self._broken_noise_model, dt)
+
+    def _broken_noise_model(self, dt: float) -> gtsam.noiseModel.Base:
+        return gtsam.noiseModel.Gaussian.Covariance(BROKEN_VARIANCE * self._covariance(dt))
 
     def _covariance(self, dt: float) -> np.ndarray:
         if self.q is not None:
@@ -99,23 +113,29 @@ def affine_steps(model: DynamicsModel, t_s: np.ndarray, states: np.ndarray,
 
 
 def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
-                     affine: list | None = None, parameters: ParameterSpace | None = None
+                     affine: list | None = None, parameters: ParameterSpace | None = None,
+                     broken: tuple[int, ...] = (), broken_noise_for_dt=None
                      ) -> gtsam.NonlinearFactorGraph:
     """A factor per consecutive pair: GTSAM's own linear factor where `affine` gives the
     step's map (see affine_steps), the model's CustomFactor elsewhere; with `parameters`,
-    that CustomFactor also depends on theta (THETA_KEY)."""
+    that CustomFactor also depends on theta (THETA_KEY). The `broken` steps (an unmodelled
+    impulse inside) get `broken_noise_for_dt`: the same prediction, barely weighted."""
     graph = gtsam.NonlinearFactorGraph()
     origin = None
     blocks = {}
     for k in range(len(t_s) - 1):
         dt = float(t_s[k + 1] - t_s[k])
         step = None if affine is None else affine[k]
+        if k in broken:
+            step, noise = None, broken_noise_for_dt(dt)
+        else:
+            noise = noise_for_dt(dt)
         if step is None and parameters is not None:
             graph.add(parametrised_dynamics_factor(parameters, state_key(k), state_key(k + 1),
-                                                   THETA_KEY, dt, noise_for_dt(dt)))
+                                                   THETA_KEY, dt, noise))
             continue
         if step is None:
-            graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise_for_dt(dt)))
+            graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise))
             continue
         if origin is None:
             origin = zero_values(model.state_dim, len(t_s))
@@ -153,14 +173,15 @@ def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sig
 
 
 def rollout_observation_factors(rollout: Rollout, rows, row_time, z_world, score, obs_sigma,
-                                kernel, kernel_scale) -> gtsam.NonlinearFactorGraph:
-    """Observation factors on the shared rollout; on theta (THETA_KEY) too where the
-    rollout has parameters."""
+                                kernel, kernel_scale, segment: int = 0, first: int = 0
+                                ) -> gtsam.NonlinearFactorGraph:
+    """Observation factors on the shared rollout of a segment (anchored at time index
+    `first`); on theta (THETA_KEY) too where the rollout has parameters."""
     graph = gtsam.NonlinearFactorGraph()
     dim = z_world.shape[1]
     theta_key = None if rollout.parameters is None else THETA_KEY
     for r in rows:
-        graph.add(rollout_point_factor(rollout, ANCHOR_KEY, int(row_time[r]), z_world[r],
+        graph.add(rollout_point_factor(rollout, anchor_key(segment), int(row_time[r]) - first, z_world[r],
                                        _noise(dim, obs_sigma, score[r], kernel, kernel_scale),
                                        theta_key))
     return graph

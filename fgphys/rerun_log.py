@@ -158,6 +158,10 @@ class RunLog:
                          rr.TextDocument(f"{sims:g} simulations per linearisation "
                                          f"({result.rollouts} rollouts over the last solve)"),
                          static=True)
+        breaks = getattr(result, "breaks", ())
+        if breaks:  # where the dynamics break (fgphys.impulses)
+            self.rec.log(f"plots/{name}/dynamics_breaks", rr.TextDocument("\n".join(
+                f"between t = {a:.6g} s and {b:.6g} s" for a, b in breaks)), static=True)
         parameters = getattr(result, "parameters", ())
         if parameters:  # the estimated physical parameters, as --params-out writes them
             lines = [f"| parameter | value | sigma | unit |", "|---|---|---|---|"]

@@ -189,6 +189,10 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
                 if _number(sigma, f"{name}.{param}", source) <= 0:
                     raise InputError(f"{name}.{param}: {sigma} must be positive", source)
             values[key] = tuple((param, float(sigma)) for param, sigma in raw.items())
+        elif key == "detect_impulses":
+            if not isinstance(raw, bool):
+                raise InputError(f"{name}: expected true or false, got {raw!r}", source)
+            values[key] = raw
         elif key in _INT_SETTINGS:
             if isinstance(raw, bool) or not isinstance(raw, int):
                 raise InputError(f"{name}: expected a whole number, got {raw!r}", source)

@@ -7,6 +7,7 @@ estimate at every distinct input time, observed or not."""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -17,6 +18,7 @@ from factors.rollout import Rollout
 from fgphys import graph as graphs
 from fgphys import physical
 from fgphys.errors import InputError
+from fgphys.impulses import segmented_ransac
 from fgphys.models import ModelChoice, make_model
 from fgphys.noise import third_difference_sigma
 from fgphys.observations import Observations, cheapest_per_time
@@ -68,6 +70,8 @@ class SmootherResult:
     covariance: np.ndarray | None = None
     # the physical parameters `[estimator] estimate` asked for, with their marginal sigmas
     parameters: tuple[physical.ParameterEstimate, ...] = ()
+    # unmodelled impulses found: (t before, t after) of each step they fall in
+    breaks: tuple[tuple[float, float], ...] = ()
 
 
 def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool = False,
@@ -124,9 +128,10 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     times, row_time = obs.times()
     space = model.parameters
     theta = None if space is None else space.theta0.copy()
-    seed, estimate = _seeded(obs, seeder, settings)
+    seed, estimate, breaks = _seeded(obs, seeder, settings)
     if space is not None and seeder is model:
-        seed, estimate, theta = _best_seed(obs, model, settings, seed, estimate, theta)
+        seed, estimate, breaks, theta = _best_seed(obs, model, settings, seed, estimate, breaks,
+                                                   theta)
     estimate = _states_for(model, estimate, times, obs.dim)
     rows = np.flatnonzero(seed.inlier_rows)
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
@@ -135,10 +140,10 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
     earlier = None  # the inlier set two passes back
     current = model  # the model at the current parameters
     for passes in range(1, MAX_PASSES + 1):
-        solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate, theta)
+        solve = _solve(obs, model, settings, times, row_time, rows, noise, estimate, theta, breaks)
         if passes == 1 and theta is not None and model.parametrisation == "global":
-            solve = _multi_start(obs, model, settings, times, row_time, rows, noise,
-                                    estimate, theta, solve)
+            solve = _multi_start(obs, model, settings, times, row_time, rows, noise, estimate,
+                                 theta, breaks, solve)
         estimate, theta = solve.states, solve.theta
         if theta is not None:
             current = replace(model, dynamics=space.model(theta))
@@ -173,6 +178,7 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
         simulations_per_linearization=(None if solve.rollout is None
                                        else solve.rollout.simulations_per_linearization),
         covariance=cov if covariances else None,
+        breaks=tuple((float(times[k]), float(times[k + 1])) for k in breaks),
     )
     theta_cov = None
     if theta is not None and marginals is not None:
@@ -232,40 +238,58 @@ def _seeded(obs, model: ModelChoice, settings: EstimatorSettings):
         mask = (row_time >= start) & (row_time < stop)
         window = Observations(obs.t_s[mask], obs.p_world[mask], obs.score[mask])
         try:
-            result, window_states = _window_seed(window, model, settings)
+            result, window_states, window_breaks = _window_seed(window, model, settings)
         except InputError as exc:
             first_error = first_error or exc
             continue
-        seeded.append((start, stop, result, window_states, np.flatnonzero(mask)))
+        seeded.append((start, stop, result, window_states, np.flatnonzero(mask), window_breaks))
     if not seeded:
         raise first_error
     centres = np.array([0.5 * (a + b - 1) for a, b, *_ in seeded])
     owner = np.argmin(np.abs(np.arange(T)[:, None] - centres[None, :]), axis=1)
-    for i, (start, stop, result, window_states, window_rows) in enumerate(seeded):
+    breaks = []
+    for i, (start, stop, result, window_states, window_rows, window_breaks) in enumerate(seeded):
         mine = np.flatnonzero((owner == i) & (np.arange(T) >= start) & (np.arange(T) < stop))
         states[mine] = window_states[mine - start]
         picked = window_rows[result.inlier_rows]
         inliers[picked[np.isin(row_time[picked], mine)]] = True
+        breaks += [start + b for b in window_breaks if owner[start + b] == i]
     known = ~np.isnan(states[:, 0])
     for j in range(states.shape[1]):
         states[~known, j] = np.interp(times[~known], times[known], states[known, j])
-    results = [result for _, _, result, _, _ in seeded]
+    results = [result for _, _, result, *_ in seeded]
     composite = RansacResult(states, inliers, results[0].sample_rows,
                              float(np.median([r.threshold for r in results])),
                              int(sum(r.min_inliers for r in results)),
                              sum(r.iterations for r in results))
-    return composite, states
+    return composite, states, tuple(sorted(breaks))
 
 
 def _window_seed(obs, model, settings):
+    """(RANSAC's result, its refitted states, the breaks): a physical model's RANSAC is
+    sequential, to find unmodelled impulses (fgphys.impulses)."""
     times, row_time = obs.times()
-    seed = ransac(obs, model, settings)
+    if settings.detect_impulses and model.name not in ("cd", "cv"):
+        segmented = segmented_ransac(obs, model, settings, partial(_refit, model, settings))
+        seed, breaks = segmented.result, segmented.breaks
+    else:
+        seed, breaks = ransac(obs, model, settings), ()
     rows = np.flatnonzero(seed.inlier_rows)
     noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
-    return seed, _refined_seed(obs, model, settings, times, row_time, rows, noise, seed.states)
+    return seed, _refined_seed(obs, model, settings, times, row_time, rows, noise, seed.states,
+                               breaks), breaks
 
 
-def _refined_seed(obs, model, settings, times, row_time, rows, noise, states):
+def _refit(model, settings, obs, result: RansacResult) -> np.ndarray:
+    """A RANSAC hypothesis refitted to its inliers (see _refined_seed), for fgphys.impulses."""
+    times, row_time = obs.times()
+    rows = np.flatnonzero(result.inlier_rows)
+    noise = _initial_noise(obs, model, settings, times, rows, result.threshold)
+    return _refined_seed(obs, replace(model, parametrisation="local"), settings, times, row_time,
+                         rows, noise, result.states)
+
+
+def _refined_seed(obs, model, settings, times, row_time, rows, noise, states, breaks=()):
     """RANSAC's two-point trajectory refitted, as the model's exact (global) trajectory,
     to all of RANSAC's inliers: the local optimisation step of LO-RANSAC. It gives the
     local smoother a start that already obeys the dynamics through every bounce."""
@@ -274,7 +298,7 @@ def _refined_seed(obs, model, settings, times, row_time, rows, noise, states):
     global_model = replace(model, parametrisation="global")
     try:
         return _solve(obs, global_model, settings, times, row_time, rows, _Noise(noise.sigma),
-                      states).states
+                      states, breaks=breaks).states
     except (FactorError, RuntimeError):
         return states  # keep the hypothesis RANSAC found
 
@@ -296,34 +320,49 @@ class _Solve:
     graph: gtsam.NonlinearFactorGraph
     values: gtsam.Values
     costs: tuple[float, ...]
-    rollout: Rollout | None
+    segments: tuple[tuple[int, Rollout], ...]  # global models: (first time index, rollout)
     rollouts: int | None
     n_observation_factors: int
     theta: np.ndarray | None = None  # the estimated parameters, where there are any
+    breaks: tuple[int, ...] = ()  # steps with an unmodelled impulse inside
+
+    @property
+    def rollout(self) -> Rollout | None:
+        return self.segments[0][1] if self.segments else None
 
 
 def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_states,
-           theta: np.ndarray | None = None) -> _Solve:
+           theta: np.ndarray | None = None, breaks: tuple[int, ...] = ()) -> _Solve:
     """Levenberg-Marquardt on the graph. A local model's steps that are free flight around
     the start (AFFINE_MARGIN_SIGMAS from any contact) are native linear factors; a step the
     solution then moves into contact gets the model's factor back, and the solve goes on
     from there, until every linear step is still free flight at the solution. With
     `theta` (model.parameters' starting values) the parameters are a variable too, with
-    their prior; free flight stays linear only if no parameter acts on it."""
+    their prior; free flight stays linear only if no parameter acts on it. `breaks` (see
+    fgphys.impulses) cut the motion: a global model has an anchor per segment, a local one
+    a barely weighted dynamics factor across each break."""
     space = model.parameters if theta is not None else None
     dyn = model.dynamics if space is None else space.model(theta)
     if model.parametrisation == "global":
-        rollout = Rollout(model.dynamics, times, anchor_index=0, parameters=space)
-        graph = graphs.rollout_observation_factors(rollout, rows, row_time, obs.p_world, obs.score,
-                                                   noise.sigma, settings.kernel, settings.kernel_scale)
+        bounds = [0] + [b + 1 for b in breaks] + [len(times)]
+        graph = gtsam.NonlinearFactorGraph()
         initial = gtsam.Values()
-        initial.insert(graphs.ANCHOR_KEY, np.asarray(initial_states[0], dtype=float))
+        segments = []
+        for i, (a, b) in enumerate(zip(bounds, bounds[1:])):
+            rollout = Rollout(model.dynamics, times[a:b], anchor_index=0, parameters=space)
+            mine = rows[(row_time[rows] >= a) & (row_time[rows] < b)]
+            graph.push_back(graphs.rollout_observation_factors(
+                rollout, mine, row_time, obs.p_world, obs.score, noise.sigma, settings.kernel,
+                settings.kernel_scale, segment=i, first=a))
+            initial.insert(graphs.anchor_key(i), np.asarray(initial_states[a], dtype=float))
+            segments.append((a, rollout))
         _with_prior(graph, initial, space, theta)
         values, costs = _optimize(graph, initial, settings)
         theta = _theta(values, space)
-        states = rollout.states(values.atVector(graphs.ANCHOR_KEY), theta).copy()
-        return _Solve(_finite(states), graph, values, costs, rollout, rollout.rollouts, len(rows),
-                      theta)
+        states = np.concatenate([rollout.states(values.atVector(graphs.anchor_key(i)), theta)
+                                 for i, (_, rollout) in enumerate(segments)])
+        return _Solve(_finite(states), graph, values, costs, tuple(segments),
+                      sum(r.rollouts for _, r in segments), len(rows), theta, breaks)
     observations = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
                                                     dyn.state_dim, noise.sigma, settings.kernel,
                                                     settings.kernel_scale)
@@ -335,7 +374,8 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
         affine = [None] * (len(times) - 1)
     while True:
         graph = gtsam.NonlinearFactorGraph(observations)
-        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine, space))
+        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine, space,
+                                                breaks, dynamics.broken_noise_model))
         initial = gtsam.Values()
         for k, state in enumerate(states):
             initial.insert(graphs.state_key(k), state)
@@ -347,18 +387,18 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
                                   states, 0.0)
         moved = [k for k, step in enumerate(affine) if step is not None and now[k] is None]
         if not moved:
-            return _Solve(states, graph, values, costs, None, None, len(rows), solved_theta)
+            return _Solve(states, graph, values, costs, (), None, len(rows), solved_theta, breaks)
         for k in moved:
             affine[k] = None
 
 
-def _best_seed(obs, model, settings, seed, estimate, theta):
+def _best_seed(obs, model, settings, seed, estimate, breaks, theta):
     """RANSAC at the configured parameters and at each MULTI_START value of restitution:
     a wrong restitution fits only the flight before the first bounce, and the inliers
     RANSAC then finds are too few to put it right. The seed with the most inliers wins
     (the first of equals), with the parameters it was found at."""
     space = model.parameters
-    best = (int(seed.inlier_rows.sum()), seed, estimate, theta)
+    best = (int(seed.inlier_rows.sum()), seed, estimate, breaks, theta)
     for j, name in enumerate(space.names):
         if name != "restitution":
             continue
@@ -366,16 +406,17 @@ def _best_seed(obs, model, settings, seed, estimate, theta):
             start = theta.copy()
             start[j] = value
             try:
-                other, states = _seeded(obs, replace(model, dynamics=space.model(start)), settings)
+                other, states, other_breaks = _seeded(obs, replace(model, dynamics=space.model(start)),
+                                                      settings)
             except InputError:
                 continue
             if int(other.inlier_rows.sum()) > best[0]:
-                best = (int(other.inlier_rows.sum()), other, states, start)
+                best = (int(other.inlier_rows.sum()), other, states, other_breaks, start)
     return best[1:]
 
 
-def _multi_start(obs, model, settings, times, row_time, rows, noise, states, theta,
-                    direct: _Solve) -> _Solve:
+def _multi_start(obs, model, settings, times, row_time, rows, noise, states, theta, breaks,
+                 direct: _Solve) -> _Solve:
     """A global model that estimates parameters, solved again from other starts, the best
     kept: a start from the configured (wrong) parameters can sit in another basin of the
     one-anchor problem (the bounce times shift with the parameters, and the whole rollout
@@ -390,7 +431,8 @@ def _multi_start(obs, model, settings, times, row_time, rows, noise, states, the
             start = theta.copy()
             start[j] = value
             try:
-                solve = _solve(obs, model, settings, times, row_time, rows, noise, states, start)
+                solve = _solve(obs, model, settings, times, row_time, rows, noise, states, start,
+                               breaks)
             except (FactorError, RuntimeError):
                 continue
             if solve.costs[-1] < best.costs[-1]:
@@ -442,14 +484,14 @@ def _variance_components(obs, model, settings, times, row_time, rows, noise: _No
         return noise
     if model.parametrisation == "global" or noise.q is None or cov is None:
         # One group: the dynamics weights (if any) move with sigma, as the paper's rule has it.
-        dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings)
+        dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings, solve.breaks)
         factor = (obs_sq + dyn_sq) / redundancy_total
         sigma = noise.sigma if settings.obs_sigma else noise.sigma * np.sqrt(_clamp(factor))
         return replace(noise, sigma=max(sigma, noise.sigma_floor))
     obs_redundancy = d * len(rows) - float(np.sum(w * np.trace(cov[k_rows, :d, :d], axis1=1,
                                                                    axis2=2))) / noise.sigma ** 2
     dyn_redundancy = redundancy_total - obs_redundancy
-    dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings)
+    dyn_sq = _dynamics_sq(model.dynamics, times, solve.states, noise, settings, solve.breaks)
     sigma, q = noise.sigma, noise.q
     if settings.obs_sigma is None and obs_redundancy >= MIN_REDUNDANCY:
         sigma = sigma * np.sqrt(_clamp(obs_sq / obs_redundancy))
@@ -458,11 +500,14 @@ def _variance_components(obs, model, settings, times, row_time, rows, noise: _No
     return replace(noise, sigma=max(sigma, noise.sigma_floor), q=q)
 
 
-def _dynamics_sq(dyn, times, states, noise: _Noise, settings) -> float:
-    """Sum over steps of the dynamics residuals squared, whitened by their noise."""
+def _dynamics_sq(dyn, times, states, noise: _Noise, settings, breaks=()) -> float:
+    """Sum over steps (but the broken ones) of the dynamics residuals squared, whitened by
+    their noise."""
     dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
     total = 0.0
     for k in range(len(times) - 1):
+        if k in breaks:
+            continue
         dt = float(times[k + 1] - times[k])
         residual = dyn.step(states[k], dt) - states[k + 1]
         total += float(residual @ np.linalg.solve(dynamics.covariance(dt), residual))
@@ -519,19 +564,23 @@ def _covariances(solve: _Solve, marginals) -> np.ndarray | None:
     anchor's (and parameters') through the rollout's Jacobians."""
     if marginals is None:
         return None
-    if solve.rollout is not None:
-        anchor = solve.values.atVector(graphs.ANCHOR_KEY)
-        _, jacobians = solve.rollout.at(anchor, solve.theta)
-        if solve.theta is None:
-            joint = marginals.marginalCovariance(graphs.ANCHOR_KEY)
-        else:
-            keys = gtsam.KeyVector([graphs.ANCHOR_KEY, graphs.THETA_KEY])
-            joint = marginals.jointMarginalCovariance(keys).fullMatrix()
-            jacobians = np.concatenate([jacobians, solve.rollout.theta_jacobians(anchor, solve.theta)],
-                                       axis=2)
-        return np.einsum("kij,jl,kml->kim", jacobians, joint, jacobians)
+    if solve.segments:
+        return np.concatenate([_segment_covariances(solve, marginals, i, rollout)
+                               for i, (_, rollout) in enumerate(solve.segments)])
     return np.array([marginals.marginalCovariance(graphs.state_key(k))
                      for k in range(len(solve.states))])
+
+
+def _segment_covariances(solve: _Solve, marginals, i: int, rollout: Rollout) -> np.ndarray:
+    key = graphs.anchor_key(i)
+    anchor = solve.values.atVector(key)
+    _, jacobians = rollout.at(anchor, solve.theta)
+    if solve.theta is None:
+        joint = marginals.marginalCovariance(key)
+    else:
+        joint = marginals.jointMarginalCovariance(gtsam.KeyVector([key, graphs.THETA_KEY])).fullMatrix()
+        jacobians = np.concatenate([jacobians, rollout.theta_jacobians(anchor, solve.theta)], axis=2)
+    return np.einsum("kij,jl,kml->kim", jacobians, joint, jacobians)
 
 
 def _gradient(times, positions):

@@ -5,6 +5,8 @@ noise, uniform outliers, gaps and jittered timestamps, all from one seeded gener
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,6 +40,27 @@ def simulate(scene: Scene, p0, v0, t_s, drag: float = 0.0, substep: float = 2e-4
         states = _integrate_with_drag(scene, state, t_s, drag, substep)
     d = len(scene.gravity)
     return Trajectory(t_s, states[:, :d], states[:, d:])
+
+
+def simulate_with_hits(scene: Scene, p0, v0, t_s, hits: tuple[tuple[float, tuple], ...],
+                       drag: float = 0.0) -> Trajectory:
+    """As simulate, with impulses the scene does not know (a racket, a kick): at each
+    (t_hit, dv) of `hits` the velocity jumps by dv."""
+    t_s = np.asarray(t_s, dtype=float)
+    d = len(scene.gravity)
+    p, v, t0 = np.asarray(p0, float), np.asarray(v0, float), float(t_s[0])
+    positions, velocities = [], []
+    for t_hit, dv in sorted(hits) + [(math.inf, None)]:
+        inside = (t_s >= t0) & (t_s < t_hit)
+        segment = simulate(scene, p, v, np.r_[t0, t_s[inside]], drag=drag)
+        positions.append(segment.p_world[1:])
+        velocities.append(segment.v_world[1:])
+        if dv is None:
+            break
+        at_hit = simulate(scene, p, v, [t0, t_hit], drag=drag)
+        p, v, t0 = at_hit.p_world[-1], at_hit.v_world[-1] + np.asarray(dv, float), float(t_hit)
+    return Trajectory(t_s, np.concatenate(positions).reshape(-1, d),
+                      np.concatenate(velocities).reshape(-1, d))
 
 
 def _exact_model(scene):

@@ -140,3 +140,33 @@ def test_the_fixed_lag_smoother_refuses_to_estimate():
                          "estimator": {"estimate": ["drag"]}})
     with pytest.raises(InputError, match="fixed-lag smoother takes the parameters as configured"):
         FixedLagSmoother(scene, "bounce-local", 0.5)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_camera_scale_and_roll_recovered_from_gravity(seed):
+    """A 2D camera 20% off in scale (px_per_m configured 100, truly 120) and rolled by 3
+    degrees: gravity's own size and direction give both back, and the estimate comes out in
+    true metres (in the camera's rolled frame)."""
+    from fgphys.scene import Scene
+    from fgphys.synthetic import simulate
+
+    rng = np.random.default_rng(seed)
+    scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, radius=0.1, restitution=0.8)
+    truth = simulate(scene, [0.0, 1.5], [2.0, 3.0], np.arange(60) / 30.0)
+    roll = np.radians(3.0)
+    turn = np.array([[np.cos(roll), -np.sin(roll)], [np.sin(roll), np.cos(roll)]])
+    seen = truth.p_world @ turn.T  # metres in the rolled camera's frame
+    obs, _ = observe(replace(truth, p_world=1.2 * seen), rng, 0.005, 0.0)
+    told = replace(scene, camera={"px_per_m": 100.0}, estimator=EstimatorSettings(
+        estimate=("px_per_m", "gravity_direction", "floor_height")))
+    result = smooth(obs, told, "bounce-global")
+    got = {p.name: (p.value[0], p.sigma[0]) for p in result.parameters}
+    for name, true in [("px_per_m", 120.0), ("gravity_direction", roll), ("floor_height", 0.0)]:
+        value, sigma = got[name]
+        assert abs(value - true) < 3.0 * sigma, (name, value, sigma)
+    assert got["px_per_m"][1] < 0.5 and got["gravity_direction"][1] < np.radians(0.1)
+    # in metres, up to the scale's uncertainty (3 sigma of it, over the track's reach from
+    # the origin) and the noise (5 mm in observed units: 5 / 1.2 mm)
+    reach = np.sqrt(np.mean(np.sum(seen ** 2, axis=1)))
+    bound = 3.0 * got["px_per_m"][1] / 120.0 * reach + 0.005 / 1.2
+    assert np.sqrt(np.mean(np.sum((result.p_world - seen) ** 2, axis=1))) < bound

@@ -12,7 +12,7 @@ so one long step equals many short ones and there is no integration error to tun
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -140,7 +140,8 @@ class Bounce:
 
     def __init__(self, gravity, floor_height: float | None, radius: float, restitution: float,
                  damping: float = 0.0, rest_speed: float = 1e-3, name: str = "bounce",
-                 drag: float = 0.0, floor_normal=None):
+                 drag: float = 0.0, floor_normal=None, spin=None, magnus: float = 0.0,
+                 tangential_restitution: float = 1.0):
         self.gravity = np.asarray(gravity, dtype=float)
         self.dim = self.gravity.size
         self.state_dim = 2 * self.dim
@@ -165,8 +166,18 @@ class Bounce:
         self.contact_height = (-math.inf if floor_height is None
                                else float(floor_height) + float(radius))
         self.restitution = float(restitution)
+        # the velocity along the floor is multiplied by this at a contact: a bounce's
+        # friction, without the spin it would trade with (1: frictionless)
+        self.tangential_restitution = float(tangential_restitution)
         self.damping = float(damping)
         self.drag = float(drag)  # 1/m: quadratic air drag, acceleration -drag |v| v
+        # Magnus lift from a constant spin (rad/s; one number in 2D, about the plane's
+        # normal): acceleration magnus * spin x v, linear in v
+        lift = None
+        if magnus and spin is not None and np.any(np.asarray(spin, dtype=float)):
+            lift = float(magnus) * _cross_matrix(np.asarray(spin, dtype=float), self.dim)
+        self._air = _Air(self.drag, lift)
+        self.integrated = bool(self.drag) or lift is not None  # no closed form: RK4
         self.rest_speed = float(rest_speed)
         self.name = name
         self._flight = LinearFlight(self.gravity, self.damping)
@@ -183,7 +194,7 @@ class Bounce:
         nominal, events, resting = self.step_with_events(state, dt, record)
         inside = float(self.up @ state[:self.dim]) < self.contact_height
         if not resting and not (inside and events):
-            if self.drag:  # the integrator chained its own transition matrix
+            if self.integrated:  # the integrator chained its own transition matrix
                 return nominal, _time_flipped(record[0], dt)
             return nominal, self._saltation_jacobian(record, dt)
         return nominal, self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal,
@@ -209,8 +220,8 @@ class Bounce:
         b = np.array([coefficients[dt][1] for dt in dts.tolist()])
         h1 = h0 + a * vn - b * self.g_norm
         free = (dts > 0.0) & (np.minimum(h0, h1) - self.contact_height > margin * (1.0 + a))
-        if self.drag:
-            free[:] = False  # drag is not affine in the velocity
+        if self.integrated:
+            free[:] = False  # drag is not affine in the velocity (and lift not closed-form here)
         if self.damping > 0.0:
             free &= vn > -self.g_norm / self.damping
         return free
@@ -232,17 +243,20 @@ class Bounce:
                     if decay != 1.0:
                         bottom *= decay
                 continue
-            v_minus, e = value
+            v_minus, (e, e_t) = value
             vn = float(n @ v_minus)
             accel = self.gravity - damping * v_minus
-            v_plus = v_minus - (1.0 + e) * vn * n
+            v_plus = _bounced(v_minus, n, e, e_t)
             # f+ - R f-: the position rows differ by v+ - v-; the velocity rows by the
             # field after minus the reflected field before
             u_top = v_plus - v_minus
-            reflected = accel - (1.0 + e) * float(n @ accel) * n
+            reflected = _bounced(accel, n, e, e_t)
             u_bottom = (self.gravity - damping * v_plus) - reflected
             slope = (n @ top) / vn  # grad(g)^T jac / (grad(g) . f-), grad(g) = [n, 0]
-            bottom -= (1.0 + e) * np.outer(n, n @ bottom)
+            normal_rows = n @ bottom  # R = e_t I - (e + e_t) n n^T on the velocity rows
+            if e_t != 1.0:
+                bottom *= e_t
+            bottom -= (e + e_t) * np.outer(n, normal_rows)
             top += np.outer(u_top, slope)
             bottom += np.outer(u_bottom, slope)
         return _time_flipped(jac, dt)
@@ -278,19 +292,21 @@ class Bounce:
         p = np.asarray(state[:d], dtype=float)
         v = np.asarray(state[d:], dtype=float)
         if dt == 0.0:  # exactly: the split along the floor's normal would round
-            if record is not None and self.drag:
+            if record is not None and self.integrated:
                 record.append(np.eye(2 * d))
             return np.concatenate([p, v]), 0, False
-        advance = self._advance_with_drag if self.drag else self._advance
+        advance = self._advance_with_drag if self.integrated else self._advance
         if dt >= 0.0:
-            p, v, events, resting = advance(p, v, dt, self.damping, self.restitution, record,
-                                            self.drag)
+            bounce = (self.restitution, self.tangential_restitution)
+            p, v, events, resting = advance(p, v, dt, self.damping, bounce, record, self._air)
             return np.concatenate([p, v]), events, resting
-        e_back = 1.0 / self.restitution if self.restitution > 0.0 else 0.0
-        p, v, events, resting = advance(p, -v, -dt, -self.damping, e_back, record, -self.drag)
+        back = tuple(1.0 / e if e > 0.0 else 0.0
+                     for e in (self.restitution, self.tangential_restitution))
+        p, v, events, resting = advance(p, -v, -dt, -self.damping, back, record,
+                                        self._air.reversed())
         return np.concatenate([p, -v]), events, resting
 
-    def _advance(self, p, v, duration, damping, restitution, record=None, drag=0.0):
+    def _advance(self, p, v, duration, damping, bounce, record=None, air=None):
         up, g_n, g_tan = self.up, -self.g_norm, self.g_tan
         h = float(up @ p)
         vn = float(up @ v)
@@ -317,18 +333,19 @@ class Bounce:
             if t_hit is None:
                 break
             if record is not None:
-                record.append(("contact", (v_tan + vn * up, restitution)))
+                record.append(("contact", (v_tan + vn * up, bounce)))
             events += 1
             h = floor
-            vn = -restitution * vn
+            vn = -bounce[0] * vn
+            v_tan = bounce[1] * v_tan
             if vn <= self.rest_speed or events >= self.MAX_EVENTS:
                 vn = 0.0
                 resting = True
             t_left -= t_hit
         return p_tan + h * up, v_tan + vn * up, events, resting
 
-    def _advance_with_drag(self, p, v, duration, damping, restitution, record=None, drag=0.0):
-        """`_advance` under quadratic drag: RK4 on substeps (see MAX_SUBSTEP_S), a contact
+    def _advance_with_drag(self, p, v, duration, damping, bounce, record=None, air=None):
+        """`_advance` under quadratic drag (and lift): RK4 on substeps (see MAX_SUBSTEP_S), a contact
         located inside its substep by root finding on the partial step's height, so it stays
         event-exact to the integrator's precision. `record`, if given, receives one item:
         the exact derivative of the discrete map (RK4's own chained with a saltation matrix
@@ -339,16 +356,16 @@ class Bounce:
         t_left, events, resting = float(duration), 0, False
         while t_left > 0.0:
             if resting:
-                p, v = self._slide_with_drag(p, v, t_left, damping, drag)
+                p, v = self._slide_with_drag(p, v, t_left, damping, air)
                 break
             hit = None
             while t_left > 0.0:
-                h = min(self._substep(v, drag), t_left)
+                h = min(self._substep(v, air), t_left)
                 gap0 = float(up @ p) - floor
-                p1, v1, m = _rk4(p, v, h, self.gravity, damping, drag, jac is not None)
+                p1, v1, m = _rk4(p, v, h, self.gravity, damping, air, jac is not None)
                 if float(up @ p1) - floor < 0.0 and (gap0 > 0.0 or float(up @ v) < 0.0):
-                    hit = _contact_within(p, v, h, self.gravity, damping, drag, up, floor)
-                    p1, v1, m = _rk4(p, v, hit, self.gravity, damping, drag, jac is not None)
+                    hit = _contact_within(p, v, h, self.gravity, damping, air, up, floor)
+                    p1, v1, m = _rk4(p, v, hit, self.gravity, damping, air, jac is not None)
                 if jac is not None:
                     jac = m @ jac
                 p, v = p1, v1
@@ -360,16 +377,17 @@ class Bounce:
             events += 1
             vn = float(up @ v)
             p = p + (floor - float(up @ p)) * up  # exactly on the floor
-            v_plus = v - (1.0 + restitution) * vn * up
+            e, e_t = bounce
+            v_plus = _bounced(v, up, e, e_t)
             if jac is not None:  # the saltation matrix, as in _saltation_jacobian
                 reflect = np.eye(2 * d)
-                reflect[d:, d:] -= (1.0 + restitution) * np.outer(up, up)
-                field_minus = np.concatenate([v, _drag_accel(v, self.gravity, damping, drag)])
-                field_plus = np.concatenate([v_plus, _drag_accel(v_plus, self.gravity, damping, drag)])
+                reflect[d:, d:] = e_t * np.eye(d) - (e + e_t) * np.outer(up, up)
+                field_minus = np.concatenate([v, _drag_accel(v, self.gravity, damping, air)])
+                field_plus = np.concatenate([v_plus, _drag_accel(v_plus, self.gravity, damping, air)])
                 jump = field_plus - reflect @ field_minus
                 jac = reflect @ jac + np.outer(jump, up @ jac[:d]) / vn
             v = v_plus
-            if -restitution * vn <= self.rest_speed or events >= self.MAX_EVENTS:
+            if -e * vn <= self.rest_speed or events >= self.MAX_EVENTS:
                 v = v - float(up @ v) * up
                 resting = True
             t_left = max(t_left, 0.0)
@@ -377,20 +395,23 @@ class Bounce:
             record.append(jac)
         return p, v, events, resting
 
-    def _slide_with_drag(self, p, v, duration, damping, drag):
-        """On the floor: the motion along it under gravity's downhill part and drag."""
+    def _slide_with_drag(self, p, v, duration, damping, air):
+        """On the floor: the motion along it under gravity's downhill part and drag (lift
+        off: the floor holds the ball)."""
         up = self.up
+        air = _Air(air.drag, None)
         while duration > 0.0:
-            h = min(self._substep(v, drag), duration)
-            p, v, _ = _rk4(p, v, h, self.g_tan, damping, drag, False)
+            h = min(self._substep(v, air), duration)
+            p, v, _ = _rk4(p, v, h, self.g_tan, damping, air, False)
             v = v - float(up @ v) * up  # rounding only: the field has no normal part
             duration -= h
         return p, v
 
-    def _substep(self, v, drag):
-        """RK4's substep: at most MAX_SUBSTEP_S, and short enough that drag changes the
-        speed by at most DRAG_SUBSTEP_CHANGE of itself (backwards in time it grows)."""
-        rate = abs(drag) * math.sqrt(float(v @ v))
+    def _substep(self, v, air):
+        """RK4's substep: at most MAX_SUBSTEP_S, and short enough that drag (and lift)
+        change the velocity by at most DRAG_SUBSTEP_CHANGE of itself (backwards in time the
+        speed grows)."""
+        rate = abs(air.drag) * math.sqrt(float(v @ v)) + air.lift_rate
         return min(self.MAX_SUBSTEP_S, self.DRAG_SUBSTEP_CHANGE / rate) if rate > 0.0 else self.MAX_SUBSTEP_S
 
     def _time_to_contact(self, gap, vn, t_max, damping):
@@ -441,6 +462,12 @@ class Bounce:
         return _bracketed_root(height, speed, lo, hi)
 
 
+def _bounced(u, n, e, e_t):
+    """A contact's map of a vector: its normal part reflected times e, the rest times e_t."""
+    un = float(n @ u)
+    return e_t * (u - un * n) - e * un * n
+
+
 def _time_flipped(jac, dt):
     """The Jacobian of the time-reversed system (velocity negated), flipped back."""
     if dt < 0.0:
@@ -450,41 +477,67 @@ def _time_flipped(jac, dt):
     return jac
 
 
-def _drag_accel(v, gravity, damping, drag):
-    return gravity - (damping + drag * math.sqrt(float(v @ v))) * v
+class _Air(NamedTuple):
+    """What the air does: quadratic drag (1/m) and lift, the matrix of the acceleration
+    linear in v (Magnus: magnus [spin]x), or None."""
+
+    drag: float
+    lift: np.ndarray | None
+
+    def reversed(self) -> "_Air":
+        """The time-reversed system's (velocity negated): both change sign."""
+        return _Air(-self.drag, None if self.lift is None else -self.lift)
+
+    @property
+    def lift_rate(self) -> float:
+        return 0.0 if self.lift is None else float(np.abs(self.lift).max())
 
 
-def _drag_accel_jac(v, damping, drag, eye):
+def _cross_matrix(spin: np.ndarray, dim: int) -> np.ndarray:
+    """[spin]x: spin x v as a matrix on v; in 2D spin is about the plane's normal."""
+    if dim == 2:
+        w = float(np.ravel(spin)[0])
+        return np.array([[0.0, -w], [w, 0.0]])
+    wx, wy, wz = spin
+    return np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
+
+
+def _drag_accel(v, gravity, damping, air):
+    a = gravity - (damping + air.drag * math.sqrt(float(v @ v))) * v
+    return a if air.lift is None else a + air.lift @ v
+
+
+def _drag_accel_jac(v, damping, air, eye):
     speed = math.sqrt(float(v @ v))
-    jac = -(damping + drag * speed) * eye
+    jac = -(damping + air.drag * speed) * eye
     if speed > 0.0:
-        jac -= (drag / speed) * (v[:, None] * v[None, :])
-    return jac
+        jac -= (air.drag / speed) * (v[:, None] * v[None, :])
+    return jac if air.lift is None else jac + air.lift
 
 
 _EYES = {2: np.eye(2), 3: np.eye(3)}
 
 
-def _rk4(p, v, h, gravity, damping, drag, with_jacobian):
-    """One classical RK4 step of p' = v, v' = g - damping v - drag |v| v; with the exact
-    derivative of this discrete map if asked (the field does not depend on p)."""
-    k1 = _drag_accel(v, gravity, damping, drag)
+def _rk4(p, v, h, gravity, damping, air, with_jacobian):
+    """One classical RK4 step of p' = v, v' = g - damping v - drag |v| v + lift v; with the
+    exact derivative of this discrete map if asked (the field does not depend on p)."""
+    k1 = _drag_accel(v, gravity, damping, air)
     v2 = v + 0.5 * h * k1
-    k2 = _drag_accel(v2, gravity, damping, drag)
+    k2 = _drag_accel(v2, gravity, damping, air)
     v3 = v + 0.5 * h * k2
-    k3 = _drag_accel(v3, gravity, damping, drag)
+    k3 = _drag_accel(v3, gravity, damping, air)
     v4 = v + h * k3
-    k4 = _drag_accel(v4, gravity, damping, drag)
+    k4 = _drag_accel(v4, gravity, damping, air)
     p1 = p + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
     v1 = v + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     if not with_jacobian:
         return p1, v1, None
     d = v.size
     eye = _EYES.get(d) if d in _EYES else np.eye(d)
-    j1 = _drag_accel_jac(v, damping, drag, eye)
-    j2 = _drag_accel_jac(v2, damping, drag, eye) @ (eye + 0.5 * h * j1)
-    j3 = _drag_accel_jac(v3, damping, drag, eye) @ (eye + 0.5 * h * j2)
-    j4 = _drag_accel_jac(v4, damping, drag, eye) @ (eye + h * j3)
+    j1 = _drag_accel_jac(v, damping, air, eye)
+    j2 = _drag_accel_jac(v2, damping, air, eye) @ (eye + 0.5 * h * j1)
+    j3 = _drag_accel_jac(v3, damping, air, eye) @ (eye + 0.5 * h * j2)
+    j4 = _drag_accel_jac(v4, damping, air, eye) @ (eye + h * j3)
     m = np.zeros((2 * d, 2 * d))
     m[:d, :d] = eye
     m[:d, d:] = h * eye + (h * h / 6.0) * (j1 + j2 + j3)
@@ -492,11 +545,11 @@ def _rk4(p, v, h, gravity, damping, drag, with_jacobian):
     return p1, v1, m
 
 
-def _contact_within(p, v, h, gravity, damping, drag, up, floor):
+def _contact_within(p, v, h, gravity, damping, air, up, floor):
     """The length tau in (0, h] of the partial RK4 step that ends on the floor (its height
     crosses it within the step): regula falsi (Illinois) on the partial step's height."""
     def gap(tau):
-        return float(up @ _rk4(p, v, tau, gravity, damping, drag, False)[0]) - floor
+        return float(up @ _rk4(p, v, tau, gravity, damping, air, False)[0]) - floor
     lo, hi = 0.0, h
     f_lo, f_hi = float(up @ p) - floor, gap(h)
     if f_lo <= 0.0:

@@ -5,14 +5,15 @@ timestamps), and the real basketball flight of `shared/data/real` with frames he
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from fgphys.observations import Observations
 from fgphys.scene import Scene
-from fgphys.synthetic import Trajectory, jittered_times, observe, paper_3d_scene, paper_3d_start, simulate
+from fgphys.synthetic import (Trajectory, jittered_times, observe, paper_3d_scene, paper_3d_start,
+                              simulate, simulate_with_hits)
 
 SYNTHETIC_CASES = ("bounces", "outliers-25", "heavy-tails", "gap-over-bounce", "inelastic",
                    "drag", "jittered")
@@ -78,3 +79,46 @@ def basketball(path: str | Path, holdout: slice):
 
 BASKETBALL_HOLDOUTS = tuple((f"real: frames {a}-{a + 9}", slice(a, a + 10)) for a in (8, 20, 34, 45, 58)) \
     + (("real: every 3rd", slice(2, None, 3)),)
+
+
+TABLE_HEIGHT_M = 0.76
+TABLE_TENNIS_VARIANTS = ("exact", "friction", "hit")
+
+
+def table_tennis_scene(**changes) -> Scene:
+    """What a user tells the estimator of a table-tennis rally: the table as the floor, the
+    ball's size, guesses of its restitution, drag and Magnus coefficient."""
+    base = Scene(gravity=(0.0, 0.0, -9.81), floor_height=TABLE_HEIGHT_M, radius=0.02,
+                 mass=0.0027, restitution=0.9, drag=0.12, magnus=0.002)
+    return replace(base, **changes)
+
+
+def table_tennis_flight(rng: np.random.Generator, variant: str = "exact"):
+    """(truth, observations, outlier rows, true drag, true spin): a synthetic stand-in for a
+    measured table-tennis flight (no such recording is in shared/data): about 10 m/s across
+    the table with a bounce on it, quadratic drag (0.11-0.16 1/m, a 2.7 g ball) and Magnus
+    lift from a constant spin, 120 Hz timestamps jittered by 30%, 4 mm noise, 5% outliers.
+    Variants: "exact" (the bounce model's physics), "friction" (the bounce also slows the
+    ball along the table by 5-10%, which the model does not know), "hit" (a racket sends
+    it back up 0.25-0.35 s after the bounce: an unmodelled impulse)."""
+    if variant not in TABLE_TENNIS_VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}")
+    spin = (0.0, float(rng.uniform(-300.0, 300.0)), float(rng.uniform(-100.0, 100.0)))
+    truth_scene = table_tennis_scene(restitution=float(rng.uniform(0.85, 0.92)), spin=spin)
+    t_s = np.sort(jittered_times(int(rng.uniform(70, 120)), 1.0 / 120.0, 0.3, rng))
+    t_s -= t_s[0]
+    p0 = [rng.uniform(-1.5, -1.3), rng.uniform(-0.3, 0.3), TABLE_HEIGHT_M + rng.uniform(0.15, 0.35)]
+    v0 = [rng.uniform(6.0, 11.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.5)]
+    drag = float(rng.uniform(0.11, 0.16))
+    truth = simulate(truth_scene, p0, v0, t_s, drag=drag)
+    if variant != "exact":
+        bounce = int(np.argmin(truth.p_world[:, 2]))
+        v_at = truth.v_world[bounce]
+        if variant == "friction":
+            hit = (float(t_s[bounce]) + 1e-4, tuple(-rng.uniform(0.05, 0.10) * v_at * [1, 1, 0]))
+        else:
+            hit = (float(t_s[bounce] + rng.uniform(0.25, 0.35)),
+                   (-2.0 * v_at[0], float(rng.uniform(-1.0, 1.0)), 2.0))
+        truth = simulate_with_hits(truth_scene, p0, v0, t_s, (hit,), drag=drag)
+    obs, outlier = observe(truth, rng, 0.004, 0.05, outlier_margin=0.3)
+    return truth, obs, outlier, drag, spin

@@ -150,6 +150,9 @@ def _split(obs, row_time, times, before: _Piece, after: _Piece) -> int:
         sq = np.sum((obs.p_world[at_k] - piece.state_at(times[k])[:d]) ** 2, axis=1)
         return float(np.min(np.minimum(sq / piece.result.threshold ** 2, 1.0)))
 
-    totals = [sum(cost(k, before) for k in range(lo, split)) + sum(cost(k, after) for k in range(split, hi))
-              for split in range(lo, hi + 1)]
-    return lo + int(np.argmin(totals))
+    totals = np.array([sum(cost(k, before) for k in range(lo, split))
+                       + sum(cost(k, after) for k in range(split, hi)) for split in range(lo, hi + 1)])
+    # splits that cost the same (times with no observation, or outliers, between the two)
+    # are equally likely: the middle one halves the worst time given to the wrong side
+    best = np.flatnonzero(totals <= totals.min() + 1e-12)
+    return lo + int(best[len(best) // 2])

@@ -54,10 +54,11 @@ def _model(name: str, scene: Scene) -> ModelChoice:
         return ModelChoice(name, name.split("-")[1], bullet_dynamics(scene))
     _refuse_unmodelled(name, scene)
     if name == "ballistic":
-        if scene.drag:
+        if scene.drag or _lifted(scene):
             return ModelChoice(name, "local", Bounce(scene.gravity, None, scene.radius, 1.0,
                                                      scene.linear_damping, drag=scene.drag,
-                                                     name="ballistic"))
+                                                     name="ballistic", spin=scene.spin,
+                                                     magnus=scene.magnus))
         return ModelChoice(name, "local", LinearFlight(scene.gravity, scene.linear_damping))
     if scene.floor_height is None:
         raise InputError(f"model '{name}' needs a floor: set world.floor_height in the scene")
@@ -68,7 +69,8 @@ def _model(name: str, scene: Scene) -> ModelChoice:
         raise InputError(f"model '{name}' needs non-zero world.gravity")
     model = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
                    scene.linear_damping, name="bounce", drag=scene.drag,
-                   floor_normal=floor_normal(scene))
+                   floor_normal=floor_normal(scene), spin=scene.spin, magnus=scene.magnus,
+                   tangential_restitution=scene.tangential_restitution)
     return ModelChoice(name, "global" if name.endswith("global") else "local", model)
 
 
@@ -78,6 +80,11 @@ def bullet_dynamics(scene: Scene) -> BulletDynamics:
     samples (the simulator's shooting then corrects the guess)."""
     if scene.radius <= 0.0:
         raise InputError("ball.radius: the bullet models simulate a sphere; give it a radius > 0")
+    if scene.tangential_restitution != 1.0 or "tangential_restitution" in scene.estimator.estimate:
+        raise InputError("ball.tangential_restitution: the bullet models take friction "
+                         "(ball.friction) instead; use a bounce model")
+    if _lifted(scene) or "spin" in scene.estimator.estimate:
+        raise InputError("ball.magnus: the bullet models have no Magnus lift; use a bounce model")
     if any(scene.floor_tilt) or "floor_tilt" in scene.estimator.estimate:
         raise InputError("world.floor_tilt: the bullet models keep the floor level (along "
                          "-gravity); use a bounce model")
@@ -95,6 +102,10 @@ def bullet_dynamics(scene: Scene) -> BulletDynamics:
         surrogate = LinearFlight(scene.gravity, scene.linear_damping)
     fd_step = scene.estimator.fd_step or FD_STEP
     return BulletDynamics(BulletSimulator(world), fd_step, surrogate)
+
+
+def _lifted(scene: Scene) -> bool:
+    return scene.magnus > 0.0 and (any(scene.spin) or "spin" in scene.estimator.estimate)
 
 
 def _refuse_unmodelled(name: str, scene: Scene) -> None:

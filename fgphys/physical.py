@@ -20,13 +20,15 @@ from fgphys.settings import PARAMETERS  # noqa: F401 (the names, kept with the s
 # The prior's standard deviation when `[estimator] prior_sigma` does not set it: wide, so
 # that the data decide; px_per_m's is relative to its configured value.
 DEFAULT_PRIOR_SIGMA = {"restitution": 0.3, "drag": 0.5, "floor_height": 0.5,
-                       "floor_tilt": 0.1, "px_per_m": 0.3, "gravity_direction": 0.1}
+                       "floor_tilt": 0.1, "px_per_m": 0.3, "gravity_direction": 0.1,
+                       "spin": 500.0, "tangential_restitution": 0.2}
 UNITS = {"restitution": "", "drag": "1/m", "floor_height": "m", "floor_tilt": "rad",
-         "px_per_m": "px/m", "gravity_direction": "rad"}
-_NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt"}
+         "px_per_m": "px/m", "gravity_direction": "rad", "spin": "rad/s",
+         "tangential_restitution": ""}
+_NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt", "tangential_restitution"}
 # Parameters that only act at a contact: a free-flight step does not depend on them, so it
 # can stay a native linear factor while they are estimated.
-CONTACT_ONLY = frozenset({"restitution", "floor_height", "floor_tilt"})
+CONTACT_ONLY = frozenset({"restitution", "floor_height", "floor_tilt", "tangential_restitution"})
 
 
 @dataclass(frozen=True)
@@ -44,8 +46,9 @@ class ParameterEstimate:
 
 def parameter_layout(scene: Scene) -> list[tuple[str, int]]:
     """(name, size) of each parameter asked for, in theta's order."""
-    return [(name, scene.dim - 1 if name in ("floor_tilt", "gravity_direction") else 1)
-            for name in scene.estimator.estimate]
+    sizes = {"floor_tilt": scene.dim - 1, "gravity_direction": scene.dim - 1,
+             "spin": 1 if scene.dim == 2 else 3}
+    return [(name, sizes.get(name, 1)) for name in scene.estimator.estimate]
 
 
 def parameter_space(name: str, scene: Scene) -> ParameterSpace:
@@ -62,6 +65,9 @@ def parameter_space(name: str, scene: Scene) -> ParameterSpace:
     if name == "ballistic" and asked & _NEEDS_FLOOR:
         raise InputError(f"estimator.estimate: model 'ballistic' has no floor to estimate "
                          f"{sorted(asked & _NEEDS_FLOOR)[0]} of; use a bounce model")
+    if "spin" in asked and scene.magnus <= 0.0:
+        raise InputError("estimator.estimate: spin acts through Magnus lift; set ball.magnus "
+                         "(acceleration = magnus * spin x v)")
     px_cfg = _camera_scale(scene) if "px_per_m" in asked else None
     theta0, sigmas, names = [], [], []
     for param, size in layout:
@@ -84,6 +90,8 @@ def parameter_space(name: str, scene: Scene) -> ParameterSpace:
 def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, ...]:
     if param == "restitution":
         return (scene.restitution,)
+    if param == "tangential_restitution":
+        return (scene.tangential_restitution,)
     if param == "drag":
         return (scene.drag,)
     if param == "floor_height":
@@ -92,6 +100,8 @@ def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, 
         return tuple(scene.floor_tilt) or (0.0,) * (scene.dim - 1)
     if param == "gravity_direction":
         return (0.0,) * (scene.dim - 1)
+    if param == "spin":
+        return tuple(scene.spin) or (0.0,) * (1 if scene.dim == 2 else 3)
     return (px_cfg,)
 
 
@@ -111,12 +121,17 @@ def scene_at(scene: Scene, theta: np.ndarray, px_cfg: float | None = None) -> Sc
     changes = {}
     if "restitution" in values:
         changes["restitution"] = float(np.clip(values["restitution"][0], 0.0, 1.5))
+    if "tangential_restitution" in values:
+        changes["tangential_restitution"] = float(np.clip(values["tangential_restitution"][0],
+                                                          0.0, 1.5))
     if "drag" in values:
         changes["drag"] = max(float(values["drag"][0]), 0.0)
     if "floor_height" in values:
         changes["floor_height"] = float(values["floor_height"][0])
     if "floor_tilt" in values:
         changes["floor_tilt"] = tuple(float(a) for a in values["floor_tilt"])
+    if "spin" in values:
+        changes["spin"] = tuple(float(w) for w in values["spin"])
     if "gravity_direction" in values:
         # floor_tilt is relative to gravity's direction: the floor turns with it
         angles = tuple(float(a) for a in values["gravity_direction"])

@@ -32,9 +32,14 @@ class Scene:
     radius: float = 0.5
     mass: float = 1.0
     restitution: float = 1.0
+    tangential_restitution: float = 1.0  # the velocity along the floor kept at a bounce
     linear_damping: float = 0.0
     friction: float = 0.0
     drag: float = 0.0
+    # Magnus lift: acceleration magnus * spin x v, spin in rad/s (1 number in 2D: about the
+    # plane's normal; 3 in 3D) held constant over the flight
+    magnus: float = 0.0
+    spin: tuple[float, ...] = ()
     boxes: tuple[Box, ...] = ()
     camera: dict = field(default_factory=dict)
     track: dict = field(default_factory=dict)
@@ -46,7 +51,8 @@ class Scene:
 
 
 _WORLD_KEYS = {"gravity", "floor_height", "floor_tilt", "box"}
-_BALL_KEYS = {"radius", "mass", "restitution", "linear_damping", "friction", "drag"}
+_BALL_KEYS = {"radius", "mass", "restitution", "tangential_restitution", "linear_damping",
+              "friction", "drag", "magnus", "spin"}
 _BOX_KEYS = {"center", "half_extents", "restitution"}
 _CAMERA_KEYS = {"kind", "px_per_m", "origin_px", "fps"}
 _TRACK_KEYS = {"first_bbox", "bbox_frame"}
@@ -106,12 +112,25 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     restitution = _number(ball.get("restitution", defaults.restitution), "ball.restitution", source)
     if not 0.0 <= restitution <= 1.0:
         raise InputError(f"ball.restitution: {restitution} is outside [0, 1]", source)
+    tangential = _number(ball.get("tangential_restitution", 1.0), "ball.tangential_restitution",
+                         source)
+    if not 0.0 <= tangential <= 1.0:
+        raise InputError(f"ball.tangential_restitution: {tangential} is outside [0, 1]", source)
     damping = _number(ball.get("linear_damping", 0.0), "ball.linear_damping", source)
     friction = _number(ball.get("friction", 0.0), "ball.friction", source)
     drag = _number(ball.get("drag", 0.0), "ball.drag", source)
-    for name, value in (("linear_damping", damping), ("friction", friction), ("drag", drag)):
+    magnus = _number(ball.get("magnus", 0.0), "ball.magnus", source)
+    for name, value in (("linear_damping", damping), ("friction", friction), ("drag", drag),
+                        ("magnus", magnus)):
         if value < 0:
             raise InputError(f"ball.{name}: {value} is negative", source)
+    spin = ball.get("spin")
+    spin_size = 1 if len(gravity) == 2 else 3
+    if spin is not None:
+        spin = _vector(spin, "ball.spin", source)
+        if len(spin) != spin_size:
+            raise InputError(f"ball.spin: {len(spin)} numbers; give {spin_size} (rad/s) in "
+                             f"{len(gravity)}D", source)
 
     boxes = []
     raw_boxes = world.get("box", [])
@@ -144,7 +163,8 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
 
     return Scene(
         gravity=gravity, floor_height=floor, floor_tilt=tuple(tilt or ()), radius=radius, mass=mass,
-        restitution=restitution, linear_damping=damping, friction=friction, drag=drag,
+        restitution=restitution, tangential_restitution=tangential, linear_damping=damping, friction=friction, drag=drag,
+        magnus=magnus, spin=tuple(spin or ()),
         boxes=tuple(boxes), camera=dict(camera), track=dict(track),
         estimator=_estimator(_table(data, "estimator", source), source),
     )

@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 KERNELS = ("none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs")
 DYNAMICS_NOISE = ("adaptive", "paper")
 PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
-              "gravity_direction")  # what `estimate` may name (see fgphys.physical)
+              "gravity_direction", "spin", "tangential_restitution")  # what `estimate` may name (see fgphys.physical)
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ def simulate(scene: Scene, p0, v0, t_s, drag: float = 0.0, substep: float = 2e-4
     state = np.concatenate([np.asarray(p0, float), np.asarray(v0, float)])
     if scene.boxes:
         states = bullet_dynamics(replace(scene, drag=drag)).rollout(state, t_s)[0]
-    elif drag == 0.0:
+    elif drag == 0.0 and not (scene.magnus and any(scene.spin)):
         model = _exact_model(scene)
         states = [state]
         for dt in np.diff(t_s):
@@ -77,9 +77,16 @@ def _integrate_with_drag(scene, state, t_s, drag, substep):
     contact = None if scene.floor_height is None else scene.floor_height + scene.radius
     c = scene.linear_damping
 
+    spin = np.asarray(scene.spin if scene.spin else [0.0] * (1 if d == 2 else 3), float)
+
+    def lift(v):  # Magnus: magnus * spin x v (2D: spin about the plane's normal)
+        if d == 2:
+            return scene.magnus * spin[0] * np.array([-v[1], v[0]])
+        return scene.magnus * np.cross(spin, v)
+
     def deriv(x):
         v = x[d:]
-        return np.concatenate([v, g - c * v - drag * np.linalg.norm(v) * v])
+        return np.concatenate([v, g - c * v - drag * np.linalg.norm(v) * v + lift(v)])
 
     def rk4(x, h):
         k1 = deriv(x)

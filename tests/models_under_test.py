@@ -35,6 +35,15 @@ def _cases():
          flying3, 1.2),
         ("bounce-tilted-drag-2d", Bounce(G2, 0.0, 0.2, 0.8, drag=0.1, floor_normal=(0.08, 1.0)),
          flying2, 1.4),
+        # friction at a bounce as tangential restitution, in closed form and integrated
+        ("bounce-tangential-3d", Bounce(G3, 0.0, 0.5, 0.8, tangential_restitution=0.7), flying3, 1.2),
+        ("bounce-tangential-drag-2d", Bounce(G2, 0.0, 0.2, 0.9, drag=0.1, tangential_restitution=0.8),
+         flying2, -1.3),
+        # Magnus lift from a constant spin, with drag
+        ("bounce-magnus-contact-3d", Bounce(G3, 0.0, 0.5, 0.8, drag=0.1, spin=(5.0, -20.0, 8.0),
+                                            magnus=0.01), flying3, 1.2),
+        ("ballistic-magnus-2d", Bounce(G2, None, 0.0, 1.0, spin=(30.0,), magnus=0.01,
+                                       name="ballistic"), flying2, -0.6),
         # the simulator, where its map is smooth: in flight (contacts: tests/factors/test_bullet.py)
         ("bullet-flight-3d", bullet(G3, 0.0, 0.5, 0.8), flying3, 0.05),
         ("bullet-flight-2d", bullet(G2, None, 0.2, 0.8), flying2, 0.3),

@@ -166,3 +166,22 @@ def test_tilted_floor_rolls_downhill():
     downhill = np.array([np.cos(a), np.sin(a)])  # along the floor, which rises with x
     np.testing.assert_allclose(out[2:] @ downhill, -9.81 * np.sin(a) * 2.0, rtol=1e-9)
     assert abs(model.up @ out[:2] - 0.1) < 1e-12  # it stays on the floor
+
+
+def test_magnus_lift_matches_an_independent_fine_integrator():
+    """Topspin on a drag flight through two bounces, against fgphys.synthetic's own RK4."""
+    from fgphys.scene import Scene
+    from fgphys.synthetic import simulate
+
+    scene = Scene(gravity=G3, floor_height=0.0, radius=0.02, restitution=0.85, magnus=0.002,
+                  spin=(0.0, 300.0, 0.0))
+    times = np.linspace(0.0, 1.5, 16)
+    truth = simulate(scene, [0.0, 0.0, 0.5], [6.0, 0.0, 1.0], times, drag=0.15)
+    model = Bounce(G3, 0.0, 0.02, 0.85, drag=0.15, spin=(0.0, 300.0, 0.0), magnus=0.002)
+    plain = Bounce(G3, 0.0, 0.02, 0.85, drag=0.15)
+    state = plain_state = np.r_[truth.p_world[0], truth.v_world[0]]
+    for k, dt in enumerate(np.diff(times), start=1):
+        state = model.step(state, float(dt))
+        plain_state = plain.step(plain_state, float(dt))
+        np.testing.assert_allclose(state[:3], truth.p_world[k], atol=1e-6)
+    assert np.abs(plain_state[:3] - truth.p_world[-1]).max() > 0.1  # the lift matters here

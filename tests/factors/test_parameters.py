@@ -20,13 +20,14 @@ A, B = gtsam.symbol("x", 0), gtsam.symbol("x", 1)
 def _scene(dim, estimate, **world):
     gravity = (0.0, -9.81) if dim == 2 else (0.0, 0.0, -9.81)
     return Scene(gravity=gravity, floor_height=0.0, radius=0.2, restitution=0.8, drag=0.05,
-                 camera={"px_per_m": 100.0}, estimator=EstimatorSettings(estimate=estimate),
-                 **world)
+                 magnus=0.01, camera={"px_per_m": 100.0},
+                 estimator=EstimatorSettings(estimate=estimate), **world)
 
 
 ESTIMATES = [("restitution",), ("drag",), ("floor_height",), ("floor_tilt",),
-             ("gravity_direction",), ("px_per_m",),
-             ("restitution", "drag", "floor_height", "floor_tilt", "gravity_direction", "px_per_m")]
+             ("gravity_direction",), ("px_per_m",), ("spin",), ("tangential_restitution",),
+             ("restitution", "drag", "floor_height", "floor_tilt", "gravity_direction", "px_per_m",
+              "spin", "tangential_restitution")]
 STATES = {2: np.array([0.3, 1.0, 1.5, 1.0]), 3: np.array([0.3, -0.2, 1.0, 1.5, 0.4, 1.0])}
 
 
@@ -75,6 +76,8 @@ def test_prior_is_the_configured_values_with_their_sigmas():
     space = make_model("bounce-global", _scene(3, ("restitution", "floor_tilt"))).parameters
     assert space.names == ("restitution", "floor_tilt[0]", "floor_tilt[1]")
     np.testing.assert_array_equal(space.theta0, [0.8, 0.0, 0.0])
+    assert make_model("bounce-global", _scene(3, ("spin",))).parameters.names == (
+        "spin[0]", "spin[1]", "spin[2]")
     values = gtsam.Values()
     values.insert(THETA, space.theta0 + np.array([0.3, 0.0, 0.1]))
     # one prior sigma away in each: restitution 0.3, tilt 0.1 rad (the defaults)
@@ -87,7 +90,8 @@ def test_parameters_change_the_motion_as_named():
     state = STATES[2]
     for name, flight_changes in [("restitution", False), ("floor_height", False),
                                  ("floor_tilt", False), ("drag", True),
-                                 ("gravity_direction", True), ("px_per_m", True)]:
+                                 ("gravity_direction", True), ("px_per_m", True),
+                                 ("spin", True), ("tangential_restitution", False)]:
         space = make_model("bounce-local", _scene(2, (name,))).parameters
         moved = space.model(space.theta0 + 0.05)
         base = space.model(space.theta0)

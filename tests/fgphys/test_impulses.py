@@ -60,7 +60,12 @@ LOCAL_SHORTFALL = pytest.mark.xfail(strict=True, reason="one dynamics noise leve
 def test_a_hit_is_found_and_each_side_stays_right(model, seed):
     scene, truth, obs, outlier = _hit_case(seed)
     result = smooth(obs, scene, model)
-    assert result.breaks == ((1.5, 1.55),)
+    # in the step of the hit, or as near as the data can tell: between the last sound
+    # observation before it and the first after it
+    sound = TIMES[~outlier & np.isfinite(obs.p_world[:, 0])]
+    last_before, first_after = sound[sound < T_HIT].max(), sound[sound > T_HIT].min()
+    ((before_s, after_s),) = result.breaks
+    assert last_before <= before_s and after_s <= first_after, (result.breaks, last_before, first_after)
     before, after = TIMES < T_HIT, TIMES > T_HIT
     for side in (before, after):
         # as good as the side alone (1.5x, or within half a sigma where both are tiny)

@@ -98,27 +98,25 @@ def table_tennis_flight(rng: np.random.Generator, variant: str = "exact"):
     measured table-tennis flight (no such recording is in shared/data): about 10 m/s across
     the table with a bounce on it, quadratic drag (0.11-0.16 1/m, a 2.7 g ball) and Magnus
     lift from a constant spin, 120 Hz timestamps jittered by 30%, 4 mm noise, 5% outliers.
-    Variants: "exact" (the bounce model's physics), "friction" (the bounce also slows the
-    ball along the table by 5-10%, which the model does not know), "hit" (a racket sends
-    it back up 0.25-0.35 s after the bounce: an unmodelled impulse)."""
+    Variants: "exact" (the bounce model's physics, frictionless), "friction" (the bounce
+    also keeps only 85-95% of the velocity along the table: tangential restitution), "hit"
+    (a racket sends it back up 0.25-0.35 s after the bounce: an unmodelled impulse)."""
     if variant not in TABLE_TENNIS_VARIANTS:
         raise ValueError(f"unknown variant {variant!r}")
     spin = (0.0, float(rng.uniform(-300.0, 300.0)), float(rng.uniform(-100.0, 100.0)))
     truth_scene = table_tennis_scene(restitution=float(rng.uniform(0.85, 0.92)), spin=spin)
+    if variant == "friction":
+        truth_scene = replace(truth_scene, tangential_restitution=float(rng.uniform(0.85, 0.95)))
     t_s = np.sort(jittered_times(int(rng.uniform(70, 120)), 1.0 / 120.0, 0.3, rng))
     t_s -= t_s[0]
     p0 = [rng.uniform(-1.5, -1.3), rng.uniform(-0.3, 0.3), TABLE_HEIGHT_M + rng.uniform(0.15, 0.35)]
     v0 = [rng.uniform(6.0, 11.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.5)]
     drag = float(rng.uniform(0.11, 0.16))
     truth = simulate(truth_scene, p0, v0, t_s, drag=drag)
-    if variant != "exact":
+    if variant == "hit":
         bounce = int(np.argmin(truth.p_world[:, 2]))
-        v_at = truth.v_world[bounce]
-        if variant == "friction":
-            hit = (float(t_s[bounce]) + 1e-4, tuple(-rng.uniform(0.05, 0.10) * v_at * [1, 1, 0]))
-        else:
-            hit = (float(t_s[bounce] + rng.uniform(0.25, 0.35)),
-                   (-2.0 * v_at[0], float(rng.uniform(-1.0, 1.0)), 2.0))
+        hit = (float(t_s[bounce] + rng.uniform(0.25, 0.35)),
+               (-2.0 * truth.v_world[bounce, 0], float(rng.uniform(-1.0, 1.0)), 2.0))
         truth = simulate_with_hits(truth_scene, p0, v0, t_s, (hit,), drag=drag)
     obs, outlier = observe(truth, rng, 0.004, 0.05, outlier_margin=0.3)
     return truth, obs, outlier, drag, spin

@@ -30,7 +30,7 @@ def simulate(scene: Scene, p0, v0, t_s, drag: float = 0.0, substep: float = 2e-4
     state = np.concatenate([np.asarray(p0, float), np.asarray(v0, float)])
     if scene.boxes:
         states = bullet_dynamics(replace(scene, drag=drag)).rollout(state, t_s)[0]
-    elif drag == 0.0 and not (scene.magnus and any(scene.spin)):
+    elif drag == 0.0 and not (scene.magnus and any(scene.spin)) and scene.tangential_restitution == 1.0:
         model = _exact_model(scene)
         states = [state]
         for dt in np.diff(t_s):
@@ -113,6 +113,7 @@ def _integrate_with_drag(scene, state, t_s, drag, substep):
                 x = rk4(x, lo)
                 vn = up @ x[d:]
                 x[d:] -= (1.0 + scene.restitution) * vn * up
+                x[d:] -= (1.0 - scene.tangential_restitution) * (x[d:] - (up @ x[d:]) * up)
                 x[:d] += (contact - up @ x[:d]) * up
                 left -= lo
                 if abs(up @ x[d:]) < 1e-3:  # rest: roll on the floor

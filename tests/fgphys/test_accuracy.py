@@ -100,3 +100,24 @@ def test_bounce_local_beats_tuned_rts_on_the_real_flight():
 def test_bounce_global_beats_tuned_rts_on_the_real_flight():
     ours, reference = _real_errors("bounce-global")
     assert np.all(ours < reference), (ours, reference)
+
+
+def test_table_tennis_like_flights_beat_tuned_rts():
+    """Issue 10's criterion on the synthetic stand-in for measured table-tennis flights
+    (fgphys.cases.table_tennis_flight, held-out seeds): drag, spin and restitution
+    estimated from guesses, bounce-global beats the oracle-tuned RTS on 8 of 10 flights or
+    more, with a median error ratio under 0.8."""
+    from fgphys.cases import table_tennis_flight, table_tennis_scene
+    from fgphys.settings import EstimatorSettings
+
+    scene = table_tennis_scene(estimator=EstimatorSettings(
+        estimate=("drag", "spin", "restitution", "tangential_restitution")))
+    ratios = []
+    for seed in range(9100, 9110):
+        truth, obs, _, _, _ = table_tennis_flight(np.random.default_rng(seed), "exact")
+        times, z = first_candidate(obs.t_s, obs.p_world)
+        cv, _, _ = tuned_cv_rts(times, z, 0.004, lambda p: rms(p, truth.p_world))
+        ratios.append(rms(smooth(obs, scene, "bounce-global").p_world, truth.p_world)
+                      / rms(cv, truth.p_world))
+    ratios = np.array(ratios)
+    assert np.sum(ratios < 1.0) >= 8 and np.median(ratios) < 0.8, ratios

@@ -104,7 +104,7 @@ def test_params_out_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize("extra, args, message", [
-    ("[estimator]\nestimate = [\"spin\"]\n", (), "unknown parameter 'spin'"),
+    ("[estimator]\nestimate = [\"mass\"]\n", (), "unknown parameter 'mass'"),
     ("[estimator]\nestimate = [\"drag\", \"drag\"]\n", (), "named twice"),
     ("[estimator]\nestimate = [\"px_per_m\"]\n", (), "set camera.px_per_m"),
     ("[estimator]\nprior_sigma = {drag = -1.0}\n", (), "must be positive"),

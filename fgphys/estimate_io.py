@@ -1,6 +1,7 @@
-"""The estimate CSV (`EST.csv`): one row per distinct input time, `t`, position, velocity
-and `inlier` (1 used, 0 rejected, empty where nothing was observed), written atomically:
-whole from a batch result, or row by row from a stream."""
+"""The estimate CSV (`EST.csv`): one row per distinct input time, `t`, position, velocity,
+orientation `qw,qx,qy,qz` and spin `wx,wy,wz` (world frame, rad/s) when orientation was
+observed, and `inlier` (1 used, 0 rejected, empty where nothing was observed), written
+atomically: whole from a batch result, or row by row from a stream."""
 
 from __future__ import annotations
 
@@ -11,23 +12,35 @@ from pathlib import Path
 import numpy as np
 
 from fgphys.atomic import commit, discard, temporary_beside, write_text_atomic
-from fgphys.observations import AXES, csv_text, format_number
+from fgphys.errors import InputError
+from fgphys.observations import AXES, QUAT, csv_text, format_number
+
+SPIN = ("wx", "wy", "wz")
 
 
-def estimate_header(dim: int) -> list[str]:
-    return ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), "inlier"]
+def estimate_header(dim: int, orientation: bool = False) -> list[str]:
+    pose = [*QUAT, *SPIN] if orientation else []
+    return ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), *pose, "inlier"]
 
 
-def estimate_row(t_s, p_world, v_world, inlier: bool | None) -> list[str]:
+def estimate_row(t_s, p_world, v_world, inlier: bool | None, q_world=None,
+                 w_world=None) -> list[str]:
+    pose = [] if q_world is None else [format_number(c) for c in (*q_world, *w_world)]
     return [format_number(t_s), *(format_number(x) for x in p_world),
-            *(format_number(v) for v in v_world), "" if inlier is None else str(int(inlier))]
+            *(format_number(v) for v in v_world), *pose,
+            "" if inlier is None else str(int(inlier))]
 
 
 def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
     flags = [None if math.isnan(f) else bool(f) for f in result.inlier]
-    rows = [estimate_row(t, p, v, f)
-            for t, p, v, f in zip(result.t_s, result.p_world, result.v_world, flags)]
-    return estimate_header(result.p_world.shape[1]), rows
+    q_world = result.q_world
+    if q_world is None:
+        rows = [estimate_row(t, p, v, f)
+                for t, p, v, f in zip(result.t_s, result.p_world, result.v_world, flags)]
+    else:
+        rows = [estimate_row(t, p, v, f, q, w) for t, p, v, f, q, w in
+                zip(result.t_s, result.p_world, result.v_world, flags, q_world, result.w_world)]
+    return estimate_header(result.p_world.shape[1], q_world is not None), rows
 
 
 def estimate_csv(result) -> str:
@@ -58,6 +71,9 @@ def stream_to_csv(obs, scene, model: str, lag_s: float, path: str | Path,
 
     from fgphys.fixed_lag import FixedLagSmoother
 
+    if obs.q_world is not None:
+        raise InputError("orientation columns qw,qx,qy,qz: the fixed-lag smoother estimates "
+                         "positions only; use `fgphys smooth` for poses")
     smoother = FixedLagSmoother(scene, model, lag_s, backend)
     times, row_time = obs.times()
     starts = np.searchsorted(row_time, np.arange(len(times)))

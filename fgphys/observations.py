@@ -1,6 +1,11 @@
 """Observation and estimate CSV files: reading `OBS.csv` into an `Observations` value,
 checked row by row (errors name file, line and column), and writing CSV files atomically
-(a temporary file renamed into place, so a failure never leaves half a file)."""
+(a temporary file renamed into place, so a failure never leaves half a file).
+
+Orientation (`qw,qx,qy,qz`, 3D only) comes as all four columns or none; an observed row
+then needs all four, finite and not all zero. A quaternion is normalised: only its
+direction is a rotation, and pose estimators write unit quaternions rounded to a few
+digits. q and -q are the same rotation."""
 
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ MAX_COORDINATE_M = 1e9
 MAX_TIME_S = 1e12
 QUAT = ("qw", "qx", "qy", "qz")
 OPTIONAL = set(QUAT) | {"score", "frame"}
+MIN_QUAT_NORM = 1e-9  # below it a quaternion has no direction to normalise
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,9 @@ class Observations:
     p_world: np.ndarray  # (N, dim) metres; NaN rows are unobserved times
     score: np.ndarray  # (N,) weight in (0, 1]
     frame: np.ndarray | None = None  # (N,) ints, when the file has a frame column
+    # (N, 4) unit quaternions (w, x, y, z), body to world, when orientation was observed;
+    # NaN on the rows of unobserved times
+    q_world: np.ndarray | None = None
 
     @property
     def dim(self) -> int:
@@ -95,11 +104,15 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
     if missing:
         raise InputError(f"missing column{'s' if len(missing) > 1 else ''} "
                          f"{', '.join(repr(m) for m in missing)} for a {dim}D scene", source, 1)
-    if any(q in header for q in QUAT):
-        raise InputError("orientation columns qw,qx,qy,qz are not supported yet "
-                         "(pose estimation is a later issue)", source, 1)
+    has_quat = any(q in header for q in QUAT)
+    if has_quat and not all(q in header for q in QUAT):
+        absent = [q for q in QUAT if q not in header]
+        raise InputError(f"orientation needs all of qw,qx,qy,qz; missing {', '.join(absent)}",
+                         source, 1)
+    if has_quat and dim != 3:
+        raise InputError("orientation columns qw,qx,qy,qz need a 3D scene", source, 1)
     col = {name: i for i, name in enumerate(header)}
-    t_rows, p_rows, s_rows, f_rows = [], [], [], []
+    t_rows, p_rows, s_rows, f_rows, q_rows = [], [], [], [], []
     last_t = -math.inf
     line = 1
     try:
@@ -123,6 +136,9 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
                                  source, line)
             else:
                 p = [_finite(c, a, source, line, MAX_COORDINATE_M) for a, c in zip(axes, coords)]
+            if has_quat:
+                q_rows.append(_quaternion([fields[col[q]].strip() for q in QUAT],
+                                          not math.isnan(p[0]), source, line))
             score = 1.0
             if "score" in col and fields[col["score"]].strip():
                 score = _finite(fields[col["score"]], "score", source, line)
@@ -141,7 +157,25 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
     if np.all(np.isnan(p_world[:, 0])):
         raise InputError("no row has coordinates: nothing was observed", source)
     frame = np.array(f_rows, dtype=np.int64) if "frame" in col else None
-    return Observations(np.array(t_rows), p_world, np.array(s_rows), frame)
+    q_world = np.array(q_rows, dtype=float).reshape(-1, 4) if has_quat else None
+    return Observations(np.array(t_rows), p_world, np.array(s_rows), frame, q_world)
+
+
+def _quaternion(texts: list[str], observed: bool, source: str, line: int) -> list[float]:
+    """A row's orientation: NaN where the row observes nothing, else normalised."""
+    empty = [q for q, text in zip(QUAT, texts) if not text]
+    if not observed:
+        if len(empty) != len(QUAT):
+            raise InputError("orientation given but the position is empty", source, line)
+        return [math.nan] * 4
+    if empty:
+        raise InputError(f"column '{empty[0]}' is empty: an observed pose needs all of "
+                         "qw,qx,qy,qz", source, line)
+    q = [_finite(text, name, source, line) for name, text in zip(QUAT, texts)]
+    norm = math.hypot(*q)  # no overflow for huge components
+    if norm < MIN_QUAT_NORM:
+        raise InputError("quaternion qw,qx,qy,qz has zero norm: no rotation", source, line)
+    return [c / norm for c in q]
 
 
 def _finite(text: str, name: str, source: str, line: int, limit: float = math.inf) -> float:
@@ -184,9 +218,13 @@ def write_csv_atomic(path: str | Path, header: list[str], rows: list[list[str]])
 
 
 def write_observations(path: str | Path, obs: Observations) -> None:
-    """OBS.csv for `obs`: `score` only where some row is not weight 1, `frame` if known."""
+    """OBS.csv for `obs`: orientation if observed, `score` only where some row is not
+    weight 1, `frame` if known."""
     header = ["t", *AXES[:obs.dim]]
     columns = [obs.t_s, *obs.p_world.T]
+    if obs.q_world is not None:
+        header.extend(QUAT)
+        columns.extend(obs.q_world.T)
     if np.any(obs.score != 1.0):
         header.append("score")
         columns.append(obs.score)

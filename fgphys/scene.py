@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fgphys.errors import InputError, read_input_file
-from fgphys.settings import DYNAMICS_NOISE, KERNELS, EstimatorSettings, settings_keys
+from fgphys.settings import DYNAMICS_NOISE, KERNELS, POSE_COSTS, EstimatorSettings, settings_keys
 
 
 @dataclass(frozen=True)
@@ -150,6 +150,10 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
         elif key == "dynamics_noise":
             if raw not in DYNAMICS_NOISE:
                 raise InputError(f"{name}: '{raw}' is not one of {', '.join(DYNAMICS_NOISE)}", source)
+            values[key] = raw
+        elif key == "pose_cost":
+            if raw not in POSE_COSTS:
+                raise InputError(f"{name}: {raw!r} is not one of {', '.join(POSE_COSTS)}", source)
             values[key] = raw
         elif key == "estimate":
             if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):

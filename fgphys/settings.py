@@ -7,6 +7,7 @@ from dataclasses import dataclass, fields
 
 KERNELS = ("none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs")
 DYNAMICS_NOISE = ("adaptive", "paper")
+POSE_COSTS = ("geodesic", "paper")  # as factors.rotation.POSE_COSTS
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,11 @@ class EstimatorSettings:
     # the bullet model's own, which spans many contact substeps (see factors/bullet.py)
     fd_step: float | None = None
     estimate: tuple[str, ...] = ()  # physical parameters to estimate (a later issue)
+    # The orientation residual of a pose observation: "geodesic", the rotation angle of
+    # R_obs^-1 R (radians); "paper", the paper's rotational pose error of the ball, the
+    # rms displacement of its points sqrt(2 (1 - cos theta) w^T I w / V) (metres). Its noise
+    # level is estimated from the orientations either way.
+    pose_cost: str = "geodesic"
 
 
 def settings_keys() -> set[str]:

@@ -62,6 +62,11 @@ class SmootherResult:
     # (T, state_dim, state_dim) when asked for; None if GTSAM found the linearised system
     # too poorly conditioned to invert
     covariance: np.ndarray | None = None
+    # when orientation was observed (fgphys.pose): (T, 4) quaternions w,x,y,z body to
+    # world, (T, 3) spin in the world frame (rad/s), the orientation residuals' sigma
+    q_world: np.ndarray | None = None
+    w_world: np.ndarray | None = None
+    rot_sigma: float | None = None
 
 
 def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool = False,
@@ -74,6 +79,10 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
     best-scored observation at each time as it is."""
     if obs.dim != scene.dim:
         raise InputError(f"observations are {obs.dim}D but the scene is {scene.dim}D")
+    if obs.q_world is not None:  # poses: the position fit, then the spin on its inliers
+        from fgphys.pose import smooth_pose
+
+        return smooth_pose(obs, scene, model_name, covariances, seed_model)
     model = make_model(model_name, scene)
     seeder = model if seed_model in (None, model_name) else make_model(seed_model, scene)
     if seed_model is not None and seeder.parametrisation == "none":

@@ -1,7 +1,9 @@
 """Synthetic tracks for tests, the demo and the benchmarks: a true trajectory simulated
 from a scene (exactly with the analytic bounce model, or with quadratic air drag by fine
 RK4 steps with bisected floor contacts, or by pybullet where the scene has boxes), then observations with Gaussian or heavy-tailed
-noise, uniform outliers, gaps and jittered timestamps, all from one seeded generator."""
+noise, uniform outliers, gaps and jittered timestamps, all from one seeded generator; for
+poses, orientations of a constant spin with Gaussian rotation noise and uniformly random
+outlier orientations."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from factors.dynamics import Bounce, LinearFlight
+from factors.rotation import canonical, paper_length, quat_exp, quat_multiply, spin_rotations
 from fgphys.models import bullet_dynamics
 from fgphys.observations import Observations
 from fgphys.scene import Scene
@@ -136,3 +139,32 @@ def paper_3d_start(rng: np.random.Generator):
     p0 = np.array([rng.uniform(-4, -2), rng.uniform(-1, 1), rng.uniform(1.5, 5.0)])
     v0 = np.array([rng.uniform(1.5, 3.0), rng.uniform(-0.5, 0.5), rng.uniform(-3.0, 3.0)])
     return p0, v0
+
+
+def spin_trajectory(t_s: np.ndarray, q0: np.ndarray, w_body: np.ndarray) -> np.ndarray:
+    """True orientations of a frictionless sphere: R(t) = R0 Exp(w (t - t_0))."""
+    t_s = np.asarray(t_s, float)
+    return spin_rotations(canonical(q0), np.asarray(w_body, float), t_s - t_s[0])
+
+
+def paper_rotation_sigma(sigma_t: float, radius: float) -> float:
+    """The paper's rotation noise "approximated from" the translation noise: the rotation
+    whose rms displacement of the ball's points, sqrt(2/5) r theta, is sigma_t per axis."""
+    return sigma_t / paper_length(radius)
+
+
+def observe_poses(obs: Observations, outlier: np.ndarray, q_true: np.ndarray,
+                  rng: np.random.Generator, sigma_r: float,
+                  orientation_outlier_rate: float = 0.0) -> tuple[Observations, np.ndarray]:
+    """`obs` (from observe) with orientations: the true ones turned by Gaussian rotation
+    vectors (sigma_r rad per axis), uniformly random at the rows that are outliers and, with
+    probability `orientation_outlier_rate`, at other rows (their positions stay good).
+    Returns the pose observations and which rows are outliers either way."""
+    n = len(obs.t_s)
+    noise = quat_exp(rng.normal(0.0, sigma_r, size=(n, 3)))
+    q = canonical(quat_multiply(np.asarray(q_true, float), noise))
+    bad = np.asarray(outlier, bool) | (rng.random(n) < orientation_outlier_rate)
+    bad &= obs.observed
+    q[bad] = canonical(rng.normal(size=(int(bad.sum()), 4)))
+    q[~obs.observed] = np.nan
+    return replace(obs, q_world=q), bad

@@ -44,3 +44,34 @@ def test_binary_and_missing_files(tmp_path):
         read_observations(junk, 3)
     with pytest.raises(InputError, match="no such file"):
         read_observations(tmp_path / "none.csv", 3)
+
+
+def test_reads_poses_normalised_with_gaps():
+    text = ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,2,0,0,0\n0.1,,,,,,,\n"
+            "0.2,1,2,3,0.5,0.5,-0.5,0.5\n0.3,1,2,3,-1,1,0,0\n")
+    obs = parse_observations(text, 3, "obs.csv")
+    assert obs.q_world.shape == (4, 4)
+    np.testing.assert_allclose(obs.q_world[0], [1, 0, 0, 0])  # normalised
+    assert np.isnan(obs.q_world[1]).all()
+    np.testing.assert_allclose(obs.q_world[3], np.array([-1, 1, 0, 0]) / np.sqrt(2))
+    assert parse_observations("t,x,y,z\n0,1,2,3\n", 3).q_world is None
+
+
+@pytest.mark.parametrize("text, message", [
+    ("t,x,y,z,qw,qx,qy\n0,1,2,3,1,0,0\n", "obs.csv:1: orientation needs all of qw,qx,qy,qz; missing qz"),
+    ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,0,0,0,0\n", "obs.csv:2: quaternion .* zero norm"),
+    ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1e-12,0,0,0\n", "obs.csv:2: quaternion .* zero norm"),
+    ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,nan,0,0,1\n", "obs.csv:2: column 'qw': 'nan' is not a finite"),
+    ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,0,,0\n", "obs.csv:2: column 'qy' is empty"),
+    ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,,,,\n", "obs.csv:2: column 'qw' is empty"),
+    ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,0,0,0\n0.1,,,,1,0,0,0\n", "obs.csv:3: orientation given but the position is empty"),
+    ("t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,0,0,abc\n", "obs.csv:2: column 'qz': 'abc' is not a number"),
+])
+def test_bad_quaternions_name_file_line_and_column(text, message):
+    with pytest.raises(InputError, match=message):
+        parse_observations(text, 3, "obs.csv")
+
+
+def test_orientation_needs_a_3d_scene():
+    with pytest.raises(InputError, match="3D scene"):
+        parse_observations("t,x,y,qw,qx,qy,qz\n0,1,2,1,0,0,0\n", 2, "obs.csv")

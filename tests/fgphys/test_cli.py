@@ -82,6 +82,11 @@ BAD = [
     ("garbage.csv", "\x00\x01\x02garbage", "binary"),
     ("few.csv", "t,x,y,z\n0,1,2,3\n", "needs observations at 2 or more times"),
     ("huge.csv", "t,x,y,z\n0,1,2,3\n0.1,1e300,2,3\n", "beyond"),
+    ("qzero.csv", "t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,0,0,0\n0.1,1,2,3,0,0,0,0\n",
+     "qzero.csv:3: quaternion qw,qx,qy,qz has zero norm"),
+    ("qnan.csv", "t,x,y,z,qw,qx,qy,qz\n0,1,2,3,nan,0,0,0\n", "qnan.csv:2: column 'qw'"),
+    ("qpart.csv", "t,x,y,z,qw,qx,qy,qz\n0,1,2,3,1,,0,0\n", "qpart.csv:2: column 'qx' is empty"),
+    ("qcols.csv", "t,x,y,z,qw,qx\n0,1,2,3,1,0\n", "missing qy, qz"),
     ("outliers.csv", "t,x,y,z\n" + "".join(f"{k / 10},{(k * 7919) % 13},{(k * 104729) % 11},"
                                               f"{(k * 1299709) % 7}\n" for k in range(30)),
      "RANSAC"),
@@ -356,3 +361,71 @@ def test_track_unreadable_video_exits_2_with_one_line(rendered, tmp_path, conten
     done = run("track", video, "--config", scene, "--model", "cv", "--out", out)
     assert done.returncode == 2 and "not a video OpenCV can decode" in done.stderr, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+@pytest.fixture
+def pose_files(tmp_path):
+    from tests.fgphys.helpers import pose_case
+
+    scene, truth, q_true, w_true, obs, outlier = pose_case(31, 2.0, fps=20, seconds=2.0)
+    with open(tmp_path / "poses.csv", "w") as handle:
+        handle.write("t,x,y,z,qw,qx,qy,qz\n")
+        for t, p, q in zip(obs.t_s, obs.p_world, obs.q_world):
+            # unnormalised on purpose: the reader normalises
+            handle.write(",".join(repr(float(v)) for v in (t, *p, *(2.0 * q))) + "\n")
+        handle.write(f"{float(obs.t_s[-1]) + 0.05!r},,,,,,,\n")  # wanted, not observed
+    (tmp_path / "scene.toml").write_text(SCENE)
+    return tmp_path, truth, q_true, w_true, outlier
+
+
+@pytest.mark.parametrize("model", ["none", "bounce-global", "bounce-local"])
+def test_smooth_poses_round_trip(pose_files, model):
+    from fgphys.metrics import rotation_angles
+
+    tmp, truth, q_true, w_true, outlier = pose_files
+    out = tmp / f"{model}.csv"
+    done = run("smooth", tmp / "poses.csv", "--config", tmp / "scene.toml", "--model", model,
+               "--out", out)
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(out)))
+    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz",
+                             "wx", "wy", "wz", "inlier"]
+    assert len(rows) == 41 and rows[-1]["inlier"] == "" and rows[-1]["qw"] != ""
+    q = np.array([[float(r[c]) for c in ("qw", "qx", "qy", "qz")] for r in rows[:40]])
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    assert np.all(q[:, 0] >= 0.0)  # the canonical sign
+    if model != "none":
+        assert np.degrees(np.sqrt(np.mean(rotation_angles(q, q_true) ** 2))) < 5.0
+        spin = np.array([[float(r[c]) for c in ("wx", "wy", "wz")] for r in rows[:40]])
+        assert np.linalg.norm(spin[0]) == pytest.approx(np.linalg.norm(w_true), rel=0.05)
+        flags = np.array([int(r["inlier"]) for r in rows[:40]])
+        assert np.all(flags[outlier] == 0)
+
+
+def test_pose_output_is_byte_identical_across_runs(pose_files):
+    tmp = pose_files[0]
+    outputs = []
+    for i in range(2):
+        out = tmp / f"est{i}.csv"
+        assert run("smooth", tmp / "poses.csv", "--config", tmp / "scene.toml", "--model",
+                   "bounce-global", "--out", out).returncode == 0
+        outputs.append(out.read_bytes())
+    assert outputs[0] == outputs[1]
+
+
+def test_stream_refuses_poses_and_paper_cost_needs_a_radius(pose_files):
+    tmp = pose_files[0]
+    done = run("stream", tmp / "poses.csv", "--config", tmp / "scene.toml", "--model",
+               "bounce-local", "--lag", "0.5", "--out", tmp / "s.csv")
+    assert done.returncode == 2 and "positions only" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp / "s.csv").exists()
+    (tmp / "bad.toml").write_text(SCENE + "[estimator]\npose_cost = 'chordal'\n")
+    done = run("smooth", tmp / "poses.csv", "--config", tmp / "bad.toml", "--model", "cv",
+               "--out", tmp / "e.csv")
+    assert done.returncode == 2 and "estimator.pose_cost" in done.stderr
+    (tmp / "point.toml").write_text(SCENE.replace("radius = 0.5", "radius = 0.0")
+                                    + "[estimator]\npose_cost = 'paper'\n")
+    done = run("smooth", tmp / "poses.csv", "--config", tmp / "point.toml", "--model", "cv",
+               "--out", tmp / "e.csv")
+    assert done.returncode == 2 and "ball.radius > 0" in done.stderr
+    assert "Traceback" not in done.stderr and not (tmp / "e.csv").exists()

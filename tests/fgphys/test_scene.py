@@ -28,6 +28,7 @@ def test_estimator_overrides():
     ({"ball": {"restitution": 1.5}}, "outside [0, 1]"),
     ({"ball": {"radius": "big"}}, "ball.radius: expected a number"),
     ({"estimator": {"kernel": "bisquare"}}, "estimator.kernel"),
+    ({"estimator": {"pose_cost": "chordal"}}, "estimator.pose_cost"),
     ({"estimator": {"k1": 3.0}}, "dynamics_noise"),
     ({"estimator": {"ransac_iterations": 2.5}}, "whole number"),
     ({"estimator": {"obs_sigma": -0.1}}, "must be positive"),

@@ -144,7 +144,7 @@ def fit_spin(t_s: np.ndarray, q_world: np.ndarray, score: np.ndarray, scene: Sce
         # squares on the gated inliers, efficient where the kernel would not be (a Huber
         # kernel on a 3-vector's norm at 1.345 sigma down-weights most good residuals)
         kernel = settings.kernel if passes == 0 else "none"
-        q_anchor, w_body = _refine(t_s - t_mid, q_world, score, inlier, q_anchor, w_body, sigma,
+        q_anchor, w_body = refine_spin(t_s - t_mid, q_world, score, inlier, q_anchor, w_body, sigma,
                                    cost, length, replace(settings, kernel=kernel))
         residual = _residuals(cost, length, t_s - t_mid, q_world, q_anchor, w_body)
         sq = score * np.sum(residual ** 2, axis=1)
@@ -258,7 +258,7 @@ def _right_jacobian(phi):
     return np.eye(3) - a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
-def _refine(tau, q_world, score, inlier, q_anchor, w_body, sigma, cost, length, settings):
+def refine_spin(tau, q_world, score, inlier, q_anchor, w_body, sigma, cost, length, settings):
     """Levenberg-Marquardt on the rotational graph: one spin factor per inlier."""
     graph = gtsam.NonlinearFactorGraph()
     noises = {}

@@ -12,15 +12,17 @@ WIDTH = 30
 
 
 class ProgressBar:
-    def __init__(self, label: str, stream: TextIO | None = None, force: bool = False):
+    def __init__(self, label: str, stream: TextIO | None = None, force: bool = False,
+                 min_items: int = MIN_ITEMS):
         self.label = label
+        self.min_items = min_items  # a study of slow items wants a bar for a few
         self.stream = stream or sys.stderr
         self.enabled = force or self.stream.isatty()
         self._shown = -1
         self._drawn = False
 
     def __call__(self, done: int, total: int) -> None:
-        if not self.enabled or total < MIN_ITEMS:
+        if not self.enabled or total < self.min_items:
             return
         percent = min(100, int(100 * done / total))
         if percent == self._shown:

@@ -81,8 +81,9 @@ def test_a_spin_started_at_rest_aliases_where_the_seed_does_not():
     keep = ~outlier
     settings = EstimatorSettings(kernel="none")
     tau = truth.t_s - truth.t_s.mean()
-    q_anchor, w = pose._refine(tau, obs.q_world, np.ones(len(tau)), keep, obs.q_world[np.flatnonzero(keep)[0]],
-                               np.zeros(3), 0.1, "geodesic", 1.0, settings)
+    start = obs.q_world[np.flatnonzero(keep)[0]]
+    q_anchor, w = pose.refine_spin(tau, obs.q_world, np.ones(len(tau)), keep, start, np.zeros(3),
+                                   0.1, "geodesic", 1.0, settings)
     naive = pose.SpinFit(float(truth.t_s.mean()), q_anchor, w, 0.1, keep)
     oracle = _rms_angle(oracle_quaternions(truth.t_s, obs.q_world, keep, q_true, w_true), q_true)
     assert _rms_angle(naive.quaternions(truth.t_s), q_true) > 5 * oracle

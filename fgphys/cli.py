@@ -125,10 +125,22 @@ def _smooth(args) -> int:
     # a simulator's count (an analytic model's Jacobians chain along its one rollout)
     sims = "" if sims is None or sims <= 1 else f", {sims:g} simulations per linearisation"
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
-          f"inliers{noise}{sims} -> {args.out}", file=sys.stderr)
+          f"inliers{noise}{sims}{_spin_note(result, scene)} -> {args.out}", file=sys.stderr)
     if rrd:
         print(f"rerun log: {rrd}  (open with: rerun {rrd})", file=sys.stderr)
     return 0
+
+
+def _spin_note(result, scene) -> str:
+    """For poses: the constant spin fitted and its noise level, in the pose cost's unit."""
+    if result.q_world is None or result.rot_sigma is None:
+        return ""
+    import numpy as np
+
+    turns = float(np.linalg.norm(result.w_world[0])) / (2.0 * np.pi)
+    sigma = (f"{np.degrees(result.rot_sigma):.3g} deg" if scene.estimator.pose_cost == "geodesic"
+             else f"{result.rot_sigma:.4g} m")
+    return f", spin {turns:.4g} turns/s, orientation sigma {sigma}"
 
 
 def _stream(args) -> int:

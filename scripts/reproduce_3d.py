@@ -81,6 +81,7 @@ SETTINGS = EstimatorSettings(ransac_iterations=100, ransac_threshold=1.4, max_it
 SPIN_TURNS_PER_S = (0.5, 2.0)
 START_SPEED = 5.0  # m/s per axis: the range of refinement's random starting velocity
 FREE_FLIGHT_FLOOR = -1000.0  # m: the estimator's floor for free flight, never reached
+FLOOR_M = 1e-3  # the plots' lowest error
 
 
 @dataclass(frozen=True)
@@ -305,15 +306,19 @@ def figure(path: Path, rows: list[dict], trials: int) -> None:
                     ax.plot(x, stats[:, 0], color=colour[motion], alpha=0.7, label=label,
                             **ref_style[curve])
         ax.set_yscale("log")
+        ax.set_ylim(bottom=FLOOR_M)  # noiseless data fits to round-off: drawn at the floor
         ax.set_xlabel(title)
         ax.set_ylabel(("rotational" if part == "rot" else "translational") + " RMS error (m)")
         ax.set_title(f"({letter})")
         ax.grid(True, which="both", alpha=0.3)
-    handles, labels = axes[0, 1].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=8, title="(a)")
-    fig.suptitle(f"Fig. 2 reproduced: {trials} trials per point, 95% confidence intervals",
-                 y=0.995, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.88))
+    legend = {}
+    for ax in axes.ravel()[:2]:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    fig.legend(list(legend.values()), list(legend.keys()), loc="upper center", ncol=3, fontsize=8,
+               title=f"(a) Fig. 2 reproduced: {trials} trials per point, 95% confidence intervals",
+               title_fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.87))
     fig.savefig(path)
     plt.close(fig)
 

@@ -60,3 +60,50 @@ def test_cli_on_mutated_files(tmp_path, seed):
             assert not out.exists()
         else:
             assert out.exists()
+
+
+def _spin_quaternion(k: int) -> str:
+    import math
+
+    half = 0.5 * 2.0 * math.pi * 1.5 * k / 10  # 1.5 turns/s about z
+    return f"{math.cos(half)},0,0,{math.sin(half)}"
+
+
+GOOD_POSE_CSV = "t,x,y,z,qw,qx,qy,qz\n" + "".join(
+    f"{k / 10},{0.2 * k},{0.1 * k},{5 + 2 * k / 10 - 4.905 * (k / 10) ** 2},{_spin_quaternion(k)}\n"
+    for k in range(12))
+
+
+def mutate_fields(text: str, rng: random.Random) -> str:
+    """Field by field, mostly in the orientation columns: junk, zeros, tiny or huge
+    numbers, random (outlier) components, empty fields."""
+    lines = [line.split(",") for line in text.splitlines()]
+    for _ in range(rng.randint(1, 5)):
+        row = lines[rng.randrange(1, len(lines))]
+        column = rng.randrange(4, 8) if rng.random() < 0.8 else rng.randrange(8)
+        numbers = ["0", "1e-300", "1e300", "-5", repr(rng.uniform(-1, 1))]
+        row[column] = rng.choice(JUNK) if rng.random() < 0.3 else rng.choice(numbers)
+    return "\n".join(",".join(row) for row in lines) + "\n"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_cli_on_mutated_pose_files(tmp_path, seed):
+    """The same contract for poses: mutated quaternion columns and rows."""
+    rng = random.Random(1000 + seed)
+    (tmp_path / "s.toml").write_text(GOOD_TOML)
+    for case in range(25):
+        obs = tmp_path / f"o{case}.csv"
+        out = tmp_path / f"e{case}.csv"
+        text = mutate_fields(GOOD_POSE_CSV, rng) if rng.random() < 0.8 else mutate(GOOD_POSE_CSV, rng)
+        obs.write_bytes(text.encode("utf-8", "surrogatepass"))
+        model = rng.choice(["cv", "bounce-global", "none"])
+        err = io.StringIO()
+        with redirect_stderr(err), redirect_stdout(io.StringIO()):
+            code = main(["smooth", str(obs), "--config", str(tmp_path / "s.toml"), "--model",
+                         model, "--out", str(out)])
+        message = err.getvalue().strip()
+        assert code in (0, 2), message
+        assert "Traceback" not in message
+        assert (code == 0) == out.exists()
+        if code == 2:
+            assert len(message.splitlines()) == 1, message

@@ -68,3 +68,9 @@ def test_worked_bullet_example_summary_is_real(tmp_path):
                           capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert done.returncode == 0, done.stderr
     assert summary in done.stderr
+
+
+def test_worked_pose_example_output_is_real(tmp_path):
+    _check_worked_example(tmp_path, "1,2p;14,16p",
+                          ["smooth", "examples/spin3d.csv", "--config", "examples/throw3d.toml",
+                           "--model", "bounce-global"], "bounce-global: 60 times")

@@ -25,9 +25,10 @@ import gtsam
 import numpy as np
 
 from factors.observation import observation_noise
-from factors.rotation import (canonical, paper_length, quat_exp, quat_log, quat_multiply,
-                              quat_to_matrix, quaternion_of, rot3, rotation_residuals, spin_factor,
-                              spin_rotations)
+from factors.rotation import (canonical, paper_length, quat_conjugate, quat_exp, quat_log,
+                              quat_multiply, quat_to_matrix, quaternion_of, rot3,
+                              rotation_residuals, spin_factor, spin_rotations)
+from fgphys.errors import InputError
 from fgphys.observations import Observations
 from fgphys.scene import Scene
 
@@ -78,6 +79,9 @@ def smooth_pose(obs: Observations, scene: Scene, model_name: str, covariances: b
     and `inlier` 1 only where both position and orientation are inliers."""
     from fgphys.smoother import EstimationError, smooth
 
+    if scene.estimator.pose_cost == "paper" and scene.radius <= 0.0:  # before any solve
+        raise InputError("estimator.pose_cost \"paper\" weighs rotation by the ball's inertia: "
+                         "give ball.radius > 0")
     positions = replace(obs, q_world=None)
     result = smooth(positions, scene, model_name, covariances, seed_model)
     if result.model == "none" or model_name == "none":
@@ -168,7 +172,7 @@ def _residuals(cost, length, tau, q_world, q_anchor, w_body):
     model = spin_rotations(q_anchor, w_body, tau)
     if cost == "geodesic":
         return rotation_residuals(q_world, model)
-    relative = canonical(quat_multiply(q_world * np.array([1.0, -1, -1, -1]), model))
+    relative = canonical(quat_multiply(quat_conjugate(q_world), model))
     return 2.0 * length * relative[:, 1:]
 
 
@@ -212,7 +216,7 @@ def _grow(t_s, q_world, i):
         return None
     t_a = float(t_s[i])
     q_a = q_world[i]
-    w = quat_log(quat_multiply(q_world[i] * np.array([1.0, -1, -1, -1]), q_world[i + 1])) / dt0
+    w = quat_log(quat_multiply(quat_conjugate(q_world[i]), q_world[i + 1])) / dt0
     tau = t_s - t_a
     reach = float(np.max(np.abs(tau)))
     half = 2.0 * dt0
@@ -298,11 +302,11 @@ def _as_observed(obs, result):
     span = t[have][after] - t[have][before]
     fraction = np.where(span > 0, (t - t[have][before]) / np.where(span > 0, span, 1.0), 0.0)
     fraction = np.clip(fraction, 0.0, 1.0)
-    relative = quat_log(quat_multiply(q_have[before] * np.array([1.0, -1, -1, -1]), q_have[after]))
+    relative = quat_log(quat_multiply(quat_conjugate(q_have[before]), q_have[after]))
     q = canonical(quat_multiply(q_have[before], quat_exp(fraction[:, None] * relative)))
     w = np.zeros((len(t), 3))
     if len(t) > 1:
-        step = quat_log(quat_multiply(q[:-1] * np.array([1.0, -1, -1, -1]), q[1:]))
+        step = quat_log(quat_multiply(quat_conjugate(q[:-1]), q[1:]))
         body = step / np.maximum(np.diff(t), 1e-12)[:, None]
         w[:-1] = np.einsum("kij,kj->ki", quat_to_matrix(q[:-1]), body)
         w[-1] = w[-2]

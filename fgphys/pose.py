@@ -92,9 +92,15 @@ def smooth_pose(obs: Observations, scene: Scene, model_name: str, covariances: b
         if len(rejected):
             p_world = obs.p_world.copy()
             p_world[rejected] = np.nan
-            result = smooth(replace(positions, p_world=p_world), scene, model_name, covariances,
-                            seed_model)
-            fit, rows = _fit_result(obs, result, scene)
+            try:
+                refit = smooth(replace(positions, p_world=p_world), scene, model_name,
+                               covariances, seed_model)
+                fit, rows = _fit_result(obs, refit, scene)
+                result = refit
+            except (InputError, EstimationError, OrientationError):
+                # too few poses left for the positions alone (a short sequence): keep the
+                # first fit, its rejected poses flagged below
+                pass
     except OrientationError as exc:
         raise EstimationError(f"model '{model_name}': {exc}") from None
     except RuntimeError as exc:  # from inside GTSAM's rotational solve
@@ -139,11 +145,10 @@ def fit_spin(t_s: np.ndarray, q_world: np.ndarray, score: np.ndarray, scene: Sce
     t_mid = float(np.average(t_s, weights=score))
     q_anchor = spin_rotations(q_anchor, w_body, np.array([t_mid - t_anchor]))[0]
     residual = _residuals(cost, length, t_s - t_mid, q_world, q_anchor, w_body)
-    sigma = max(float(np.median(np.linalg.norm(residual, axis=1))) / MEDIAN_CHI3, SIGMA_FLOOR)
-    inlier = np.linalg.norm(residual, axis=1) < ROT_GATE * sigma
+    norms = np.linalg.norm(residual, axis=1)
+    sigma = _median_sigma(norms)
+    inlier = _at_least(norms < ROT_GATE * sigma, norms)
     for passes in range(MAX_PASSES):
-        if inlier.sum() < MIN_ORIENTATIONS:
-            break
         # the first pass under the robust kernel (the seed's gate is rough); then least
         # squares on the gated inliers, efficient where the kernel would not be (a Huber
         # kernel on a 3-vector's norm at 1.345 sigma down-weights most good residuals)
@@ -156,15 +161,30 @@ def fit_spin(t_s: np.ndarray, q_world: np.ndarray, score: np.ndarray, scene: Sce
         before = sigma
         if redundancy > 0:
             sigma = max(float(np.sqrt(np.sum(sq[inlier]) / redundancy)), SIGMA_FLOOR)
-        updated = sq < (ROT_GATE * sigma) ** 2
+        updated = _at_least(sq < (ROT_GATE * sigma) ** 2, sq)
         settled = np.array_equal(updated, inlier) and abs(np.log(sigma / before)) < 0.02
         inlier = updated
         if settled:
             break
-    if inlier.sum() < MIN_ORIENTATIONS:
-        raise OrientationError(f"only {int(inlier.sum())} orientations agree with any one "
-                               "constant spin; too few to estimate it")
     return SpinFit(t_mid, q_anchor, w_body, sigma, inlier, cost)
+
+
+def _median_sigma(norms: np.ndarray) -> float:
+    """Sigma from the median residual norm of a fit to these very orientations: fitting 6
+    parameters shrinks the residuals' expected square by 1 - 2/n, which matters for a
+    short sequence (at n = 3 the median alone would gate a good orientation out)."""
+    shrink = max(1.0 - 2.0 / len(norms), 1.0 / 3.0)
+    return max(float(np.median(norms)) / MEDIAN_CHI3 / np.sqrt(shrink), SIGMA_FLOOR)
+
+
+def _at_least(inlier: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """The gate's inliers, or the MIN_ORIENTATIONS cheapest where it passes fewer: a
+    spin needs three orientations, and a short sequence's noise estimate is rough."""
+    if inlier.sum() >= MIN_ORIENTATIONS:
+        return inlier
+    keep = np.zeros(len(cost), dtype=bool)
+    keep[np.argsort(cost, kind="stable")[:MIN_ORIENTATIONS]] = True
+    return keep
 
 
 def _residuals(cost, length, tau, q_world, q_anchor, w_body):

@@ -19,6 +19,7 @@ noise level estimated from them picks the orientation inliers."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import gtsam
@@ -34,10 +35,11 @@ from fgphys.scene import Scene
 
 ANCHOR_KEY = gtsam.symbol("r", 0)
 SPIN_KEY = gtsam.symbol("w", 0)
-# The orientation gate, in sigmas of the residual's norm: sqrt of the chi-square quantile
-# 1 - 1e-5 for 3 degrees of freedom. Wider than the position gate's 0.999 because a true
-# orientation lost costs as much as a random one kept: a random orientation passes with
-# probability (g - sin g) / pi at g = 5 sigma rad (0.6% at sigma = 0.1 rad).
+# The orientation gate, in sigmas of the residual's norm, at most: sqrt of the chi-square
+# quantile 1 - 1e-5 for 3 degrees of freedom. Wider than the position gate's 0.999 because
+# a true orientation lost costs as much as a random one kept. Where the noise is large, the
+# gate is tighter (see orientation_gate): a random orientation passes a gate of g rad with
+# probability (g - sin g) / pi, 0.6% at 5 x 0.1 rad but 25% at 5 x 0.35 rad.
 ROT_GATE = 5.09
 MEDIAN_CHI3 = 1.5382  # median of the norm of a 3-vector of unit normals: median -> sigma
 MIN_ORIENTATIONS = 3
@@ -147,7 +149,8 @@ def fit_spin(t_s: np.ndarray, q_world: np.ndarray, score: np.ndarray, scene: Sce
     residual = _residuals(cost, length, t_s - t_mid, q_world, q_anchor, w_body)
     norms = np.linalg.norm(residual, axis=1)
     sigma = _median_sigma(norms)
-    inlier = _at_least(norms < ROT_GATE * sigma, norms)
+    gate = orientation_gate(sigma, cost, length)
+    inlier = _at_least(norms < gate, norms)
     for passes in range(MAX_PASSES):
         # the first pass under the robust kernel (the seed's gate is rough); then least
         # squares on the gated inliers, efficient where the kernel would not be (a Huber
@@ -160,13 +163,64 @@ def fit_spin(t_s: np.ndarray, q_world: np.ndarray, score: np.ndarray, scene: Sce
         redundancy = 3 * int(inlier.sum()) - 6
         before = sigma
         if redundancy > 0:
-            sigma = max(float(np.sqrt(np.sum(sq[inlier]) / redundancy)), SIGMA_FLOOR)
-        updated = _at_least(sq < (ROT_GATE * sigma) ** 2, sq)
+            # the gate cut the noise's tail off: scale the variance back up by its share
+            variance = np.sum(sq[inlier]) / redundancy / _truncated_share(gate / before)
+            sigma = max(float(np.sqrt(variance)), SIGMA_FLOOR)
+        # the share of random orientations as the last gate found it (at least one in n,
+        # at most even odds): with none among the candidates the gate widens to ROT_GATE
+        share = float(np.clip(np.mean(sq >= gate ** 2), 1.0 / len(sq), 0.5))
+        gate = orientation_gate(sigma, cost, length, share)
+        updated = _at_least(sq < gate ** 2, sq)
         settled = np.array_equal(updated, inlier) and abs(np.log(sigma / before)) < 0.02
         inlier = updated
-        if settled:
+        if settled and passes > 0:  # the last solve is least squares, not the kernel's
             break
     return SpinFit(t_mid, q_anchor, w_body, sigma, inlier, cost)
+
+
+def orientation_gate(sigma: float, cost: str = "geodesic", length: float = 1.0,
+                     outlier_share: float = 0.5) -> float:
+    """The largest residual norm an inlier orientation may have: ROT_GATE sigmas, or less
+    where a residual beyond it is likelier a uniformly random orientation than a noisy one,
+    given the share of random ones. In rotation-vector coordinates the noise has density
+    (2 pi s^2)^-3/2 exp(-t^2 / 2 s^2) and a random rotation (1 - cos t) / (4 pi^2 t^2) at
+    angle t; the gate is where (1 - share) and share times them cross (at even odds about
+    3 sigma at 0.35 rad, 5 sigma at 0.02 rad), or everything where they never do (noise of
+    a radian or more: nothing tells them apart). For the paper's cost, sigma and the gate are
+    chordal lengths 2 length sin(t / 2)."""
+    s = sigma / length  # the angle's sigma (the chordal residual is length x the angle)
+    widest = ROT_GATE * s
+    odds = np.log((1.0 - outlier_share) / outlier_share)
+    log_noise = lambda t: odds - 1.5 * np.log(2 * np.pi * s * s) - t * t / (2 * s * s)
+    # (1 - cos t) / t^2 = sinc(t / 2)^2 / 2, without the cancellation at small t
+    log_random = lambda t: np.log(0.5 * np.sinc(t / (2 * np.pi)) ** 2 / (4 * np.pi ** 2))
+    excess = lambda t: log_noise(t) - log_random(t)
+    if widest < np.pi and excess(widest) >= 0.0:
+        angle = widest
+    elif excess(min(widest, np.pi)) >= 0.0:
+        angle = np.inf  # beyond a half turn: every orientation passes
+    elif excess(1e-6 * s) <= 0.0:
+        angle = np.inf  # the noise is as wide as a random rotation
+    else:
+        lo, hi = 1e-6 * s, min(widest, np.pi)
+        for _ in range(60):  # bisection: excess falls monotonically over (0, pi]
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if excess(mid) > 0.0 else (lo, mid)
+        angle = lo
+    if cost == "geodesic" or not np.isfinite(angle):
+        return float(angle)
+    return float(2.0 * length * np.sin(min(angle, np.pi) / 2.0))
+
+
+def _truncated_share(c: float) -> float:
+    """E[|r|^2 ; |r| < c sigma] / E[|r|^2] for r of 3 unit normals: P(chi2_5 < c^2) /
+    P(chi2_3 < c^2), the variance a gate at c sigma leaves (0.93 at c = 3.1)."""
+    if not np.isfinite(c):
+        return 1.0
+    x = c * c
+    p3 = math.erf(math.sqrt(x / 2.0)) - math.sqrt(2.0 * x / math.pi) * math.exp(-x / 2.0)
+    p5 = p3 - (x / 2.0) ** 1.5 * math.exp(-x / 2.0) / math.gamma(2.5)
+    return max(p5 / p3, 1e-3) if p3 > 0.0 else 1.0
 
 
 def _median_sigma(norms: np.ndarray) -> float:

@@ -1,3 +1,8 @@
+"""The orientation building blocks: the constant-spin factor's Jacobians against numerical
+derivatives on GTSAM's Rot3 chart (both pose costs, spins of several turns), its residuals
+against the geodesic and the paper's error, the paper's pose error against the integral it
+stands for, and the vectorised quaternions against GTSAM."""
+
 import gtsam
 import numpy as np
 import pytest

@@ -7,8 +7,10 @@ from dataclasses import dataclass, fields
 
 KERNELS = ("none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs")
 DYNAMICS_NOISE = ("adaptive", "paper")
+# what `estimate` may name (see fgphys.physical)
 PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
-              "gravity_direction", "spin", "tangential_restitution")  # what `estimate` may name (see fgphys.physical)
+              "gravity_direction", "spin", "tangential_restitution")
+POSE_COSTS = ("geodesic", "paper")  # as factors.rotation.POSE_COSTS
 
 
 @dataclass(frozen=True)
@@ -40,14 +42,19 @@ class EstimatorSettings:
     # central-difference step of the simulator's Jacobians, relative (x max(1, |x|)); None:
     # the bullet model's own, which spans many contact substeps (see factors/bullet.py)
     fd_step: float | None = None
-    # physical parameters to estimate (fgphys.physical.PARAMETERS), each with a prior: the
-    # configured value, and a standard deviation from `prior_sigma` (a table by name) or
-    # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)
     # unmodelled impulses (a hit, a kick): sequential RANSAC finds where one trajectory
     # ends and another begins, and each side is solved with its own (fgphys.impulses)
     detect_impulses: bool = True
+    # physical parameters to estimate (fgphys.physical.PARAMETERS), each with a prior: the
+    # configured value, and a standard deviation from `prior_sigma` (a table by name) or
+    # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)
     estimate: tuple[str, ...] = ()
     prior_sigma: tuple[tuple[str, float], ...] = ()
+    # The orientation residual of a pose observation: "geodesic", the rotation angle of
+    # R_obs^-1 R (radians); "paper", the paper's rotational pose error of the ball, the
+    # rms displacement of its points sqrt(2 (1 - cos theta) w^T I w / V) (metres). Its noise
+    # level is estimated from the orientations either way.
+    pose_cost: str = "geodesic"
 
     def prior_sigma_of(self, name: str, default: float) -> float:
         return dict(self.prior_sigma).get(name, default)

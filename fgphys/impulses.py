@@ -129,6 +129,10 @@ def _one_trajectory(obs, main: _Piece, more: list[_Piece], refit) -> bool:
     states = refit(sub, replace(main.result, inlier_rows=inliers))
     _, sub_row_time = sub.times()
     miss = np.linalg.norm(states[sub_row_time[inliers], :obs.dim] - sub.p_world[inliers], axis=1)
+    # Within RANSAC's threshold, not the noise: tried with the chi-square gate of the
+    # third-difference sigma, a refit from a wrong restitution that stayed in another basin
+    # made breaks at bounces; the price is that a trajectory with many free parameters can
+    # pass a weak hit within the threshold (README, "Unmodelled impulses")
     return float(np.mean(miss < main.result.threshold)) >= MERGE_SHARE
 
 

@@ -290,20 +290,29 @@ def _window_seed(obs, model, settings):
 
 
 def _refit(model, settings, obs, result: RansacResult) -> np.ndarray:
-    """A RANSAC hypothesis refitted to its inliers (see _refined_seed), for fgphys.impulses;
-    with the parameters estimated too where the model has them: whether one trajectory
-    explains two segments is a question about the model with its parameters free, or a
-    wrong restitution would look like a break at every bounce."""
+    """A RANSAC hypothesis refitted to its inliers as the model's exact (global) trajectory,
+    for fgphys.impulses; with the parameters estimated too where the model has them, from
+    each of the multi-start values: whether one trajectory explains two segments is a
+    question about the model with its parameters free, or a wrong restitution would look
+    like a break at every bounce."""
     times, row_time = obs.times()
+    if model.dynamics.state_dim == obs.dim:
+        return result.states
     rows = np.flatnonzero(result.inlier_rows)
-    noise = _initial_noise(obs, model, settings, times, rows, result.threshold)
+    noise = _Noise(_initial_noise(obs, model, settings, times, rows, result.threshold).sigma)
+    whole = replace(model, parametrisation="global")
     theta = None if model.parameters is None else model.parameters.theta0
-    return _refined_seed(obs, replace(model, parametrisation="local"), settings, times, row_time,
-                         rows, noise, result.states, theta=theta)
+    try:
+        solve = _solve(obs, whole, settings, times, row_time, rows, noise, result.states, theta)
+        if theta is not None:
+            solve = _multi_start(obs, whole, settings, times, row_time, rows, noise, result.states,
+                                 theta, (), solve)
+    except (FactorError, RuntimeError):
+        return result.states  # keep the hypothesis RANSAC found
+    return solve.states
 
 
-def _refined_seed(obs, model, settings, times, row_time, rows, noise, states, breaks=(),
-                  theta=None):
+def _refined_seed(obs, model, settings, times, row_time, rows, noise, states, breaks=()):
     """RANSAC's two-point trajectory refitted, as the model's exact (global) trajectory,
     to all of RANSAC's inliers: the local optimisation step of LO-RANSAC. It gives the
     local smoother a start that already obeys the dynamics through every bounce."""
@@ -312,7 +321,7 @@ def _refined_seed(obs, model, settings, times, row_time, rows, noise, states, br
     global_model = replace(model, parametrisation="global")
     try:
         return _solve(obs, global_model, settings, times, row_time, rows, _Noise(noise.sigma),
-                      states, theta, breaks).states
+                      states, breaks=breaks).states
     except (FactorError, RuntimeError):
         return states  # keep the hypothesis RANSAC found
 

@@ -43,6 +43,8 @@ import rerun.blueprint as rrb
 from fgphys.atomic import commit, discard, temporary_beside
 
 TRUTH_COLOR = (40, 200, 80)
+# half sizes (m) of the box that shows an estimated orientation: unequal, so a turn shows
+ORIENTATION_BOX_M = (0.3, 0.15, 0.05)
 OBS_COLOR = (160, 160, 160)
 INLIER_COLOR = (230, 60, 60)
 OUTLIER_COLOR = (90, 90, 90)
@@ -136,10 +138,16 @@ class RunLog:
             self.rec.log(f"{base}/ransac/hypothesis",
                          self._strips([result.ransac.states[:, :self.dim]], colors=(255, 220, 0)),
                          static=True)
+        q_world = getattr(result, "q_world", None)
         for k, t in enumerate(result.t_s):
             self._at(k, t)
             self.rec.log(f"{base}/position",
                          self._points(result.p_world[k], colors=color, radii=0.05))
+            if q_world is not None:  # poses: a flat box turned with the estimated orientation
+                w, x, y, z = q_world[k]
+                self.rec.log(f"{base}/orientation", rr.Boxes3D(
+                    centers=[result.p_world[k]], half_sizes=[ORIENTATION_BOX_M],
+                    quaternions=[rr.Quaternion(xyzw=[x, y, z, w])], colors=[color]))
             if result.covariance is not None:
                 self.rec.log(f"{base}/uncertainty",
                              self._uncertainty(result.p_world[k], result.covariance[k], color))

@@ -105,3 +105,23 @@ def test_track_log_holds_a_subsample_of_frames_and_pixel_space_drawings(rendered
 
     # frame times of 1/30 s have no exact microsecond timedelta: read as nanoseconds
     assert summarize(tmp_path / "run.rrd").timelines["time"] == pytest.approx((0.0, 39 / 30))
+
+
+def test_a_pose_run_logs_its_orientation_at_every_time(tmp_path):
+    from tests.fgphys.helpers import pose_case
+
+    scene, _, _, _, obs, _ = pose_case(31, turns_per_s=1.0, seconds=1.0)
+    result = smooth(obs, scene, "bounce-global")
+    with RunLog(tmp_path / "run.rrd", 3) as log:
+        log.log_estimate(obs, result)
+    entities = _read(tmp_path / "run.rrd")
+    batches = entities["/world/bounce-global/orientation"]
+    rows = []
+    for _, batch in batches:
+        column = [n for n in batch.schema.names if n.endswith(":quaternions")][0]
+        frames = batch.column("frame").to_pylist()
+        rows += [(f, q[0]) for f, q in zip(frames, batch.column(column).to_pylist())]
+    assert sorted(f for f, _ in rows) == list(range(len(result.t_s)))
+    for frame, xyzw in rows:  # the estimate's quaternion, w last
+        w, x, y, z = result.q_world[frame]
+        np.testing.assert_allclose(xyzw, [x, y, z, w], atol=1e-6)

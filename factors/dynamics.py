@@ -533,7 +533,7 @@ def _rk4(p, v, h, gravity, damping, air, with_jacobian):
     if not with_jacobian:
         return p1, v1, None
     d = v.size
-    eye = _EYES.get(d) if d in _EYES else np.eye(d)
+    eye = _EYES[d] if d in _EYES else np.eye(d)
     j1 = _drag_accel_jac(v, damping, air, eye)
     j2 = _drag_accel_jac(v2, damping, air, eye) @ (eye + 0.5 * h * j1)
     j3 = _drag_accel_jac(v3, damping, air, eye) @ (eye + 0.5 * h * j2)

@@ -39,8 +39,12 @@ def dynamics_error(model: DynamicsModel, dt: float, this: gtsam.CustomFactor,
                    values: gtsam.Values, H: list | None) -> np.ndarray:
     """dyn(x_i, dt) - x_j: the predicted state at the later time minus its variable."""
     key_i, key_j = this.keys()
-    x_i = values.atVector(key_i)
-    x_j = values.atVector(key_j)
+    return step_residual(model, dt, values.atVector(key_i), values.atVector(key_j), H)
+
+
+def step_residual(model: DynamicsModel, dt: float, x_i: np.ndarray, x_j: np.ndarray,
+                  H: list | None) -> np.ndarray:
+    """dyn(x_i, dt) - x_j, with H[0] and H[1] (the states' Jacobians) filled if asked."""
     n = model.state_dim
     if H is None:
         return checked(model.step(x_i, dt), n, None, f"{model.name} step") - x_j

@@ -16,6 +16,7 @@ import gtsam
 import numpy as np
 
 from factors.dynamics import DynamicsModel
+from factors.dynamics_factor import step_residual
 from factors.jacobians import FactorError, checked
 
 THETA_STEP = 1e-6  # central-difference step, relative: x max(1, |theta_i|)
@@ -77,18 +78,13 @@ def parametrised_dynamics_error(space: ParameterSpace, dt: float, this: gtsam.Cu
     """dyn_theta(x_i, dt) - x_j, with the model built from theta (the factor's third key)."""
     key_i, key_j, key_theta = this.keys()
     x_i = values.atVector(key_i)
-    x_j = values.atVector(key_j)
     theta = values.atVector(key_theta)
     model = space.model(theta)
-    n = model.state_dim
-    if H is None:
-        return checked(model.step(x_i, dt), n, None, f"{model.name} step") - x_j
-    predicted, jac = model.step_and_jacobian(x_i, dt)
-    H[0] = checked(jac, n, n, f"{model.name} Jacobian")
-    H[1] = -np.eye(n)
-    H[2] = checked(space.step_jacobian(x_i, dt, theta), n, space.size,
-                   f"{model.name} parameter Jacobian")
-    return checked(predicted, n, None, f"{model.name} step") - x_j
+    residual = step_residual(model, dt, x_i, values.atVector(key_j), H)
+    if H is not None:
+        H[2] = checked(space.step_jacobian(x_i, dt, theta), model.state_dim, space.size,
+                       f"{model.name} parameter Jacobian")
+    return residual
 
 
 def parametrised_dynamics_factor(space: ParameterSpace, key_i: int, key_j: int, key_theta: int,

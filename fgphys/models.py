@@ -13,6 +13,7 @@ from factors.bullet import FD_STEP, BulletDynamics, BulletSimulator, BulletWorld
 from factors.dynamics import Bounce, ConstantDisplacement, DynamicsModel, LinearFlight, constant_velocity
 from factors.parameters import ParameterSpace
 from fgphys.errors import InputError
+from fgphys.physical import parameter_space
 from fgphys.scene import Scene, floor_normal
 
 MODEL_NAMES = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global",
@@ -37,8 +38,8 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
         raise InputError(f"unknown model '{name}' (one of: {', '.join(MODEL_NAMES)})")
     choice = _model(name, scene)
     if scene.estimator.estimate and choice.parametrisation != "none":
-        from fgphys.physical import parameter_space  # it builds models with _model
-        choice = replace(choice, parameters=parameter_space(name, scene))
+        space = parameter_space(name, scene, choice.dynamics, lambda s: _model(name, s).dynamics)
+        choice = replace(choice, parameters=space)
     return choice
 
 

@@ -9,13 +9,14 @@ metres at the end (`metres_per_observed_unit`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 
+from factors.dynamics import DynamicsModel
 from factors.parameters import THETA_STEP, ParameterSpace
 from fgphys.errors import InputError
 from fgphys.scene import Scene, rotated
-from fgphys.settings import PARAMETERS  # noqa: F401 (the names, kept with the settings)
 
 # The prior's standard deviation when `[estimator] prior_sigma` does not set it: wide, so
 # that the data decide; px_per_m's is relative to its configured value.
@@ -51,9 +52,10 @@ def parameter_layout(scene: Scene) -> list[tuple[str, int]]:
     return [(name, sizes.get(name, 1)) for name in scene.estimator.estimate]
 
 
-def parameter_space(name: str, scene: Scene) -> ParameterSpace:
-    from fgphys.models import _model  # a model is built from a scene as everywhere else
-
+def parameter_space(name: str, scene: Scene, dynamics: DynamicsModel,
+                    dynamics_of: Callable[[Scene], DynamicsModel]) -> ParameterSpace:
+    """The parameters `scene` asks model `name` to estimate; `dynamics` is the model at the
+    configured values, `dynamics_of(scene)` builds it for any scene (fgphys.models)."""
     if name in ("cd", "cv"):
         raise InputError(f"estimator.estimate: model '{name}' has no physical parameters; use "
                          "ballistic, a bounce or a bullet model")
@@ -79,10 +81,10 @@ def parameter_space(name: str, scene: Scene) -> ParameterSpace:
         names += [param] if size == 1 else [f"{param}[{i}]" for i in range(size)]
 
     def build(theta: np.ndarray):
-        return _model(name, scene_at(scene, theta, px_cfg)).dynamics
+        return dynamics_of(scene_at(scene, theta, px_cfg))
 
     # a simulator's slope needs the step its own Jacobians take (see factors/bullet.py)
-    step = getattr(_model(name, scene).dynamics, "fd_step", THETA_STEP)
+    step = getattr(dynamics, "fd_step", THETA_STEP)
     return ParameterSpace(tuple(names), np.array(theta0, dtype=float),
                           np.array(sigmas, dtype=float), build, step)
 

@@ -172,7 +172,7 @@ class RunLog:
                 f"between t = {a:.6g} s and {b:.6g} s" for a, b in breaks)), static=True)
         parameters = getattr(result, "parameters", ())
         if parameters:  # the estimated physical parameters, as --params-out writes them
-            lines = [f"| parameter | value | sigma | unit |", "|---|---|---|---|"]
+            lines = ["| parameter | value | sigma | unit |", "|---|---|---|---|"]
             for p in parameters:
                 sigma = "n/a" if p.sigma is None else ", ".join(f"{x:.4g}" for x in p.sigma)
                 lines.append(f"| {p.name} | {', '.join(f'{x:.4g}' for x in p.value)} | {sigma} "

@@ -45,7 +45,7 @@ class EstimatorSettings:
     # unmodelled impulses (a hit, a kick): sequential RANSAC finds where one trajectory
     # ends and another begins, and each side is solved with its own (fgphys.impulses)
     detect_impulses: bool = True
-    # physical parameters to estimate (fgphys.physical.PARAMETERS), each with a prior: the
+    # physical parameters to estimate (PARAMETERS, see fgphys.physical), each with a prior: the
     # configured value, and a standard deviation from `prior_sigma` (a table by name) or
     # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)
     estimate: tuple[str, ...] = ()

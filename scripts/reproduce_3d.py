@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from factors.jacobians import FactorError
-from factors.rotation import canonical, quat_exp
+from factors.rotation import canonical
 from fgphys.baselines import first_candidate, tuned_cv_rts
 from fgphys.errors import InputError
 from fgphys.metrics import global_crb_mse, pose_rms, rms

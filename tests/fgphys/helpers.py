@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +33,13 @@ def paper_case(seed: int, sigma=0.1, outlier_rate=0.1, steps=30, dt=0.1, restitu
 
 
 REAL_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
+
+
+def run(*args, cwd=None) -> subprocess.CompletedProcess:
+    """`python -m fgphys ARGS` as a user runs it, from this checkout."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+    return subprocess.run([sys.executable, "-m", "fgphys", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=300)
 
 
 def real_recording(name: str) -> Path:

@@ -1,24 +1,12 @@
 import csv
 import io
-import os
-import subprocess
-import sys
 from contextlib import redirect_stderr, redirect_stdout
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fgphys.cli import main
-from tests.fgphys.helpers import SCENE, paper_case
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def run(*args, cwd=None):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "fgphys", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=300)
+from tests.fgphys.helpers import SCENE, paper_case, run
 
 
 @pytest.fixture
@@ -51,14 +39,20 @@ def test_smooth_round_trip(files, model):
         assert np.all(flags[outlier] == 0)
 
 
-def test_output_is_byte_identical_across_runs(files):
-    tmp, _, _ = files
+def _two_runs(tmp, observations: str, model: str) -> list[bytes]:
+    """The estimate CSV of two runs of `smooth` on the same input."""
     outputs = []
     for i in range(2):
         out = tmp / f"est{i}.csv"
-        assert run("smooth", tmp / "obs.csv", "--config", tmp / "scene.toml", "--model",
-                   "bounce-local", "--out", out).returncode == 0
+        assert run("smooth", tmp / observations, "--config", tmp / "scene.toml", "--model",
+                   model, "--out", out).returncode == 0
         outputs.append(out.read_bytes())
+    return outputs
+
+
+def test_output_is_byte_identical_across_runs(files):
+    tmp, _, _ = files
+    outputs = _two_runs(tmp, "obs.csv", "bounce-local")
     assert outputs[0] == outputs[1]
 
 
@@ -403,13 +397,7 @@ def test_smooth_poses_round_trip(pose_files, model):
 
 
 def test_pose_output_is_byte_identical_across_runs(pose_files):
-    tmp = pose_files[0]
-    outputs = []
-    for i in range(2):
-        out = tmp / f"est{i}.csv"
-        assert run("smooth", tmp / "poses.csv", "--config", tmp / "scene.toml", "--model",
-                   "bounce-global", "--out", out).returncode == 0
-        outputs.append(out.read_bytes())
+    outputs = _two_runs(pose_files[0], "poses.csv", "bounce-global")
     assert outputs[0] == outputs[1]
 
 

@@ -3,8 +3,6 @@ starting guess on synthetic flights, the trajectory then close to the oracle tha
 them; the scene keys, --params-out and the refusals."""
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -16,6 +14,7 @@ from fgphys.scene import parse_scene
 from fgphys.settings import EstimatorSettings
 from fgphys.smoother import smooth
 from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
+from tests.fgphys.helpers import SCENE, run
 
 E_TRUE, DRAG_TRUE, SIGMA = 0.8, 0.1, 0.03
 SEEDS = range(6)
@@ -75,25 +74,11 @@ def test_trajectory_within_one_and_a_half_of_the_oracle(recovered):
     assert est <= 1.5 * oracle, (est, oracle)
 
 
-SCENE = """[world]
-gravity = [0.0, 0.0, -9.81]
-floor_height = 0.0
-[ball]
-radius = 0.5
-restitution = 1.0
-"""
-
-
-def _run(*args):
-    return subprocess.run([sys.executable, "-m", "fgphys", *map(str, args)], capture_output=True,
-                          text=True)
-
-
 def test_params_out_round_trip(tmp_path):
     scene, truth, obs, _ = _flight(0)
     write_observations(tmp_path / "obs.csv", obs)
     (tmp_path / "scene.toml").write_text(SCENE + "drag = 0.1\n[estimator]\nestimate = [\"restitution\"]\n")
-    done = _run("smooth", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
+    done = run("smooth", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
                 "bounce-global", "--out", tmp_path / "est.csv", "--params-out", tmp_path / "p.json")
     assert done.returncode == 0, done.stderr
     params = json.loads((tmp_path / "p.json").read_text())
@@ -117,7 +102,7 @@ def test_bad_parameter_requests_exit_2(tmp_path, extra, args, message):
     (tmp_path / "scene.toml").write_text(SCENE + extra)
     model = list(args[1:2]) if args[:1] == ("--model",) else ["bounce-local"]
     rest = [] if args[:1] == ("--model",) else [a if a != "p.json" else tmp_path / a for a in args]
-    done = _run("smooth", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
+    done = run("smooth", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
                 *model, "--out", tmp_path / "est.csv", *rest)
     assert done.returncode == 2 and message in done.stderr, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1

@@ -27,7 +27,9 @@ CACHED_MODELS = 64  # a linearisation uses 1 + 2 x size models; keep a few of th
 class ParameterSpace:
     """The estimated parameters: their names (one per entry of theta, e.g. "floor_tilt[0]"),
     the configured values (the prior's mean, and where LM starts), the prior's standard
-    deviations, and `build(theta) -> DynamicsModel`."""
+    deviations, `build(theta) -> DynamicsModel`, and the bounds `build` clips theta to (a
+    difference across a bound is taken on its inner side only: a central one at drag 0
+    would see half the slope)."""
 
     names: tuple[str, ...]
     theta0: np.ndarray
@@ -35,6 +37,8 @@ class ParameterSpace:
     build: Callable[[np.ndarray], DynamicsModel]
     # relative central-difference step; a simulator's map needs a large one (factors/bullet.py)
     step: float = THETA_STEP
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
     _models: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -52,18 +56,23 @@ class ParameterSpace:
         return model
 
     def perturbed(self, theta: np.ndarray):
-        """(j, h, model at theta + h e_j, model at theta - h e_j) for each parameter j."""
+        """(j, width, model at theta + h e_j, model at theta - h e_j) for each parameter j,
+        width the distance between the two; at a bound, the side beyond it is theta."""
         for j in range(self.size):
             h = self.step * max(1.0, abs(float(theta[j])))
             plus, minus = theta.copy(), theta.copy()
-            plus[j] += h
-            minus[j] -= h
-            yield j, h, self.model(plus), self.model(minus)
+            plus[j] = theta[j] + h
+            minus[j] = theta[j] - h
+            if self.upper is not None and plus[j] > self.upper[j]:
+                plus[j] = theta[j]
+            if self.lower is not None and minus[j] < self.lower[j]:
+                minus[j] = theta[j]
+            yield j, plus[j] - minus[j], self.model(plus), self.model(minus)
 
     def step_jacobian(self, state: np.ndarray, dt: float, theta: np.ndarray) -> np.ndarray:
         """d step(state, dt) / d theta, (state_dim, size)."""
-        columns = [(plus.step(state, dt) - minus.step(state, dt)) / (2.0 * h)
-                   for _, h, plus, minus in self.perturbed(theta)]
+        columns = [(plus.step(state, dt) - minus.step(state, dt)) / width
+                   for _, width, plus, minus in self.perturbed(theta)]
         return np.column_stack(columns)
 
 

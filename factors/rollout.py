@@ -105,9 +105,9 @@ class Rollout:
         if key != self._theta_full[0]:
             T, n = len(self.t_s), self.model.state_dim
             jac = np.empty((T, n, self.parameters.size))
-            for j, h, plus, minus in self.parameters.perturbed(theta):
+            for j, width, plus, minus in self.parameters.perturbed(theta):
                 jac[:, :, j] = (self._propagate(plus, anchor, False)[0]
-                                - self._propagate(minus, anchor, False)[0]) / (2.0 * h)
+                                - self._propagate(minus, anchor, False)[0]) / width
             self._theta_full = (key, jac)
         return self._theta_full[1]
 

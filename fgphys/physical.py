@@ -26,6 +26,9 @@ DEFAULT_PRIOR_SIGMA = {"restitution": 0.3, "drag": 0.5, "floor_height": 0.5,
 UNITS = {"restitution": "", "drag": "1/m", "floor_height": "m", "floor_tilt": "rad",
          "px_per_m": "px/m", "gravity_direction": "rad", "spin": "rad/s",
          "tangential_restitution": ""}
+# What scene_at clips theta to (px_per_m in units of its configured value)
+BOUNDS = {"restitution": (0.0, 1.5), "tangential_restitution": (0.0, 1.5), "drag": (0.0, np.inf),
+          "px_per_m": (1e-3, np.inf)}
 _NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt", "tangential_restitution"}
 # Parameters that only act at a contact: a free-flight step does not depend on them, so it
 # can stay a native linear factor while they are estimated.
@@ -71,7 +74,7 @@ def parameter_space(name: str, scene: Scene, dynamics: DynamicsModel,
         raise InputError("estimator.estimate: spin acts through Magnus lift; set ball.magnus "
                          "(acceleration = magnus * spin x v)")
     px_cfg = _camera_scale(scene) if "px_per_m" in asked else None
-    theta0, sigmas, names = [], [], []
+    theta0, sigmas, names, lower, upper = [], [], [], [], []
     for param, size in layout:
         value = _configured(scene, param, px_cfg)
         sigma = scene.estimator.prior_sigma_of(param, DEFAULT_PRIOR_SIGMA[param] * (
@@ -79,6 +82,10 @@ def parameter_space(name: str, scene: Scene, dynamics: DynamicsModel,
         theta0 += list(value)
         sigmas += [sigma] * size
         names += [param] if size == 1 else [f"{param}[{i}]" for i in range(size)]
+        low, high = BOUNDS.get(param, (-np.inf, np.inf))
+        scale = px_cfg if param == "px_per_m" else 1.0
+        lower += [low * scale] * size
+        upper += [high * scale] * size
 
     def build(theta: np.ndarray):
         return dynamics_of(scene_at(scene, theta, px_cfg))
@@ -86,7 +93,8 @@ def parameter_space(name: str, scene: Scene, dynamics: DynamicsModel,
     # a simulator's slope needs the step its own Jacobians take (see factors/bullet.py)
     step = getattr(dynamics, "fd_step", THETA_STEP)
     return ParameterSpace(tuple(names), np.array(theta0, dtype=float),
-                          np.array(sigmas, dtype=float), build, step)
+                          np.array(sigmas, dtype=float), build, step,
+                          np.array(lower, dtype=float), np.array(upper, dtype=float))
 
 
 def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, ...]:
@@ -122,12 +130,12 @@ def scene_at(scene: Scene, theta: np.ndarray, px_cfg: float | None = None) -> Sc
     values = unpack(scene, theta)
     changes = {}
     if "restitution" in values:
-        changes["restitution"] = float(np.clip(values["restitution"][0], 0.0, 1.5))
+        changes["restitution"] = float(np.clip(values["restitution"][0], *BOUNDS["restitution"]))
     if "tangential_restitution" in values:
         changes["tangential_restitution"] = float(np.clip(values["tangential_restitution"][0],
-                                                          0.0, 1.5))
+                                                          *BOUNDS["tangential_restitution"]))
     if "drag" in values:
-        changes["drag"] = max(float(values["drag"][0]), 0.0)
+        changes["drag"] = max(float(values["drag"][0]), BOUNDS["drag"][0])
     if "floor_height" in values:
         changes["floor_height"] = float(values["floor_height"][0])
     if "floor_tilt" in values:
@@ -141,7 +149,7 @@ def scene_at(scene: Scene, theta: np.ndarray, px_cfg: float | None = None) -> Sc
     out = replace(scene, **changes)
     if "px_per_m" in values:
         scale = float(values["px_per_m"][0]) / px_cfg  # observed units per true metre
-        scale = max(scale, 1e-3)
+        scale = max(scale, BOUNDS["px_per_m"][0])
         out = replace(out, gravity=tuple(scale * np.asarray(out.gravity)),
                       floor_height=None if out.floor_height is None else scale * out.floor_height,
                       radius=scale * out.radius, drag=out.drag / scale)

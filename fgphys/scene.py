@@ -214,7 +214,7 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
                 if _number(sigma, f"{name}.{param}", source) <= 0:
                     raise InputError(f"{name}.{param}: {sigma} must be positive", source)
             values[key] = tuple((param, float(sigma)) for param, sigma in raw.items())
-        elif key == "detect_impulses":
+        elif key in ("detect_impulses", "detect_drag"):
             if not isinstance(raw, bool):
                 raise InputError(f"{name}: expected true or false, got {raw!r}", source)
             values[key] = raw

@@ -45,6 +45,9 @@ class EstimatorSettings:
     # unmodelled impulses (a hit, a kick): sequential RANSAC finds where one trajectory
     # ends and another begins, and each side is solved with its own (fgphys.impulses)
     detect_impulses: bool = True
+    # unmodelled air drag: a global model whose drag is not estimated tests whether freeing
+    # it explains the data significantly better, and if so estimates it (fgphys.smoother)
+    detect_drag: bool = True
     # physical parameters to estimate (PARAMETERS, see fgphys.physical), each with a prior: the
     # configured value, and a standard deviation from `prior_sigma` (a table by name) or
     # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)

@@ -12,6 +12,7 @@ from functools import partial
 import gtsam
 import numpy as np
 
+from factors.dynamics import Bounce
 from factors.jacobians import FactorError
 from factors.parameters import finite_theta, prior_factor
 from factors.rollout import Rollout
@@ -39,6 +40,10 @@ AFFINE_MARGIN_SIGMAS = 5.0
 SEED_WINDOW_TIMES = 100  # beyond twice this many times, a local model is seeded by windows
 # other starting values of a global model's parameters (see _multi_start): most balls'
 MULTI_START = {"restitution": (0.5, 0.8), "drag": (0.2,)}
+# the drag test (see _with_drag_if_significant): LM iterations with drag free, and the
+# chi-square 0.999 quantile of one degree of freedom its likelihood ratio must pass
+DRAG_TEST_ITERATIONS = 3
+DRAG_TEST_CHI2 = 10.83
 # Beyond this many distinct times a batch solve takes too long to be useful (its passes
 # re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
 MAX_BATCH_TIMES = 10_000
@@ -105,7 +110,11 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         return _best_observation(obs, model.name)
     try:
         with np.errstate(over="raise", invalid="ignore"):
-            result, theta, theta_cov = _smooth(obs, model, scene.estimator, covariances, seeder)
+            result, theta, theta_cov, end = _smooth(obs, model, scene.estimator, covariances,
+                                                    seeder)
+            if _may_test_drag(model, scene):
+                scene, (result, theta, theta_cov) = _with_drag_if_significant(
+                    obs, scene, model_name, covariances, seeder, (result, theta, theta_cov), end)
         if theta is None:
             return result
         return _with_parameters(result, scene, theta, theta_cov)
@@ -121,6 +130,49 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         raise EstimationError(f"model '{model.name}': the solver failed: {first}") from None
 
 
+def _may_test_drag(model: ModelChoice, scene: Scene) -> bool:
+    """Whether the drag test below applies: an analytic global model (a simulator's
+    parametrised rollouts cost a pybullet world per value), drag not already estimated."""
+    return (scene.estimator.detect_drag and model.parametrisation == "global"
+            and isinstance(model.dynamics, Bounce) and "drag" not in scene.estimator.estimate)
+
+
+def _with_drag_if_significant(obs, scene, model_name, covariances, seeder, fixed, end: _Start):
+    """(the scene, its solve): with drag estimated as well, if freeing drag explains the
+    data significantly better than its configured value does, else `fixed` as it is.
+
+    A global trajectory must obey its model exactly, so unmodelled air drag biases all of
+    it (a local model absorbs drag in its process noise). The test is a likelihood ratio:
+    DRAG_TEST_ITERATIONS of Levenberg-Marquardt with drag free, from where the fixed solve
+    ended (its inliers and noise level), against the chi-square of one degree of freedom.
+    Drag that does not matter costs these few iterations; drag that does gets the full
+    solve, begun from there (RANSAC is not run again)."""
+    settings = scene.estimator
+    extended_scene = replace(scene, estimator=replace(
+        settings, estimate=settings.estimate + ("drag",)))
+    model = make_model(model_name, extended_scene)
+    space = model.parameters
+    theta = space.theta0.copy()
+    _, old_theta, _ = fixed
+    if old_theta is not None:  # the parameters already estimated start where they ended
+        old_names = make_model(model_name, scene).parameters.names
+        for name, value in zip(old_names, old_theta):
+            theta[space.names.index(name)] = value
+    times, row_time = obs.times()
+    try:
+        probe = _solve(obs, model, replace(settings, max_iterations=DRAG_TEST_ITERATIONS),
+                       times, row_time, end.rows, end.noise, end.states, theta, end.breaks)
+    except (FactorError, RuntimeError):
+        return scene, fixed
+    ratio = 2.0 * (probe.costs[0] - probe.costs[-1])
+    if not ratio > DRAG_TEST_CHI2:
+        return scene, fixed
+    start = replace(end, states=probe.states, theta=probe.theta)
+    result, theta, theta_cov, _ = _smooth(obs, model, extended_scene.estimator, covariances,
+                                          seeder, start)
+    return extended_scene, (result, theta, theta_cov)
+
+
 def _with_parameters(result: SmootherResult, scene: Scene, theta, theta_cov) -> SmootherResult:
     """The estimated parameters attached; in metres where the camera's scale was estimated
     (the solve ran in the units observed through the configured scale)."""
@@ -131,19 +183,29 @@ def _with_parameters(result: SmootherResult, scene: Scene, theta, theta_cov) -> 
                    parameters=physical.estimates(scene, theta, theta_cov))
 
 
+@dataclass(frozen=True)
+class _Start:
+    """Where a solve begins, or where one ended (to begin another from): the RANSAC
+    result, the states, the breaks, the observation rows in the graph, the noise, theta."""
+
+    seed: RansacResult
+    states: np.ndarray
+    breaks: tuple[int, ...]
+    rows: np.ndarray
+    noise: "_Noise"
+    theta: np.ndarray | None
+
+
 def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: bool,
-            seeder: ModelChoice):
-    """(the result, theta, theta's covariance): the last two None without parameters."""
+            seeder: ModelChoice, start: _Start | None = None):
+    """(the result, theta, theta's covariance, where it ended): theta and its covariance
+    None without parameters. `start` skips RANSAC and begins there."""
     times, row_time = obs.times()
+    if start is None:
+        start = _ransac_start(obs, model, settings, seeder, times)
+    seed, estimate, breaks, rows, noise, theta = (start.seed, start.states, start.breaks,
+                                                  start.rows, start.noise, start.theta)
     space = model.parameters
-    theta = None if space is None else space.theta0.copy()
-    seed, estimate, breaks = _seeded(obs, seeder, settings)
-    if space is not None and seeder is model:
-        seed, estimate, breaks, theta = _best_seed(obs, model, settings, seed, estimate, breaks,
-                                                   theta)
-    estimate = _states_for(model, estimate, times, obs.dim)
-    rows = np.flatnonzero(seed.inlier_rows)
-    noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
     gate = settings.gate_sigmas or CHI_GATE[obs.dim]
     solve = None
     earlier = None  # the inlier set two passes back
@@ -195,7 +257,20 @@ def _smooth(obs, model: ModelChoice, settings: EstimatorSettings, covariances: b
             theta_cov = marginals.marginalCovariance(graphs.THETA_KEY)
         except RuntimeError:
             pass  # reported as no sigma
-    return result, theta, theta_cov
+    return result, theta, theta_cov, _Start(seed, estimate, breaks, rows, noise, theta)
+
+
+def _ransac_start(obs, model, settings, seeder, times) -> _Start:
+    space = model.parameters
+    theta = None if space is None else space.theta0.copy()
+    seed, estimate, breaks = _seeded(obs, seeder, settings)
+    if space is not None and seeder is model:
+        seed, estimate, breaks, theta = _best_seed(obs, model, settings, seed, estimate, breaks,
+                                                   theta)
+    estimate = _states_for(model, estimate, times, obs.dim)
+    rows = np.flatnonzero(seed.inlier_rows)
+    noise = _initial_noise(obs, model, settings, times, rows, seed.threshold)
+    return _Start(seed, estimate, breaks, rows, noise, theta)
 
 
 @dataclass(frozen=True)

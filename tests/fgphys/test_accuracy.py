@@ -17,8 +17,9 @@ from tests.fgphys.helpers import real_recording
 pytestmark = pytest.mark.slow
 SEEDS = range(2000, 2006)
 # Unmodelled drag (0.05/m, about 13% of g at these speeds) biases a trajectory that must obey
-# the drag-free model exactly; estimating drag is the physical-parameters issue.
-GLOBAL_SHORTFALL = {"drag": "a global model cannot follow unmodelled drag"}
+# the drag-free model exactly. bounce-global finds it (the smoother's drag test) and
+# estimates it; bullet-global does not test for drag (a pybullet world per drag value).
+GLOBAL_SHORTFALL = {("bullet-global", "drag"): "bullet-global does not test for unmodelled drag"}
 MODELS = ("bounce-local", "bounce-global", "bullet-local", "bullet-global")
 
 
@@ -38,8 +39,8 @@ def _params():
     for model in MODELS:
         for name in SYNTHETIC_CASES:
             marks = []
-            if model.endswith("global") and name in GLOBAL_SHORTFALL:
-                marks = [pytest.mark.xfail(strict=True, reason=GLOBAL_SHORTFALL[name])]
+            if (model, name) in GLOBAL_SHORTFALL:
+                marks = [pytest.mark.xfail(strict=True, reason=GLOBAL_SHORTFALL[model, name])]
             out.append(pytest.param(model, name, marks=marks, id=f"{model}-{name}"))
     return out
 

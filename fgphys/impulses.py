@@ -112,16 +112,20 @@ def _pieces(obs, model, settings, time_index, row_time, budget, refit=None) -> l
         explained = sum(int(p.result.inlier_rows.sum()) for p in more)
         if explained < max(MIN_SEGMENT_SHARE * observed, MIN_SEGMENT_TIMES):
             continue
-        if refit is not None and _one_trajectory(obs, pieces[0], more, refit):
+        merged = None if refit is None else _one_trajectory(obs, pieces[0], more, refit)
+        if merged is not None:
+            pieces[0] = merged
             continue
         pieces += more
     return pieces
 
 
-def _one_trajectory(obs, main: _Piece, more: list[_Piece], refit) -> bool:
-    """Whether one trajectory, refitted to the inliers of `main` and of the side segments
-    `more` together, passes within the threshold of MERGE_SHARE of them: then the side was
-    RANSAC's two-point hypothesis falling short (an unmodelled drag, say), not a break."""
+def _one_trajectory(obs, main: _Piece, more: list[_Piece], refit) -> _Piece | None:
+    """`main` grown over the side segments `more`, if one trajectory, refitted to the
+    inliers of all of them, passes within the threshold of MERGE_SHARE of them: then the side
+    was RANSAC's two-point hypothesis falling short (an unmodelled drag, say), not a break.
+    The grown piece has that trajectory, and as inliers the observations it passes within
+    the threshold of; else None."""
     sub = _observations(obs, main.rows)
     inliers = main.result.inlier_rows.copy()
     for piece in more:
@@ -133,7 +137,17 @@ def _one_trajectory(obs, main: _Piece, more: list[_Piece], refit) -> bool:
     # third-difference sigma, a refit from a wrong restitution that stayed in another basin
     # made breaks at bounces; the price is that a trajectory with many free parameters can
     # pass a weak hit within the threshold (README, "Unmodelled impulses")
-    return float(np.mean(miss < main.result.threshold)) >= MERGE_SHARE
+    if float(np.mean(miss < main.result.threshold)) < MERGE_SHARE:
+        return None
+    distance = np.linalg.norm(states[sub_row_time, :obs.dim] - sub.p_world, axis=1)
+    order = np.lexsort((distance, sub_row_time))  # by time, the nearest row first
+    nearest = np.zeros(len(distance), dtype=bool)
+    nearest[order[np.r_[True, np.diff(sub_row_time[order]) != 0]]] = True
+    near = nearest & (distance < main.result.threshold)
+    spanned = main.rows[near]
+    _, row_time = obs.times()
+    return replace(main, lo=int(row_time[spanned].min()), hi=int(row_time[spanned].max()),
+                   result=replace(main.result, states=states, inlier_rows=near))
 
 
 def _observations(obs: Observations, rows: np.ndarray) -> Observations:

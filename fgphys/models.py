@@ -26,6 +26,9 @@ class ModelChoice:
     parametrisation: str  # "none", "local" or "global"
     dynamics: DynamicsModel | None
     parameters: ParameterSpace | None = None  # what `[estimator] estimate` asks for
+    # the same model with drag estimated as well, where the smoother tests for unmodelled
+    # drag (`[estimator] detect_drag`: an analytic global model not estimating drag)
+    with_drag: "ModelChoice | None" = None
 
     @property
     def min_sample(self) -> int:
@@ -40,6 +43,12 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
     if scene.estimator.estimate and choice.parametrisation != "none":
         space = parameter_space(name, scene, choice.dynamics, lambda s: _model(name, s).dynamics)
         choice = replace(choice, parameters=space)
+    if (scene.estimator.detect_drag and choice.parametrisation == "global"
+            and isinstance(choice.dynamics, Bounce) and "drag" not in scene.estimator.estimate):
+        # (a simulator's parametrised rollouts would cost a pybullet world per drag value)
+        estimate = scene.estimator.estimate + ("drag",)
+        choice = replace(choice, with_drag=make_model(name, replace(
+            scene, estimator=replace(scene.estimator, estimate=estimate))))
     return choice
 
 

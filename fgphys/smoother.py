@@ -12,7 +12,6 @@ from functools import partial
 import gtsam
 import numpy as np
 
-from factors.dynamics import Bounce
 from factors.jacobians import FactorError
 from factors.parameters import finite_theta, prior_factor
 from factors.rollout import Rollout
@@ -112,9 +111,9 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         with np.errstate(over="raise", invalid="ignore"):
             result, theta, theta_cov, end = _smooth(obs, model, scene.estimator, covariances,
                                                     seeder)
-            if _may_test_drag(model, scene):
+            if model.with_drag is not None:
                 scene, (result, theta, theta_cov) = _with_drag_if_significant(
-                    obs, scene, model_name, covariances, seeder, (result, theta, theta_cov), end)
+                    obs, scene, model, covariances, seeder, (result, theta, theta_cov), end)
         if theta is None:
             return result
         return _with_parameters(result, scene, theta, theta_cov)
@@ -130,44 +129,44 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         raise EstimationError(f"model '{model.name}': the solver failed: {first}") from None
 
 
-def _may_test_drag(model: ModelChoice, scene: Scene) -> bool:
-    """Whether the drag test below applies: an analytic global model (a simulator's
-    parametrised rollouts cost a pybullet world per value), drag not already estimated."""
-    return (scene.estimator.detect_drag and model.parametrisation == "global"
-            and isinstance(model.dynamics, Bounce) and "drag" not in scene.estimator.estimate)
-
-
-def _with_drag_if_significant(obs, scene, model_name, covariances, seeder, fixed, end: _Start):
+def _with_drag_if_significant(obs, scene, fixed_model, covariances, seeder, fixed, end: _Start):
     """(the scene, its solve): with drag estimated as well, if freeing drag explains the
     data significantly better than its configured value does, else `fixed` as it is.
 
     A global trajectory must obey its model exactly, so unmodelled air drag biases all of
     it (a local model absorbs drag in its process noise). The test is a likelihood ratio:
-    DRAG_TEST_ITERATIONS of Levenberg-Marquardt with drag free, from where the fixed solve
-    ended (its inliers and noise level), against the chi-square of one degree of freedom.
+    DRAG_TEST_ITERATIONS of Levenberg-Marquardt with drag fixed and with it free, from
+    where the fixed solve ended (its noise level, its inliers and RANSAC's), against the
+    chi-square of one degree of freedom.
     Drag that does not matter costs these few iterations; drag that does gets the full
-    solve, begun from there (RANSAC is not run again)."""
+    solve, begun from there (RANSAC is not run again). RANSAC's merge test of segments
+    (fgphys.impulses) frees drag too, or the drag's misfit would pass for a break."""
     settings = scene.estimator
     extended_scene = replace(scene, estimator=replace(
         settings, estimate=settings.estimate + ("drag",)))
-    model = make_model(model_name, extended_scene)
+    model = fixed_model.with_drag
     space = model.parameters
     theta = space.theta0.copy()
     _, old_theta, _ = fixed
     if old_theta is not None:  # the parameters already estimated start where they ended
-        old_names = make_model(model_name, scene).parameters.names
-        for name, value in zip(old_names, old_theta):
+        for name, value in zip(fixed_model.parameters.names, old_theta):
             theta[space.names.index(name)] = value
     times, row_time = obs.times()
+    # on the inliers of the fixed solve and of RANSAC's seed: a drag-free trajectory can
+    # have given up on a part of the flight that drag explains
+    rows = np.union1d(end.rows, np.flatnonzero(end.seed.inlier_rows))
+    short = replace(settings, max_iterations=DRAG_TEST_ITERATIONS)
     try:
-        probe = _solve(obs, model, replace(settings, max_iterations=DRAG_TEST_ITERATIONS),
-                       times, row_time, end.rows, end.noise, end.states, theta, end.breaks)
+        without = _solve(obs, fixed_model, short, times, row_time, rows, end.noise, end.states,
+                         old_theta, end.breaks)
+        probe = _solve(obs, model, short, times, row_time, rows, end.noise, end.states, theta,
+                       end.breaks)
     except (FactorError, RuntimeError):
         return scene, fixed
-    ratio = 2.0 * (probe.costs[0] - probe.costs[-1])
+    ratio = 2.0 * (without.costs[-1] - probe.costs[-1])
     if not ratio > DRAG_TEST_CHI2:
         return scene, fixed
-    start = replace(end, states=probe.states, theta=probe.theta)
+    start = replace(end, states=probe.states, theta=probe.theta, rows=rows)
     result, theta, theta_cov, _ = _smooth(obs, model, extended_scene.estimator, covariances,
                                           seeder, start)
     return extended_scene, (result, theta, theta_cov)
@@ -354,7 +353,8 @@ def _window_seed(obs, model, settings):
     sequential, to find unmodelled impulses (fgphys.impulses)."""
     times, row_time = obs.times()
     if settings.detect_impulses and model.name not in ("cd", "cv"):
-        segmented = segmented_ransac(obs, model, settings, partial(_refit, model, settings))
+        merge_model = model.with_drag or model  # see _with_drag_if_significant
+        segmented = segmented_ransac(obs, model, settings, partial(_refit, merge_model, settings))
         seed, breaks = segmented.result, segmented.breaks
     else:
         seed, breaks = ransac(obs, model, settings), ()

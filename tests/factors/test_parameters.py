@@ -2,6 +2,8 @@
 respect to the states and to theta against numerical derivatives, for every parameter in
 2D and 3D, in free flight and through contacts."""
 
+from dataclasses import replace
+
 import gtsam
 import numpy as np
 import pytest
@@ -99,3 +101,20 @@ def test_parameters_change_the_motion_as_named():
         through = np.abs(moved.step(state, 0.9) - base.step(state, 0.9)).max() > 1e-6
         assert in_flight == flight_changes, name
         assert through, name
+
+
+def test_slope_at_a_bound_is_the_one_sided_one():
+    """At drag 0 (the default) the model holds a negative drag at 0: a central difference
+    there would see half the slope. The difference is taken on the inner side instead, and
+    equals the slope just inside."""
+    scene = replace(_scene(2, ("drag",)), drag=0.0)
+    space = make_model("bounce-global", scene).parameters
+    assert space.theta0[0] == 0.0
+    t_s = np.linspace(0.0, 1.5, 16)
+    at_bound = Rollout(space.model(space.theta0), t_s, parameters=space).theta_jacobians(
+        STATES[2], space.theta0)
+    inside = space.theta0 + 1e-4
+    just_inside = Rollout(space.model(inside), t_s, parameters=space).theta_jacobians(
+        STATES[2], inside)
+    assert np.abs(at_bound).max() > 1e-3  # the parameter does act on this flight
+    np.testing.assert_allclose(at_bound, just_inside, atol=2e-3 * np.abs(just_inside).max())

@@ -213,3 +213,43 @@ def test_seed_model_that_cannot_seed_is_an_input_error(seed_model, message):
     scene, _, obs, _ = _two_d_bounces_with_outliers(4)
     with pytest.raises(InputError, match=message):
         smooth(obs, scene, "cv", seed_model=seed_model)
+
+
+# -- the drag test of global models (fgphys.smoother._with_drag_if_significant) -----------
+DRAG_CASE_SEEDS = range(2100, 2104)
+
+
+@pytest.mark.parametrize("seed", DRAG_CASE_SEEDS)
+def test_global_model_finds_and_estimates_unmodelled_drag(seed):
+    """The scene says nothing of drag; the data has 0.05/m (fgphys.cases' drag case). The
+    estimate is within three of its own marginal sigmas of the truth, and the trajectory
+    within 1.5x the error of the same solve told to estimate drag from the start."""
+    from fgphys.cases import synthetic_case
+
+    case = synthetic_case("drag", np.random.default_rng(seed))
+    found = smooth(case.obs, case.scene, "bounce-global")
+    (drag,) = found.parameters
+    assert drag.name == "drag"
+    assert abs(drag.value[0] - 0.05) < 3.0 * drag.sigma[0], drag
+    asked = dataclasses.replace(case.scene, estimator=dataclasses.replace(
+        case.scene.estimator, estimate=("drag",)))
+    told = smooth(case.obs, asked, "bounce-global")
+    assert rms(found.p_world, case.truth.p_world) < 1.5 * rms(told.p_world, case.truth.p_world)
+
+
+@pytest.mark.parametrize("name", ["bounces", "inelastic", "outliers-25", "heavy-tails"])
+def test_no_drag_found_where_there_is_none(name):
+    from fgphys.cases import synthetic_case
+
+    for seed in DRAG_CASE_SEEDS:
+        case = synthetic_case(name, np.random.default_rng(seed))
+        assert smooth(case.obs, case.scene, "bounce-global").parameters == ()
+
+
+def test_detect_drag_false_keeps_the_configured_drag():
+    from fgphys.cases import synthetic_case
+
+    case = synthetic_case("drag", np.random.default_rng(2100))
+    off = dataclasses.replace(case.scene, estimator=dataclasses.replace(
+        case.scene.estimator, detect_drag=False))
+    assert smooth(case.obs, off, "bounce-global").parameters == ()

@@ -15,7 +15,11 @@ sequence, so that the misfit at the window's edge stays far below half a turn, a
 by the median residual over every orientation (least median of squares: no threshold is
 needed before the noise level is known). Levenberg-Marquardt on the graph then refines the
 best, with the robust kernel of the position factors, and a gate on the residuals at the
-noise level estimated from them picks the orientation inliers."""
+noise level estimated from them picks the orientation inliers.
+
+Where the scene has Magnus lift (`[ball] magnus`), the spin of the orientation fit is the
+spin the lift acts with: the positions are fitted again with it (the configured
+`[ball] spin` then unused), and the orientations again to their new inliers."""
 
 from __future__ import annotations
 
@@ -48,6 +52,9 @@ GN_PER_STAGE = 2
 MIN_HYPOTHESES = 10
 CONFIDENCE = 0.999  # RANSAC stops once a clean pair has been drawn with this probability
 MAX_PASSES = 6  # refine, re-estimate the noise, re-gate; until the inliers settle
+# With Magnus lift, the position fits again with the spin of the orientation fit, which
+# fits again to the new inliers: at most this many times, until the inliers settle
+LIFT_PASSES = 2
 SIGMA_FLOOR = 1e-9  # noiseless orientations: the gate stays above round-off
 
 
@@ -89,20 +96,16 @@ def smooth_pose(obs: Observations, scene: Scene, model_name: str, covariances: b
     if result.model == "none" or model_name == "none":
         return _as_observed(obs, result)
     try:
-        fit, rows = _fit_result(obs, result, scene)
-        rejected = rows[~fit.inlier]
-        if len(rejected):
-            p_world = obs.p_world.copy()
-            p_world[rejected] = np.nan
-            try:
-                refit = smooth(replace(positions, p_world=p_world), scene, model_name,
-                               covariances, seed_model)
-                fit, rows = _fit_result(obs, refit, scene)
-                result = refit
-            except (InputError, EstimationError, OrientationError):
-                # too few poses left for the positions alone (a short sequence): keep the
-                # first fit, its rejected poses flagged below
-                pass
+        result, fit, rows = _spin_then_refit(obs, scene, model_name, covariances, seed_model,
+                                             result)
+        for _ in range(LIFT_PASSES if scene.magnus > 0.0 else 0):
+            lifted = _spin_from_orientation(scene, fit.w_world)
+            before = result.inlier
+            first = smooth(positions, lifted, model_name, covariances, seed_model)
+            result, fit, rows = _spin_then_refit(obs, lifted, model_name, covariances,
+                                                 seed_model, first)
+            if np.array_equal(result.inlier, before, equal_nan=True):
+                break
     except OrientationError as exc:
         raise EstimationError(f"model '{model_name}': {exc}") from None
     except RuntimeError as exc:  # from inside GTSAM's rotational solve
@@ -117,6 +120,38 @@ def smooth_pose(obs: Observations, scene: Scene, model_name: str, covariances: b
     q = fit.quaternions(result.t_s)
     w = np.tile(fit.w_world, (len(result.t_s), 1))
     return replace(result, inlier=inlier, q_world=q, w_world=w, rot_sigma=fit.sigma)
+
+
+def _spin_then_refit(obs, scene, model_name, covariances, seed_model, result):
+    """(result, spin fit, its rows): the spin fitted to the position inliers of `result`;
+    where the orientation gate rejects poses, the positions fitted again without them."""
+    from fgphys.smoother import EstimationError, smooth
+
+    fit, rows = _fit_result(obs, result, scene)
+    rejected = rows[~fit.inlier]
+    if len(rejected):
+        p_world = obs.p_world.copy()
+        p_world[rejected] = np.nan
+        try:
+            refit = smooth(replace(obs, q_world=None, p_world=p_world), scene, model_name,
+                           covariances, seed_model)
+            fit, rows = _fit_result(obs, refit, scene)
+            result = refit
+        except (InputError, EstimationError, OrientationError):
+            # too few poses left for the positions alone (a short sequence): keep the
+            # first fit, its rejected poses flagged by the caller
+            pass
+    return result, fit, rows
+
+
+def _spin_from_orientation(scene: Scene, w_world: np.ndarray) -> Scene:
+    """The scene with the spin that the orientations give: Magnus lift then takes the
+    ball's own spin (constant for a frictionless sphere), not the configured one, and a
+    `spin` the scene asked to estimate is taken from them instead."""
+    settings = scene.estimator
+    return replace(scene, spin=tuple(float(w) for w in w_world),
+                   estimator=replace(settings, estimate=tuple(
+                       p for p in settings.estimate if p != "spin")))
 
 
 def _fit_result(obs, result, scene):

@@ -131,3 +131,42 @@ def test_none_model_takes_orientations_as_observed():
     between = rotation_angles(result.q_world[5:6], obs.q_world[4:5])[0]
     total = rotation_angles(obs.q_world[6:7], obs.q_world[4:5])[0]
     assert between == pytest.approx(total / 2, rel=1e-6)
+
+
+def _lifted_case(seed):
+    """The paper's 3D sphere, thrown with Magnus lift from its spin (6-12 rad/s about a
+    random axis, magnus 0.05: lift up to about a third of g), 5 cm noise, 10% outliers."""
+    from factors.rotation import quat_to_matrix
+    from fgphys.scene import Scene
+    from fgphys.synthetic import (observe, observe_poses, paper_3d_start, paper_rotation_sigma,
+                                  simulate, spin_trajectory)
+
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=3)
+    w_world = axis / np.linalg.norm(axis) * rng.uniform(6.0, 12.0)
+    scene = Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, radius=0.5, restitution=0.8,
+                  magnus=0.05, spin=tuple(w_world))
+    p0, v0 = paper_3d_start(rng)
+    t_s = np.arange(30) * 0.1
+    truth = simulate(scene, p0, v0, t_s)
+    obs, outlier = observe(truth, rng, 0.05, 0.1)
+    q0 = rng.normal(size=4)
+    q0 /= np.linalg.norm(q0)
+    q_true = spin_trajectory(t_s, q0, quat_to_matrix(q0).T @ w_world)
+    poses, _ = observe_poses(obs, outlier, q_true, rng, paper_rotation_sigma(0.05, 0.5))
+    return scene, truth, obs, poses
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(7100, 7106))
+def test_magnus_lift_takes_the_spin_of_the_orientations(seed):
+    """The scene knows the Magnus coefficient but not the spin: with orientations observed,
+    the lift acts with the spin fitted to them, and the positions come within 1.25x of the
+    same estimator told the true spin (without orientations, with no spin, 4-20x worse)."""
+    scene, truth, obs, poses = _lifted_case(seed)
+    rms = lambda r: float(np.sqrt(np.mean(np.sum((r.p_world - truth.p_world) ** 2, axis=1))))
+    told = rms(smooth(obs, scene, "bounce-global"))
+    unknown = replace(scene, spin=())
+    from_poses = rms(smooth(poses, unknown, "bounce-global"))
+    assert from_poses < 1.25 * told, (from_poses, told)
+    assert rms(smooth(obs, unknown, "bounce-global")) > 2.0 * from_poses

@@ -20,7 +20,7 @@ Euler exact in free flight instead of off by g h t / 2 (6 cm over 3 s at 240 Hz)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -90,7 +90,10 @@ class BulletWorld:
 
 class BulletSimulator:
     """One pybullet world on its own DIRECT client (never the global connection). `run`
-    resets the ball to a state and simulates it through successive durations."""
+    resets the ball to a state and simulates it through successive durations. The ball's
+    drag and restitution can be given per run: models that differ only in those (a
+    parameter's perturbed values) share one world, whose building costs more than a
+    rollout (about 50 ms against 15)."""
 
     def __init__(self, world: BulletWorld):
         self.world = world
@@ -99,6 +102,8 @@ class BulletSimulator:
         self._client = pybullet.connect(pybullet.DIRECT)
         self.substeps = 0  # pybullet steps taken: the benchmark's raw-rate unit
         self._h = None
+        self._drag = world.drag
+        self._restitution = world.restitution
         try:
             self._build()
         except Exception:
@@ -152,9 +157,21 @@ class BulletSimulator:
                                 spinningFriction=0.0, contactProcessingThreshold=0.0,
                                 physicsClientId=self._client, **extra)
 
-    def run(self, state: np.ndarray, durations) -> np.ndarray:
+    def shares_bodies_with(self, world: BulletWorld) -> bool:
+        """Whether `world` is this one but for the ball's drag and restitution."""
+        plain = lambda w: replace(w, drag=0.0, restitution=0.0)
+        return plain(world) == plain(self.world)
+
+    def run(self, state: np.ndarray, durations, drag: float | None = None,
+            restitution: float | None = None) -> np.ndarray:
         """The states after each of the successive `durations` (seconds, >= 0), from
-        `state` = [p_world, v_world]."""
+        `state` = [p_world, v_world]; the world's drag and restitution unless given."""
+        self._drag = self.world.drag if drag is None else float(drag)
+        restitution = self.world.restitution if restitution is None else float(restitution)
+        if restitution != self._restitution:
+            self._pb.changeDynamics(self._ball, -1, restitution=restitution,
+                                    physicsClientId=self._client)
+            self._restitution = restitution
         d = self.dim
         p3 = self._to3(state[:d])
         v3 = self._to3(state[d:])
@@ -200,12 +217,12 @@ class BulletSimulator:
 
     def contact_substep(self, speed: float) -> float:
         """The substep for a chunk that may hold an impact at `speed` (m/s)."""
-        rebound = (1.0 + self.world.restitution) * speed
+        rebound = (1.0 + self._restitution) * speed
         h = self.world.impact_error_m / rebound if rebound > 0.0 else REST_SUBSTEP_S
         return min(max(h, MIN_SUBSTEP_S), REST_SUBSTEP_S)
 
     def _free_substeps(self, dt):
-        if self.world.linear_damping > 0.0 or self.world.drag > 0.0:
+        if self.world.linear_damping > 0.0 or self._drag > 0.0:
             return max(1, math.ceil(dt / FREE_SUBSTEP_S - 1e-9))
         return 1
 
@@ -224,7 +241,7 @@ class BulletSimulator:
         pb.resetBaseVelocity(ball, (v3[0] - half * gx, v3[1] - half * gy, v3[2] - half * gz),
                              spin, physicsClientId=c)
         step = pb.stepSimulation
-        if self.world.drag > 0.0:
+        if self._drag > 0.0:
             self._drag_steps(n)
         else:
             for _ in range(n):
@@ -240,7 +257,7 @@ class BulletSimulator:
         step behind: the force lags by h/2, a first-order error of drag |v| |a| h per
         unit time."""
         pb, c, ball = self._pb, self._client, self._ball
-        k = self.world.mass * self.world.drag
+        k = self.world.mass * self._drag
         for _ in range(n):
             vx, vy, vz = pb.getBaseVelocity(ball, physicsClientId=c)[0]
             scale = -k * math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -315,8 +332,13 @@ class BulletDynamics:
     reversible = False
 
     def __init__(self, simulator: BulletSimulator, fd_step: float = FD_STEP,
-                 surrogate=None, name: str = "bullet"):
+                 surrogate=None, name: str = "bullet", drag: float | None = None,
+                 restitution: float | None = None):
         self.simulator = simulator
+        # the ball's, where they differ from the simulator's world (see BulletSimulator)
+        self.drag = simulator.world.drag if drag is None else float(drag)
+        self.restitution = (simulator.world.restitution if restitution is None
+                            else float(restitution))
         self.dim = simulator.dim
         self.state_dim = 2 * self.dim
         self.gravity = np.asarray(simulator.world.gravity, dtype=float)
@@ -328,7 +350,7 @@ class BulletDynamics:
     # -- the protocol ---------------------------------------------------------------
     def step(self, state: np.ndarray, dt: float) -> np.ndarray:
         self.simulations += 1
-        return self.simulator.run(np.asarray(state, dtype=float), [dt])[0]
+        return self._run(np.asarray(state, dtype=float), [dt])[0]
 
     def jacobian(self, state: np.ndarray, dt: float) -> np.ndarray:
         return self.step_and_jacobian(state, dt)[1]
@@ -345,7 +367,7 @@ class BulletDynamics:
         durations = np.diff(np.asarray(t_s, dtype=float))
         if not with_jacobians:
             self.simulations += 1
-            return np.vstack([state, self.simulator.run(state, durations)]), None
+            return np.vstack([state, self._run(state, durations)]), None
         states, jac = self._differentiated(state, durations)
         return (np.vstack([state, states]),
                 np.concatenate([np.eye(self.state_dim)[None], jac]))
@@ -353,7 +375,7 @@ class BulletDynamics:
     def _differentiated(self, state, durations):
         """Nominal states after each duration and their (guarded) central-difference
         Jacobians with respect to `state`."""
-        run = self.simulator.run
+        run = self._run
         nominal = run(state, durations)
         n = state.size
         plus = np.empty((n, len(durations), n))  # [column, time, row]
@@ -367,6 +389,10 @@ class BulletDynamics:
             minus[j] = (nominal - run(x, durations)) / h
         self.simulations += 1 + 2 * n
         return nominal, _guarded(plus, minus).transpose(1, 2, 0)
+
+
+    def _run(self, state, durations):
+        return self.simulator.run(state, durations, self.drag, self.restitution)
 
 
 def _guarded(plus: np.ndarray, minus: np.ndarray) -> np.ndarray:

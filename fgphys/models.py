@@ -6,6 +6,7 @@ refused here, with the reason."""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
@@ -27,8 +28,11 @@ class ModelChoice:
     dynamics: DynamicsModel | None
     parameters: ParameterSpace | None = None  # what `[estimator] estimate` asks for
     # the same model with drag estimated as well, where the smoother tests for unmodelled
-    # drag (`[estimator] detect_drag`: an analytic global model not estimating drag)
+    # drag (`[estimator] detect_drag`: a global model not estimating drag)
     with_drag: "ModelChoice | None" = None
+    # a simulator's analytic twin (bounce-global of the same world), on which the drag test
+    # runs: the same physics where the world has no boxes, at a fraction of the cost
+    analytic_twin: "ModelChoice | None" = None
 
     @property
     def min_sample(self) -> int:
@@ -41,13 +45,22 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
         raise InputError(f"unknown model '{name}' (one of: {', '.join(MODEL_NAMES)})")
     choice = _model(name, scene)
     if scene.estimator.estimate and choice.parametrisation != "none":
-        space = parameter_space(name, scene, choice.dynamics, lambda s: _model(name, s).dynamics)
+        if name.startswith("bullet"):  # perturbed drag and restitution share its world
+            dynamics_of = partial(bullet_dynamics, share=choice.dynamics.simulator)
+        else:
+            dynamics_of = lambda s: _model(name, s).dynamics
+        space = parameter_space(name, scene, choice.dynamics, dynamics_of)
         choice = replace(choice, parameters=space)
     if (scene.estimator.detect_drag and choice.parametrisation == "global"
-            and isinstance(choice.dynamics, Bounce) and "drag" not in scene.estimator.estimate):
-        # (a simulator's parametrised rollouts would cost a pybullet world per drag value)
+            and "drag" not in scene.estimator.estimate):
+        twin = None
+        if name == "bullet-global":
+            try:
+                twin = make_model("bounce-global", scene)
+            except InputError:  # boxes, friction: no analytic twin, no drag test
+                return choice
         estimate = scene.estimator.estimate + ("drag",)
-        choice = replace(choice, with_drag=make_model(name, replace(
+        choice = replace(choice, analytic_twin=twin, with_drag=make_model(name, replace(
             scene, estimator=replace(scene.estimator, estimate=estimate))))
     return choice
 
@@ -84,7 +97,7 @@ def _model(name: str, scene: Scene) -> ModelChoice:
     return ModelChoice(name, "global" if name.endswith("global") else "local", model)
 
 
-def bullet_dynamics(scene: Scene) -> BulletDynamics:
+def bullet_dynamics(scene: Scene, share: BulletSimulator | None = None) -> BulletDynamics:
     """The pybullet model of the scene (floor, boxes, ball, air drag), with the analytic
     model of the same world without its boxes as the surrogate that guesses RANSAC's
     samples (the simulator's shooting then corrects the guess)."""
@@ -111,7 +124,9 @@ def bullet_dynamics(scene: Scene) -> BulletDynamics:
     else:
         surrogate = LinearFlight(scene.gravity, scene.linear_damping)
     fd_step = scene.estimator.fd_step or FD_STEP
-    return BulletDynamics(BulletSimulator(world), fd_step, surrogate)
+    simulator = share if share is not None and share.shares_bodies_with(world) else None
+    return BulletDynamics(simulator or BulletSimulator(world), fd_step, surrogate,
+                          drag=world.drag, restitution=world.restitution)
 
 
 def _lifted(scene: Scene) -> bool:

@@ -139,13 +139,14 @@ def _with_drag_if_significant(obs, scene, fixed_model, covariances, seeder, fixe
     where the fixed solve ended (its noise level, its inliers and RANSAC's), against the
     chi-square of one degree of freedom.
     Drag that does not matter costs these few iterations; drag that does gets the full
-    solve, begun from there (RANSAC is not run again). RANSAC's merge test of segments
+    solve, begun from there (RANSAC is not run again). A simulator is tested on its analytic
+    twin (the same physics without boxes) and then solved itself with drag. RANSAC's merge test of segments
     (fgphys.impulses) frees drag too, or the drag's misfit would pass for a break."""
     settings = scene.estimator
     extended_scene = replace(scene, estimator=replace(
         settings, estimate=settings.estimate + ("drag",)))
-    model = fixed_model.with_drag
-    space = model.parameters
+    tested = fixed_model.analytic_twin or fixed_model
+    space = tested.with_drag.parameters
     theta = space.theta0.copy()
     _, old_theta, _ = fixed
     if old_theta is not None:  # the parameters already estimated start where they ended
@@ -157,18 +158,18 @@ def _with_drag_if_significant(obs, scene, fixed_model, covariances, seeder, fixe
     rows = np.union1d(end.rows, np.flatnonzero(end.seed.inlier_rows))
     short = replace(settings, max_iterations=DRAG_TEST_ITERATIONS)
     try:
-        without = _solve(obs, fixed_model, short, times, row_time, rows, end.noise, end.states,
+        without = _solve(obs, tested, short, times, row_time, rows, end.noise, end.states,
                          old_theta, end.breaks)
-        probe = _solve(obs, model, short, times, row_time, rows, end.noise, end.states, theta,
-                       end.breaks)
+        probe = _solve(obs, tested.with_drag, short, times, row_time, rows, end.noise,
+                       end.states, theta, end.breaks)
     except (FactorError, RuntimeError):
         return scene, fixed
     ratio = 2.0 * (without.costs[-1] - probe.costs[-1])
     if not ratio > DRAG_TEST_CHI2:
         return scene, fixed
     start = replace(end, states=probe.states, theta=probe.theta, rows=rows)
-    result, theta, theta_cov, _ = _smooth(obs, model, extended_scene.estimator, covariances,
-                                          seeder, start)
+    result, theta, theta_cov, _ = _smooth(obs, fixed_model.with_drag, extended_scene.estimator,
+                                          covariances, seeder, start)
     return extended_scene, (result, theta, theta_cov)
 
 
@@ -353,7 +354,8 @@ def _window_seed(obs, model, settings):
     sequential, to find unmodelled impulses (fgphys.impulses)."""
     times, row_time = obs.times()
     if settings.detect_impulses and model.name not in ("cd", "cv"):
-        merge_model = model.with_drag or model  # see _with_drag_if_significant
+        # drag free too (see _with_drag_if_significant), on a simulator's analytic twin
+        merge_model = (model.analytic_twin or model).with_drag or model
         segmented = segmented_ransac(obs, model, settings, partial(_refit, merge_model, settings))
         seed, breaks = segmented.result, segmented.breaks
     else:

@@ -16,10 +16,6 @@ from tests.fgphys.helpers import real_recording
 
 pytestmark = pytest.mark.slow
 SEEDS = range(2000, 2006)
-# Unmodelled drag (0.05/m, about 13% of g at these speeds) biases a trajectory that must obey
-# the drag-free model exactly. bounce-global finds it (the smoother's drag test) and
-# estimates it; bullet-global does not test for drag (a pybullet world per drag value).
-GLOBAL_SHORTFALL = {("bullet-global", "drag"): "bullet-global does not test for unmodelled drag"}
 MODELS = ("bounce-local", "bounce-global", "bullet-local", "bullet-global")
 
 
@@ -34,18 +30,10 @@ def _errors(name, model):
     return np.array(ours), np.array(reference)
 
 
-def _params():
-    out = []
-    for model in MODELS:
-        for name in SYNTHETIC_CASES:
-            marks = []
-            if (model, name) in GLOBAL_SHORTFALL:
-                marks = [pytest.mark.xfail(strict=True, reason=GLOBAL_SHORTFALL[model, name])]
-            out.append(pytest.param(model, name, marks=marks, id=f"{model}-{name}"))
-    return out
-
-
-@pytest.mark.parametrize("model, name", _params())
+# Unmodelled drag (0.05/m, about 13% of g at these speeds) would bias a trajectory that must
+# obey the drag-free model exactly: the global models find it (the smoother's drag test)
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("name", SYNTHETIC_CASES)
 def test_beats_tuned_constant_velocity_rts(model, name):
     ours, reference = _errors(name, model)
     assert np.sqrt(np.mean(ours ** 2)) < np.sqrt(np.mean(reference ** 2))
@@ -96,8 +84,9 @@ def test_bounce_local_beats_tuned_rts_on_the_real_flight():
     assert np.all(ours < reference), (ours, reference)
 
 
-@pytest.mark.xfail(strict=True, reason="a drag-free global trajectory cannot follow the real "
-                   "flight's drag and scale error")
+@pytest.mark.xfail(strict=True, reason="the drag is found, but not the source's scale error "
+                   "(g = 9.26 at it), and even with both estimated the track's correlated 4 mm "
+                   "residuals leave 5-8 mm against the oracle RTS's 0.6-3.4 mm")
 def test_bounce_global_beats_tuned_rts_on_the_real_flight():
     ours, reference = _real_errors("bounce-global")
     assert np.all(ours < reference), (ours, reference)

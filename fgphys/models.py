@@ -5,8 +5,9 @@ refused here, with the reason."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from functools import partial
+from dataclasses import dataclass, field, replace
+from functools import cache, partial
+from typing import Callable
 
 import numpy as np
 
@@ -16,7 +17,10 @@ from factors.parameters import ParameterSpace
 from fgphys.errors import InputError
 from fgphys.physical import parameter_space
 from fgphys.scene import Scene, floor_normal
+from fgphys.settings import DETECTABLE
 
+# of fgphys.settings.DETECTABLE, what the bullet models can estimate (their floor is level)
+BULLET_DETECTABLE = ("drag",)
 MODEL_NAMES = ("none", "cd", "cv", "ballistic", "bounce-local", "bounce-global",
                "bullet-local", "bullet-global")
 
@@ -27,11 +31,14 @@ class ModelChoice:
     parametrisation: str  # "none", "local" or "global"
     dynamics: DynamicsModel | None
     parameters: ParameterSpace | None = None  # what `[estimator] estimate` asks for
-    # the same model with drag estimated as well, where the smoother tests for unmodelled
-    # drag (`[estimator] detect_drag`: a global model not estimating drag)
-    with_drag: "ModelChoice | None" = None
-    # a simulator's analytic twin (bounce-global of the same world), on which the drag test
-    # runs: the same physics where the world has no boxes, at a fraction of the cost
+    # The parameters the smoother tests for (`[estimator] detect`, fgphys.smoother) and
+    # `extended(name)`: the same model with that one estimated as well, built when first
+    # asked for (a simulator's is a pybullet world). Global models only.
+    detectable: tuple[str, ...] = ()
+    extended: Callable[[str], "ModelChoice"] | None = field(default=None, compare=False,
+                                                            repr=False)
+    # a simulator's analytic twin (bounce-global of the same world), on which the tests
+    # run: the same physics where the world has no boxes, at a fraction of the cost
     analytic_twin: "ModelChoice | None" = None
 
     @property
@@ -51,18 +58,30 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
             dynamics_of = lambda s: _model(name, s).dynamics
         space = parameter_space(name, scene, choice.dynamics, dynamics_of)
         choice = replace(choice, parameters=space)
-    if (scene.estimator.detect_drag and choice.parametrisation == "global"
-            and "drag" not in scene.estimator.estimate):
-        twin = None
-        if name == "bullet-global":
-            try:
-                twin = make_model("bounce-global", scene)
-            except InputError:  # boxes, friction: no analytic twin, no drag test
-                return choice
-        estimate = scene.estimator.estimate + ("drag",)
-        choice = replace(choice, analytic_twin=twin, with_drag=make_model(name, replace(
-            scene, estimator=replace(scene.estimator, estimate=estimate))))
-    return choice
+    detectable = tuple(p for p in scene.estimator.detect if p not in scene.estimator.estimate)
+    if name.startswith("bullet"):
+        detectable = tuple(p for p in detectable if p in BULLET_DETECTABLE)
+    if choice.parametrisation != "global" or not detectable:
+        return choice
+    twin = None
+    if name == "bullet-global":
+        try:
+            twin = make_model("bounce-global", scene)
+        except InputError:  # boxes, friction: no analytic twin, no tests
+            return choice
+    return replace(choice, detectable=detectable, analytic_twin=twin,
+                   extended=cache(partial(_extended, name, scene)))
+
+
+def _extended(name: str, scene: Scene, param: str) -> ModelChoice:
+    return make_model(name, extended_scene(scene, param))
+
+
+def extended_scene(scene: Scene, param: str) -> Scene:
+    """The scene with what detecting `param` frees (DETECTABLE) estimated as well."""
+    settings = scene.estimator
+    added = tuple(p for p in DETECTABLE[param] if p not in settings.estimate)
+    return replace(scene, estimator=replace(settings, estimate=settings.estimate + added))
 
 
 def _model(name: str, scene: Scene) -> ModelChoice:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from fgphys.errors import InputError, read_input_file
-from fgphys.settings import (DYNAMICS_NOISE, KERNELS, PARAMETERS, POSE_COSTS, EstimatorSettings,
+from fgphys.settings import (DETECTABLE, DYNAMICS_NOISE, KERNELS, PARAMETERS, POSE_COSTS, EstimatorSettings,
                              settings_keys)
 
 
@@ -214,7 +214,15 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
                 if _number(sigma, f"{name}.{param}", source) <= 0:
                     raise InputError(f"{name}.{param}: {sigma} must be positive", source)
             values[key] = tuple((param, float(sigma)) for param, sigma in raw.items())
-        elif key in ("detect_impulses", "detect_drag"):
+        elif key == "detect":
+            if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+                raise InputError(f"{name}: expected a list of parameter names", source)
+            for param in raw:
+                if param not in DETECTABLE:
+                    raise InputError(f"{name}: '{param}' cannot be detected (one of: "
+                                     f"{', '.join(DETECTABLE)})", source)
+            values[key] = tuple(dict.fromkeys(raw))
+        elif key == "detect_impulses":
             if not isinstance(raw, bool):
                 raise InputError(f"{name}: expected true or false, got {raw!r}", source)
             values[key] = raw

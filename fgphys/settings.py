@@ -10,6 +10,10 @@ DYNAMICS_NOISE = ("adaptive", "paper")
 # what `estimate` may name (see fgphys.physical)
 PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
               "gravity_direction", "spin", "tangential_restitution")
+# What `detect` may name, and the parameters each frees: a tilt turns the floor about the
+# point under the world's origin, so a floor tilted about any other point is a tilt and a
+# height
+DETECTABLE = {"drag": ("drag",), "floor_tilt": ("floor_tilt", "floor_height")}
 POSE_COSTS = ("geodesic", "paper")  # as factors.rotation.POSE_COSTS
 
 
@@ -45,9 +49,10 @@ class EstimatorSettings:
     # unmodelled impulses (a hit, a kick): sequential RANSAC finds where one trajectory
     # ends and another begins, and each side is solved with its own (fgphys.impulses)
     detect_impulses: bool = True
-    # unmodelled air drag: a global model whose drag is not estimated tests whether freeing
-    # it explains the data significantly better, and if so estimates it (fgphys.smoother)
-    detect_drag: bool = True
+    # what the scene may have wrong: a global model tests whether freeing each of these
+    # (DETECTABLE) explains the data significantly better, and if so estimates it
+    # (fgphys.smoother); those in `estimate` are estimated anyway
+    detect: tuple[str, ...] = ("drag", "floor_tilt")
     # physical parameters to estimate (PARAMETERS, see fgphys.physical), each with a prior: the
     # configured value, and a standard deviation from `prior_sigma` (a table by name) or
     # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)

@@ -19,7 +19,7 @@ from fgphys import graph as graphs
 from fgphys import physical
 from fgphys.errors import InputError
 from fgphys.impulses import segmented_ransac
-from fgphys.models import ModelChoice, make_model
+from fgphys.models import ModelChoice, extended_scene, make_model
 from fgphys.noise import third_difference_sigma
 from fgphys.observations import Observations, cheapest_per_time
 from fgphys.ransac import RansacResult, ransac
@@ -39,10 +39,11 @@ AFFINE_MARGIN_SIGMAS = 5.0
 SEED_WINDOW_TIMES = 100  # beyond twice this many times, a local model is seeded by windows
 # other starting values of a global model's parameters (see _multi_start): most balls'
 MULTI_START = {"restitution": (0.5, 0.8), "drag": (0.2,)}
-# the drag test (see _with_drag_if_significant): LM iterations with drag free, and the
-# chi-square 0.999 quantile of one degree of freedom its likelihood ratio must pass
-DRAG_TEST_ITERATIONS = 3
-DRAG_TEST_CHI2 = 10.83
+# the tests of `[estimator] detect` (see _with_detected): LM iterations with and without
+# the parameter, and the chi-square 0.999 quantile (by degrees of freedom) their likelihood
+# ratio must pass
+DETECT_ITERATIONS = 3
+DETECT_CHI2 = {1: 10.83, 2: 13.82, 3: 16.27}
 # Beyond this many distinct times a batch solve takes too long to be useful (its passes
 # re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
 MAX_BATCH_TIMES = 10_000
@@ -111,8 +112,8 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         with np.errstate(over="raise", invalid="ignore"):
             result, theta, theta_cov, end = _smooth(obs, model, scene.estimator, covariances,
                                                     seeder)
-            if model.with_drag is not None:
-                scene, (result, theta, theta_cov) = _with_drag_if_significant(
+            if model.detectable:
+                scene, (result, theta, theta_cov) = _with_detected(
                     obs, scene, model, covariances, seeder, (result, theta, theta_cov), end)
         if theta is None:
             return result
@@ -129,48 +130,59 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
         raise EstimationError(f"model '{model.name}': the solver failed: {first}") from None
 
 
-def _with_drag_if_significant(obs, scene, fixed_model, covariances, seeder, fixed, end: _Start):
-    """(the scene, its solve): with drag estimated as well, if freeing drag explains the
-    data significantly better than its configured value does, else `fixed` as it is.
+def _with_detected(obs, scene, model, covariances, seeder, fixed, end: _Start):
+    """(the scene, its solve): with each of `model.detectable` (in turn: drag, then the
+    floor's tilt) estimated as well where freeing it explains the data significantly
+    better than its configured value does; `fixed` as it is where none does.
 
-    A global trajectory must obey its model exactly, so unmodelled air drag biases all of
-    it (a local model absorbs drag in its process noise). The test is a likelihood ratio:
-    DRAG_TEST_ITERATIONS of Levenberg-Marquardt with drag fixed and with it free, from
-    where the fixed solve ended (its noise level, its inliers and RANSAC's), against the
-    chi-square of one degree of freedom.
-    Drag that does not matter costs these few iterations; drag that does gets the full
-    solve, begun from there (RANSAC is not run again). A simulator is tested on its analytic
-    twin (the same physics without boxes) and then solved itself with drag. RANSAC's merge test of segments
-    (fgphys.impulses) frees drag too, or the drag's misfit would pass for a break."""
-    settings = scene.estimator
-    extended_scene = replace(scene, estimator=replace(
-        settings, estimate=settings.estimate + ("drag",)))
-    tested = fixed_model.analytic_twin or fixed_model
-    space = tested.with_drag.parameters
-    theta = space.theta0.copy()
-    _, old_theta, _ = fixed
-    if old_theta is not None:  # the parameters already estimated start where they ended
-        for name, value in zip(fixed_model.parameters.names, old_theta):
-            theta[space.names.index(name)] = value
+    A global trajectory must obey its model exactly, so air drag the scene does not
+    mention, or a floor it takes for level, biases all of it (a local model absorbs them in
+    its process noise). The test is a likelihood ratio: DETECT_ITERATIONS of
+    Levenberg-Marquardt with the parameter at its configured value and with it free, both
+    from where the solve ended (its noise level, its inliers and RANSAC's), against the
+    chi-square 0.999 quantile of its degrees of freedom. A parameter that does not matter
+    costs these few iterations; one that does gets the full solve, begun from there (RANSAC
+    is not run again). A simulator is tested on its analytic twin (the same physics
+    without boxes), then solved itself. RANSAC's merge test of segments (fgphys.impulses)
+    frees drag too, or drag's growing misfit would pass for a break."""
+    for param in model.detectable:
+        if param not in model.detectable:  # estimated since (a model extended on the way)
+            continue
+        tested = model.analytic_twin or model
+        solve_start = _significant(obs, scene.estimator, tested, tested.extended(param),
+                                   fixed[1], end)
+        if solve_start is None:
+            continue
+        model = model.extended(param)
+        scene = extended_scene(scene, param)
+        *fixed, end = _smooth(obs, model, scene.estimator, covariances, seeder, solve_start)
+    return scene, tuple(fixed)
+
+
+def _significant(obs, settings, tested, extended, theta, end: _Start) -> _Start | None:
+    """Where to begin the solve with the parameter `extended` adds, if its likelihood
+    ratio against `tested` (see _with_detected) passes; else None."""
+    space = extended.parameters
+    start_theta = space.theta0.copy()
+    if theta is not None:  # the parameters already estimated start where they ended
+        for name, value in zip(tested.parameters.names, theta):
+            start_theta[space.names.index(name)] = value
     times, row_time = obs.times()
-    # on the inliers of the fixed solve and of RANSAC's seed: a drag-free trajectory can
-    # have given up on a part of the flight that drag explains
+    # on the inliers of the solve and of RANSAC's seed: a trajectory without the parameter
+    # can have given up on a part of the flight that it explains
     rows = np.union1d(end.rows, np.flatnonzero(end.seed.inlier_rows))
-    short = replace(settings, max_iterations=DRAG_TEST_ITERATIONS)
+    short = replace(settings, max_iterations=DETECT_ITERATIONS)
     try:
         without = _solve(obs, tested, short, times, row_time, rows, end.noise, end.states,
-                         old_theta, end.breaks)
-        probe = _solve(obs, tested.with_drag, short, times, row_time, rows, end.noise,
-                       end.states, theta, end.breaks)
+                         theta, end.breaks)
+        probe = _solve(obs, extended, short, times, row_time, rows, end.noise, end.states,
+                       start_theta, end.breaks)
     except (FactorError, RuntimeError):
-        return scene, fixed
-    ratio = 2.0 * (without.costs[-1] - probe.costs[-1])
-    if not ratio > DRAG_TEST_CHI2:
-        return scene, fixed
-    start = replace(end, states=probe.states, theta=probe.theta, rows=rows)
-    result, theta, theta_cov, _ = _smooth(obs, fixed_model.with_drag, extended_scene.estimator,
-                                          covariances, seeder, start)
-    return extended_scene, (result, theta, theta_cov)
+        return None
+    added = space.size - (0 if theta is None else len(theta))
+    if not 2.0 * (without.costs[-1] - probe.costs[-1]) > DETECT_CHI2[added]:
+        return None
+    return replace(end, states=probe.states, theta=probe.theta, rows=rows)
 
 
 def _with_parameters(result: SmootherResult, scene: Scene, theta, theta_cov) -> SmootherResult:
@@ -354,8 +366,9 @@ def _window_seed(obs, model, settings):
     sequential, to find unmodelled impulses (fgphys.impulses)."""
     times, row_time = obs.times()
     if settings.detect_impulses and model.name not in ("cd", "cv"):
-        # drag free too (see _with_drag_if_significant), on a simulator's analytic twin
-        merge_model = (model.analytic_twin or model).with_drag or model
+        # drag free too (see _with_detected), on a simulator's analytic twin
+        tested = model.analytic_twin or model
+        merge_model = tested.extended("drag") if "drag" in model.detectable else model
         segmented = segmented_ransac(obs, model, settings, partial(_refit, merge_model, settings))
         seed, breaks = segmented.result, segmented.breaks
     else:

@@ -162,11 +162,13 @@ def _lifted_case(seed):
 def test_magnus_lift_takes_the_spin_of_the_orientations(seed):
     """The scene knows the Magnus coefficient but not the spin: with orientations observed,
     the lift acts with the spin fitted to them, and the positions come within 1.25x of the
-    same estimator told the true spin (without orientations, with no spin, 4-20x worse)."""
+    same estimator told the true spin (without orientations and with nothing detected, the
+    lift unmodelled, 3-20x worse; detected drag and floor tilt absorb part of it)."""
     scene, truth, obs, poses = _lifted_case(seed)
     rms = lambda r: float(np.sqrt(np.mean(np.sum((r.p_world - truth.p_world) ** 2, axis=1))))
     told = rms(smooth(obs, scene, "bounce-global"))
     unknown = replace(scene, spin=())
     from_poses = rms(smooth(poses, unknown, "bounce-global"))
     assert from_poses < 1.25 * told, (from_poses, told)
-    assert rms(smooth(obs, unknown, "bounce-global")) > 2.0 * from_poses
+    unmodelled = replace(unknown, estimator=replace(unknown.estimator, detect=()))
+    assert rms(smooth(obs, unmodelled, "bounce-global")) > 2.0 * from_poses

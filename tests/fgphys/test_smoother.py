@@ -215,7 +215,7 @@ def test_seed_model_that_cannot_seed_is_an_input_error(seed_model, message):
         smooth(obs, scene, "cv", seed_model=seed_model)
 
 
-# -- the drag test of global models (fgphys.smoother._with_drag_if_significant) -----------
+# -- the tests of `[estimator] detect` in global models (fgphys.smoother._with_detected) ---
 DRAG_CASE_SEEDS = range(2100, 2104)
 
 
@@ -246,10 +246,10 @@ def test_no_drag_found_where_there_is_none(name):
         assert smooth(case.obs, case.scene, "bounce-global").parameters == ()
 
 
-def test_detect_drag_false_keeps_the_configured_drag():
+def test_detect_nothing_keeps_the_configured_drag():
     from fgphys.cases import synthetic_case
 
     case = synthetic_case("drag", np.random.default_rng(2100))
     off = dataclasses.replace(case.scene, estimator=dataclasses.replace(
-        case.scene.estimator, detect_drag=False))
+        case.scene.estimator, detect=()))
     assert smooth(case.obs, off, "bounce-global").parameters == ()

@@ -95,6 +95,22 @@ def test_tilted_roll_with_the_tilt_estimated_beats_the_oracle_tuned_cv_rts(rende
     assert abs(tilt - rolling) < 0.3 * abs(rolling)
 
 
+@pytest.mark.slow
+def test_tilted_roll_finds_the_tilt_the_scene_does_not_give(rendered):
+    """The rendered scene says the floor is level; bounce-global's test of the floor
+    (`[estimator] detect`) finds it tilted, estimates tilt and height, and then beats the
+    oracle-tuned RTS as when told to estimate the tilt."""
+    seq = rendered("c", frames=60)
+    scene = load_scene(seq.scene)
+    assert scene.floor_tilt == () and scene.estimator.estimate == ()
+    result = track(seq.video, scene, "bounce-global")
+    found = {p.name: p.value for p in result.estimate.parameters}
+    assert set(found) == {"floor_tilt", "floor_height"}
+    true_tilt = np.radians(paper_sequence("c", HOLDOUT_SEED, 60).floor_tilt_deg)
+    assert np.sign(found["floor_tilt"][0]) == np.sign(true_tilt)
+    assert _rms_px(result, seq.truth) < _oracle_rts_px(result, seq.truth)
+
+
 def test_scale_from_the_ball_when_px_per_m_is_missing(rendered):
     seq = rendered("b", frames=40)
     scene = load_scene(seq.scene)

@@ -17,7 +17,6 @@ from factors.parameters import ParameterSpace
 from fgphys.errors import InputError
 from fgphys.physical import parameter_space
 from fgphys.scene import Scene, floor_normal
-from fgphys.settings import DETECTABLE
 
 # of fgphys.settings.DETECTABLE, what the bullet models can estimate (their floor is level)
 BULLET_DETECTABLE = ("drag",)
@@ -31,9 +30,9 @@ class ModelChoice:
     parametrisation: str  # "none", "local" or "global"
     dynamics: DynamicsModel | None
     parameters: ParameterSpace | None = None  # what `[estimator] estimate` asks for
-    # The parameters the smoother tests for (`[estimator] detect`, fgphys.smoother) and
-    # `extended(name)`: the same model with that one estimated as well, built when first
-    # asked for (a simulator's is a pybullet world). Global models only.
+    # What the smoother tests for (`[estimator] detect`, fgphys.smoother) and
+    # `extended(params)`: the same model with those parameters estimated as well, built when
+    # first asked for (a simulator's is a pybullet world). Global models only.
     detectable: tuple[str, ...] = ()
     extended: Callable[[str], "ModelChoice"] | None = field(default=None, compare=False,
                                                             repr=False)
@@ -73,14 +72,14 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
                    extended=cache(partial(_extended, name, scene)))
 
 
-def _extended(name: str, scene: Scene, param: str) -> ModelChoice:
-    return make_model(name, extended_scene(scene, param))
+def _extended(name: str, scene: Scene, params: tuple[str, ...]) -> ModelChoice:
+    return make_model(name, extended_scene(scene, params))
 
 
-def extended_scene(scene: Scene, param: str) -> Scene:
-    """The scene with what detecting `param` frees (DETECTABLE) estimated as well."""
+def extended_scene(scene: Scene, params: tuple[str, ...]) -> Scene:
+    """The scene with `params` estimated as well."""
     settings = scene.estimator
-    added = tuple(p for p in DETECTABLE[param] if p not in settings.estimate)
+    added = tuple(p for p in params if p not in settings.estimate)
     return replace(scene, estimator=replace(settings, estimate=settings.estimate + added))
 
 

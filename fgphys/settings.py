@@ -10,10 +10,12 @@ DYNAMICS_NOISE = ("adaptive", "paper")
 # what `estimate` may name (see fgphys.physical)
 PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
               "gravity_direction", "spin", "tangential_restitution")
-# What `detect` may name, and the parameters each frees: a tilt turns the floor about the
-# point under the world's origin, so a floor tilted about any other point is a tilt and a
-# height
-DETECTABLE = {"drag": ("drag",), "floor_tilt": ("floor_tilt", "floor_height")}
+# What `detect` may name: (the parameters freed on both sides of its test, those tested).
+# A tilt turns the floor about the point under the world's origin, so a floor tilted about
+# any other point is a tilt and a height; the tilt is tested with the height free on both
+# sides, so that a floor merely a little higher or lower (or a detector's bias at the
+# bounces) is not taken for a tilt.
+DETECTABLE = {"drag": ((), ("drag",)), "floor_tilt": (("floor_height",), ("floor_tilt",))}
 POSE_COSTS = ("geodesic", "paper")  # as factors.rotation.POSE_COSTS
 
 

@@ -24,7 +24,7 @@ from fgphys.noise import third_difference_sigma
 from fgphys.observations import Observations, cheapest_per_time
 from fgphys.ransac import RansacResult, ransac
 from fgphys.scene import Scene
-from fgphys.settings import EstimatorSettings
+from fgphys.settings import DETECTABLE, EstimatorSettings
 
 # sqrt of the chi-square 0.999 quantile for 2 and 3 degrees of freedom: the final gate
 CHI_GATE = {2: 3.7169, 3: 4.0331}
@@ -132,14 +132,14 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
 
 def _with_detected(obs, scene, model, covariances, seeder, fixed, end: _Start):
     """(the scene, its solve): with each of `model.detectable` (in turn: drag, then the
-    floor's tilt) estimated as well where freeing it explains the data significantly
-    better than its configured value does; `fixed` as it is where none does.
+    floor's tilt and height) estimated as well where freeing it explains the data
+    significantly better than its configured value does; `fixed` as it is where none does.
 
     A global trajectory must obey its model exactly, so air drag the scene does not
     mention, or a floor it takes for level, biases all of it (a local model absorbs them in
     its process noise). The test is a likelihood ratio: DETECT_ITERATIONS of
-    Levenberg-Marquardt with the parameter at its configured value and with it free, both
-    from where the solve ended (its noise level, its inliers and RANSAC's), against the
+    Levenberg-Marquardt with the parameter at its configured value and with it free (what
+    DETECTABLE frees with it free on both sides), both from where the solve ended (its noise level, its inliers and RANSAC's), against the
     chi-square 0.999 quantile of its degrees of freedom. A parameter that does not matter
     costs these few iterations; one that does gets the full solve, begun from there (RANSAC
     is not run again). A simulator is tested on its analytic twin (the same physics
@@ -148,41 +148,52 @@ def _with_detected(obs, scene, model, covariances, seeder, fixed, end: _Start):
     for param in model.detectable:
         if param not in model.detectable:  # estimated since (a model extended on the way)
             continue
-        tested = model.analytic_twin or model
-        solve_start = _significant(obs, scene.estimator, tested, tested.extended(param),
-                                   fixed[1], end)
+        freed, tested = DETECTABLE[param]
+        twin = model.analytic_twin or model
+        names = () if model.parameters is None else model.parameters.names
+        solve_start = _significant(obs, scene.estimator, twin.extended(freed),
+                                   twin.extended(freed + tested), names, fixed[1], end)
         if solve_start is None:
             continue
-        model = model.extended(param)
-        scene = extended_scene(scene, param)
+        model = model.extended(freed + tested)
+        scene = extended_scene(scene, freed + tested)
         *fixed, end = _smooth(obs, model, scene.estimator, covariances, seeder, solve_start)
     return scene, tuple(fixed)
 
 
-def _significant(obs, settings, tested, extended, theta, end: _Start) -> _Start | None:
-    """Where to begin the solve with the parameter `extended` adds, if its likelihood
-    ratio against `tested` (see _with_detected) passes; else None."""
-    space = extended.parameters
-    start_theta = space.theta0.copy()
-    if theta is not None:  # the parameters already estimated start where they ended
-        for name, value in zip(tested.parameters.names, theta):
-            start_theta[space.names.index(name)] = value
+def _significant(obs, settings, without: ModelChoice, extended: ModelChoice, names, theta,
+                 end: _Start) -> _Start | None:
+    """Where to begin the solve with the parameters `extended` has and `without` has not,
+    if their likelihood ratio (see _with_detected) passes; else None. `theta` (parameters
+    `names`) is where the solve ended."""
     times, row_time = obs.times()
     # on the inliers of the solve and of RANSAC's seed: a trajectory without the parameter
     # can have given up on a part of the flight that it explains
     rows = np.union1d(end.rows, np.flatnonzero(end.seed.inlier_rows))
     short = replace(settings, max_iterations=DETECT_ITERATIONS)
-    try:
-        without = _solve(obs, tested, short, times, row_time, rows, end.noise, end.states,
-                         theta, end.breaks)
-        probe = _solve(obs, extended, short, times, row_time, rows, end.noise, end.states,
-                       start_theta, end.breaks)
-    except (FactorError, RuntimeError):
+    probes = []
+    for model in (without, extended):
+        start = _theta_in(model.parameters, names, theta)
+        try:
+            probes.append(_solve(obs, model, short, times, row_time, rows, end.noise,
+                                 end.states, start, end.breaks))
+        except (FactorError, RuntimeError):
+            return None
+    size = lambda m: 0 if m.parameters is None else m.parameters.size
+    ratio = 2.0 * (probes[0].costs[-1] - probes[1].costs[-1])
+    if not ratio > DETECT_CHI2[size(extended) - size(without)]:
         return None
-    added = space.size - (0 if theta is None else len(theta))
-    if not 2.0 * (without.costs[-1] - probe.costs[-1]) > DETECT_CHI2[added]:
+    return replace(end, states=probes[1].states, theta=probes[1].theta, rows=rows)
+
+
+def _theta_in(space, names, theta) -> np.ndarray | None:
+    """`space`'s starting theta, with the parameters `names` at `theta`'s values."""
+    if space is None:
         return None
-    return replace(end, states=probe.states, theta=probe.theta, rows=rows)
+    out = space.theta0.copy()
+    for name, value in zip(names, () if theta is None else theta):
+        out[space.names.index(name)] = value
+    return out
 
 
 def _with_parameters(result: SmootherResult, scene: Scene, theta, theta_cov) -> SmootherResult:
@@ -367,8 +378,8 @@ def _window_seed(obs, model, settings):
     times, row_time = obs.times()
     if settings.detect_impulses and model.name not in ("cd", "cv"):
         # drag free too (see _with_detected), on a simulator's analytic twin
-        tested = model.analytic_twin or model
-        merge_model = tested.extended("drag") if "drag" in model.detectable else model
+        twin = model.analytic_twin or model
+        merge_model = twin.extended(("drag",)) if "drag" in model.detectable else model
         segmented = segmented_ransac(obs, model, settings, partial(_refit, merge_model, settings))
         seed, breaks = segmented.result, segmented.breaks
     else:

@@ -13,6 +13,10 @@ frame of each sequence, each model's estimate (white), the no-dynamics estimate 
 the detections (yellow) and the label (red cross, joined to the estimates), as the
 paper's Fig. 6 does. A model that cannot be built is "n/a"; one that fails is "failed".
 
+Both figures run the paper's estimator: the scene as the renderer tells it (a level floor),
+nothing detected (`[estimator] detect = []`). A third table, detected.csv, runs the global
+models as fgphys does by default, testing for drag and a tilted floor (fgphys.smoother).
+
     python scripts/reproduce_2d.py --out DIR [--seed 0]
 """
 
@@ -21,7 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -34,6 +38,7 @@ from fgphys.smoother import EstimationError, smooth
 from fgphys.video import check_track_scene, detect_video, planar_camera, to_observations, video_scene
 
 MODELS = ("none", "cd", "cv", "bounce-local", "bounce-global", "bullet-local", "bullet-global")
+DETECTING_MODELS = ("bounce-global", "bullet-global")  # the ones `detect` applies to
 SEED_MODEL = "bounce-local"  # "the collision RANSAC" of Fig. 5
 FIG6_MODELS = ("cd", "cv", "bounce-local", "bounce-global")
 TITLES = {"a": "(a) bounce, glare, blur", "b": "(b) bounce behind a box",
@@ -68,7 +73,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     (out / "videos").mkdir(parents=True, exist_ok=True)
-    outcomes = {"fig4": {}, "fig5": {}}
+    outcomes = {"fig4": {}, "fig5": {}, "detected": {}}
     frames_of = {}
     for name in PAPER_SEQUENCES:
         seq = render_sequence(paper_sequence(name, args.seed), out / "videos")
@@ -78,18 +83,25 @@ def main(argv=None) -> int:
         camera, _ = planar_camera(scene, detections)
         obs = to_observations(detections, camera)
         scene = video_scene(scene, camera, detections.model.radius_px)
+        paper = replace(scene, estimator=replace(scene.estimator, detect=()))
         for figure, seed_model in (("fig4", None), ("fig5", SEED_MODEL)):
             for model in MODELS:
-                outcomes[figure][name, model] = run_model(obs, scene, camera, seq.truth.uv_px,
+                outcomes[figure][name, model] = run_model(obs, paper, camera, seq.truth.uv_px,
                                                           model, seed_model)
+        for model in DETECTING_MODELS:
+            outcomes["detected"][name, model] = run_model(obs, scene, camera, seq.truth.uv_px,
+                                                          model, None)
         frames_of[name] = (seq, detections)
         print(f"{name}: " + "  ".join(_cell(outcomes["fig4"][name, m]) + f" {m}" for m in MODELS),
               file=sys.stderr)
     for figure, title in (("fig4", "Fig. 4: each model for RANSAC and refinement"),
                           ("fig5", f"Fig. 5: RANSAC by {SEED_MODEL}, refinement by each model")):
-        _write_csv(out / f"{figure}.csv", outcomes[figure])
+        _write_csv(out / f"{figure}.csv", outcomes[figure], MODELS)
         _bar_chart(out / f"{figure}.png", outcomes[figure], title)
-        print(_table(title, outcomes[figure]))
+        print(_table(title, outcomes[figure], MODELS))
+    _write_csv(out / "detected.csv", outcomes["detected"], DETECTING_MODELS)
+    print(_table("fgphys's default: drag and a tilted floor detected (Fig. 4's set-up)",
+                 outcomes["detected"], DETECTING_MODELS))
     for name, (seq, detections) in frames_of.items():
         _fig6(out / f"fig6_{name}.png", name, seq, detections, outcomes["fig4"])
     print(f"videos, labels and scenes in {out / 'videos'}; tables and figures in {out}")
@@ -102,20 +114,20 @@ def _cell(outcome: Outcome) -> str:
     return "n/a" if outcome.status == "n/a" else "failed"
 
 
-def _table(title: str, outcomes: dict) -> str:
-    lines = [title, f"{'RMS px':<27}" + "".join(f"{m:>14}" for m in MODELS)]
+def _table(title: str, outcomes: dict, models) -> str:
+    lines = [title, f"{'RMS px':<27}" + "".join(f"{m:>14}" for m in models)]
     for name in PAPER_SEQUENCES:
         lines.append(f"{TITLES[name]:<27}" + "".join(f"{_cell(outcomes[name, m]):>14}"
-                                                    for m in MODELS))
+                                                    for m in models))
     return "\n".join(lines) + "\n"
 
 
-def _write_csv(path: Path, outcomes: dict) -> None:
+def _write_csv(path: Path, outcomes: dict, models) -> None:
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(["sequence", "model", "rms_px", "status"])
         for name in PAPER_SEQUENCES:
-            for model in MODELS:
+            for model in models:
                 o = outcomes[name, model]
                 writer.writerow([name, model, "" if o.rms_px is None else f"{o.rms_px:.4f}",
                                  o.status])

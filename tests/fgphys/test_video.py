@@ -61,8 +61,11 @@ def test_every_frame_gets_a_row_and_the_observations_follow_the_detections(rende
 def test_bouncing_best_physics_model_within_4_px(rendered, name):
     seq = rendered(name, frames=60)
     scene = load_scene(seq.scene)
-    errors = {m: _rms_px(track(seq.video, scene, m), seq.truth) for m in BOUNCE_MODELS}
+    results = {m: track(seq.video, scene, m) for m in BOUNCE_MODELS}
+    errors = {m: _rms_px(r, seq.truth) for m, r in results.items()}
     assert min(errors.values()) < BOUNCE_BOUND_PX, errors
+    # the render's physics is the scene's: nothing for `detect` to find
+    assert results["bounce-global"].estimate.parameters == ()
 
 
 @pytest.mark.slow

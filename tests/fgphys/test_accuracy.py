@@ -111,3 +111,34 @@ def test_table_tennis_like_flights_beat_tuned_rts():
                       / rms(cv, truth.p_world))
     ratios = np.array(ratios)
     assert np.sum(ratios < 1.0) >= 8 and np.median(ratios) < 0.8, ratios
+
+
+def test_real_flight_drag_and_scale_agree_with_an_independent_fit():
+    """With drag and the scale estimated (the source's scale as a camera of 1 unit per
+    metre), bounce-global's values on the real throw match a plain least-squares fit of
+    the same physics by scipy's solve_ivp to within 3 of the marginal sigmas (both put g at
+    9.26 at the source's scale, not 9.81; drag 0.044 1/m)."""
+    from dataclasses import replace
+
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import least_squares
+
+    from fgphys.cases import TRACKER_ERRORS
+
+    scene, t, p, obs, _ = basketball(real_recording("basketball-throw-60fps.csv"), slice(0, 0))
+    scene = replace(scene, camera={"px_per_m": 1.0}, estimator=replace(
+        scene.estimator, estimate=("drag", "px_per_m")))
+    found = {q.name: q for q in smooth(obs, scene, "bounce-global").parameters}
+    good = np.ones(len(t), dtype=bool)
+    good[list(TRACKER_ERRORS)] = False
+
+    def residuals(x):  # observed units: gravity 9.81 x scale, drag / scale
+        g, k = 9.81 * x[4], x[5] / x[4]
+        flight = lambda _, y: np.r_[y[2:], -k * np.linalg.norm(y[2:]) * y[2:] + [0.0, -g]]
+        y = solve_ivp(flight, (t[0], t[-1]), x[:4], t_eval=t, rtol=1e-10, atol=1e-12).y
+        return (y[:2].T - p)[good].ravel()
+
+    x0 = np.r_[p[1] - (p[2] - p[1]), (p[2] - p[1]) * 60.0, 1.0, 0.0]
+    fit = least_squares(residuals, x0, x_scale=np.r_[1.0, 1.0, 1.0, 1.0, 0.01, 0.01]).x
+    for name, value in (("px_per_m", fit[4]), ("drag", fit[5])):
+        assert abs(found[name].value[0] - value) < 3.0 * found[name].sigma[0], (name, found[name], value)

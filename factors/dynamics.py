@@ -124,7 +124,9 @@ class Bounce:
     The floor is the plane at `floor_height` along -gravity; the ball's centre touches it
     at `floor_height + radius`. A contact reflects the normal velocity times
     `restitution`; when the normal speed after a contact falls to `rest_speed` or below,
-    the ball stays on the floor and rolls on (damped, frictionless). Any number of
+    the ball stays on the floor and rolls on (damped): on a tilted floor downhill with
+    gravity's part along it over 1 + `inertia` (I / (m r^2): 0.4 a solid ball rolling
+    without slipping, 2/3 a hollow one, 0 a frictionless slide). Any number of
     contacts may fall inside one step. Backwards in time the same code runs on the
     time-reversed system (velocity negated, damping negated, restitution inverted), which
     is exact through damping and bounces; only a ball at rest cannot be traced back to
@@ -141,7 +143,7 @@ class Bounce:
     def __init__(self, gravity, floor_height: float | None, radius: float, restitution: float,
                  damping: float = 0.0, rest_speed: float = 1e-3, name: str = "bounce",
                  drag: float = 0.0, floor_normal=None, spin=None, magnus: float = 0.0,
-                 tangential_restitution: float = 1.0):
+                 tangential_restitution: float = 1.0, inertia: float = 0.0):
         self.gravity = np.asarray(gravity, dtype=float)
         self.dim = self.gravity.size
         self.state_dim = 2 * self.dim
@@ -161,6 +163,10 @@ class Bounce:
         if floor_height is not None and self.g_norm <= 0.0:
             raise ValueError("gravity must pull the ball towards the floor")
         self.g_tan = self.gravity + self.g_norm * up
+        # resting on the floor, the ball rolls: the floor's friction takes this share of
+        # g_tan to spin it up (none if it slides)
+        self.inertia = float(inertia)
+        self.g_rest = self.g_tan / (1.0 + self.inertia)
         self.floor_height = None if floor_height is None else float(floor_height)
         self.radius = float(radius)
         self.contact_height = (-math.inf if floor_height is None
@@ -319,9 +325,10 @@ class Bounce:
         events = 0
         resting = False
         while t_left > 0.0:
-            if resting:  # sliding on the floor: downhill if it is tilted
+            if resting:  # rolling on the floor: downhill if it is tilted
                 a, b, decay = flight_coefficients(t_left, damping)
-                p_tan, v_tan = p_tan + a * v_tan + b * g_tan, decay * v_tan + a * g_tan
+                g_rest = self.g_rest
+                p_tan, v_tan = p_tan + a * v_tan + b * g_rest, decay * v_tan + a * g_rest
                 break
             t_hit = self._time_to_contact(h - floor, vn, t_left, damping)
             t_fly = t_left if t_hit is None else t_hit
@@ -359,7 +366,11 @@ class Bounce:
                 p, v = self._slide_with_drag(p, v, t_left, damping, air)
                 break
             hit = None
-            while t_left > 0.0:
+            # on (or in) the floor and not leaving it: a contact now, as the closed form
+            # has it (a ball set down at rest rests, rather than sinking a substep first)
+            if float(up @ p) - floor <= 0.0 and float(up @ v) <= 0.0:
+                hit = 0.0
+            while t_left > 0.0 and hit is None:
                 h = min(self._substep(v, air), t_left)
                 gap0 = float(up @ p) - floor
                 p1, v1, m = _rk4(p, v, h, self.gravity, damping, air, jac is not None)
@@ -379,7 +390,7 @@ class Bounce:
             p = p + (floor - float(up @ p)) * up  # exactly on the floor
             e, e_t = bounce
             v_plus = _bounced(v, up, e, e_t)
-            if jac is not None:  # the saltation matrix, as in _saltation_jacobian
+            if jac is not None and vn != 0.0:  # the saltation matrix, as in _saltation_jacobian
                 reflect = np.eye(2 * d)
                 reflect[d:, d:] = e_t * np.eye(d) - (e + e_t) * np.outer(up, up)
                 field_minus = np.concatenate([v, _drag_accel(v, self.gravity, damping, air)])
@@ -402,7 +413,7 @@ class Bounce:
         air = _Air(air.drag, None)
         while duration > 0.0:
             h = min(self._substep(v, air), duration)
-            p, v, _ = _rk4(p, v, h, self.g_tan, damping, air, False)
+            p, v, _ = _rk4(p, v, h, self.g_rest, damping, air, False)
             v = v - float(up @ v) * up  # rounding only: the field has no normal part
             duration -= h
         return p, v

@@ -111,7 +111,7 @@ def _model(name: str, scene: Scene) -> ModelChoice:
     model = Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
                    scene.linear_damping, name="bounce", drag=scene.drag,
                    floor_normal=floor_normal(scene), spin=scene.spin, magnus=scene.magnus,
-                   tangential_restitution=scene.tangential_restitution)
+                   tangential_restitution=scene.tangential_restitution, inertia=scene.inertia)
     return ModelChoice(name, "global" if name.endswith("global") else "local", model)
 
 

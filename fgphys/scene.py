@@ -34,6 +34,9 @@ class Scene:
     mass: float = 1.0
     restitution: float = 1.0
     tangential_restitution: float = 1.0  # the velocity along the floor kept at a bounce
+    # I / (m r^2): on a tilted floor a resting ball rolls down with g sin(tilt) / (1 + it);
+    # 0 (the default) a frictionless slide, 0.4 a solid ball rolling, 2/3 a hollow one
+    inertia: float = 0.0
     linear_damping: float = 0.0
     friction: float = 0.0
     drag: float = 0.0
@@ -53,7 +56,7 @@ class Scene:
 
 _WORLD_KEYS = {"gravity", "floor_height", "floor_tilt", "box"}
 _BALL_KEYS = {"radius", "mass", "restitution", "tangential_restitution", "linear_damping",
-              "friction", "drag", "magnus", "spin"}
+              "friction", "drag", "magnus", "spin", "inertia"}
 _BOX_KEYS = {"center", "half_extents", "restitution"}
 _CAMERA_KEYS = {"kind", "px_per_m", "origin_px", "fps"}
 _TRACK_KEYS = {"first_bbox", "bbox_frame"}
@@ -118,6 +121,10 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     if not 0.0 <= tangential <= 1.0:
         raise InputError(f"ball.tangential_restitution: {tangential} is outside [0, 1]", source)
     damping = _number(ball.get("linear_damping", 0.0), "ball.linear_damping", source)
+    inertia = _number(ball.get("inertia", defaults.inertia), "ball.inertia", source)
+    if not 0.0 <= inertia <= 1.0:
+        raise InputError(f"ball.inertia: {inertia} is outside [0, 1] (I / (m r^2): 0.4 a "
+                         "solid ball, 2/3 a hollow one)", source)
     friction = _number(ball.get("friction", 0.0), "ball.friction", source)
     drag = _number(ball.get("drag", 0.0), "ball.drag", source)
     magnus = _number(ball.get("magnus", 0.0), "ball.magnus", source)
@@ -164,7 +171,8 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
 
     return Scene(
         gravity=gravity, floor_height=floor, floor_tilt=tuple(tilt or ()), radius=radius, mass=mass,
-        restitution=restitution, tangential_restitution=tangential, linear_damping=damping, friction=friction, drag=drag,
+        restitution=restitution, tangential_restitution=tangential, inertia=inertia,
+        linear_damping=damping, friction=friction, drag=drag,
         magnus=magnus, spin=tuple(spin or ()),
         boxes=tuple(boxes), camera=dict(camera), track=dict(track),
         estimator=_estimator(_table(data, "estimator", source), source),

@@ -17,7 +17,7 @@ from factors.dynamics import Bounce, LinearFlight
 from factors.rotation import canonical, paper_length, quat_exp, quat_multiply, spin_rotations
 from fgphys.models import bullet_dynamics
 from fgphys.observations import Observations
-from fgphys.scene import Scene
+from fgphys.scene import Scene, floor_normal
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ def _exact_model(scene):
     if scene.floor_height is None:
         return LinearFlight(scene.gravity, scene.linear_damping)
     return Bounce(scene.gravity, scene.floor_height, scene.radius, scene.restitution,
-                  scene.linear_damping)
+                  scene.linear_damping, floor_normal=floor_normal(scene), inertia=scene.inertia)
 
 
 def _integrate_with_drag(scene, state, t_s, drag, substep):

@@ -16,6 +16,10 @@ def _cases():
     # (id, model, state, dt): dt chosen for flight only, through bounces, and backwards
     flying3 = np.array([0.3, -0.2, 3.0, 1.5, 0.4, 2.0])
     flying2 = np.array([0.3, 2.0, 1.5, 1.0])
+    # 5 cm above the floor of normal (0.08, 1) (contact height 0.2 along it), landing
+    normal = np.array([0.08, 1.0]) / np.hypot(0.08, 1.0)
+    landing2 = np.r_[0.3 * np.array([normal[1], -normal[0]]) + 0.25 * normal,
+                     1.2 * np.array([normal[1], -normal[0]]) - 0.3 * normal]
     return [
         ("cd-3d", ConstantDisplacement(3), np.array([1.0, 2.0, 3.0]), 0.1),
         ("cv-2d", constant_velocity(2), flying2, 0.1),
@@ -35,6 +39,14 @@ def _cases():
          flying3, 1.2),
         ("bounce-tilted-drag-2d", Bounce(G2, 0.0, 0.2, 0.8, drag=0.1, floor_normal=(0.08, 1.0)),
          flying2, 1.4),
+        # landing on a tilted floor, coming to rest and rolling down it (a solid ball), in
+        # closed form and integrated (a state resting on the floor is a kink: lifted, it
+        # flies; so the cases start above it)
+        ("bounce-tilted-rolls-2d", Bounce(G2, 0.0, 0.2, 0.3, floor_normal=(0.08, 1.0),
+                                          inertia=0.4, rest_speed=0.5), landing2, 1.5),
+        ("bounce-tilted-rolls-drag-2d", Bounce(G2, 0.0, 0.2, 0.3, floor_normal=(0.08, 1.0),
+                                               inertia=0.4, drag=0.1, rest_speed=0.5),
+         landing2, 1.5),
         # friction at a bounce as tangential restitution, in closed form and integrated
         ("bounce-tangential-3d", Bounce(G3, 0.0, 0.5, 0.8, tangential_restitution=0.7), flying3, 1.2),
         ("bounce-tangential-drag-2d", Bounce(G2, 0.0, 0.2, 0.9, drag=0.1, tangential_restitution=0.8),

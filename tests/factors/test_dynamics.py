@@ -30,6 +30,13 @@ def test_backwards_undoes_forwards(name, model, state, dt):
         with pytest.raises(FactorError, match="forwards only"):
             model.step(state, -abs(dt))
         return
+    if hasattr(model, "step_with_events") and model.step_with_events(state, dt)[2]:
+        # it ends at rest: when it landed cannot be traced back, so backwards it rolls on
+        # along the floor
+        back = model.step(model.step(state, dt), -dt)
+        assert abs(model.up @ back[:model.dim] - model.contact_height) < 1e-9
+        assert abs(model.up @ back[model.dim:]) < 1e-9
+        return
     np.testing.assert_allclose(model.step(model.step(state, dt), -dt), state, rtol=1e-9, atol=1e-9)
 
 
@@ -157,14 +164,22 @@ def test_drag_bounces_match_an_independent_fine_integrator():
     assert events >= 3
 
 
-def test_tilted_floor_rolls_downhill():
-    """At rest on a floor tilted by angle a the ball slides (frictionless) with g sin a."""
+@pytest.mark.parametrize("inertia", [0.0, 0.4, 2.0 / 3.0], ids=["slides", "solid", "hollow"])
+@pytest.mark.parametrize("drag", [0.0, 0.1], ids=["closed-form", "integrated"])
+def test_tilted_floor_rolls_downhill(inertia, drag):
+    """At rest on a floor tilted by angle a the ball rolls down with g sin a / (1 + k), k =
+    I / (m r^2) (0: slides, frictionless), along the floor; with drag, that against the
+    closed form of the speed under drag along a line."""
     a = 0.05
-    model = Bounce(G2, 0.0, 0.1, 0.5, floor_normal=(-np.sin(a), np.cos(a)))
+    model = Bounce(G2, 0.0, 0.1, 0.5, floor_normal=(-np.sin(a), np.cos(a)), inertia=inertia,
+                   drag=drag)
     state = np.array([0.0, 0.1 / np.cos(a), 0.0, 0.0])  # on the floor at x = 0
     out = model.step(state, 2.0)
     downhill = np.array([np.cos(a), np.sin(a)])  # along the floor, which rises with x
-    np.testing.assert_allclose(out[2:] @ downhill, -9.81 * np.sin(a) * 2.0, rtol=1e-9)
+    accel = 9.81 * np.sin(a) / (1.0 + inertia)
+    # dv/dt = accel - drag v^2 from rest: v = sqrt(accel / drag) tanh(sqrt(accel drag) t)
+    speed = accel * 2.0 if drag == 0.0 else np.sqrt(accel / drag) * np.tanh(np.sqrt(accel * drag) * 2.0)
+    np.testing.assert_allclose(out[2:] @ downhill, -speed, rtol=1e-8)
     assert abs(model.up @ out[:2] - 0.1) < 1e-12  # it stays on the floor
 
 

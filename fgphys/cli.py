@@ -117,7 +117,7 @@ def _smooth(args) -> int:
             log.log_observations(obs)
             log.log_estimate(obs, result)
     write_estimate(args.out, result)
-    _write_params(args, result)
+    _write_params(args, result, scene)
     observed = int((result.inlier == result.inlier).sum())
     inliers = int((result.inlier == 1.0).sum())
     noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
@@ -254,7 +254,7 @@ def _track(args) -> int:
             log.log_track(args.video, result)
     estimate = result.estimate
     write_track_estimate(args.out, range(result.detections.n_frames), result.uv_px, estimate)
-    _write_params(args, estimate)
+    _write_params(args, estimate, scene)
     for note in result.notes:
         print(f"fgphys: {note}", file=sys.stderr)
     detected = int((estimate.inlier == estimate.inlier).sum())
@@ -279,30 +279,33 @@ def _print_breaks(result) -> None:
 def _check_params_out(args, scene) -> None:
     if args.params_out is None:
         return
-    if not scene.estimator.estimate:
+    detects = args.model.endswith("global") and scene.estimator.detect
+    if not scene.estimator.estimate and not detects:
         raise InputError("--params-out: the scene's [estimator] estimate names no parameters "
-                         "to estimate", args.config)
+                         f"to estimate, and model '{args.model}' detects none", args.config)
     if args.model == "none":
         raise InputError("--params-out: model 'none' estimates no parameters")
     _check_out_dir(args.params_out)
 
 
-def _write_params(args, result) -> None:
-    """PARAMS.json: {"restitution": {"value": 0.74, "sigma": 0.01}, ...}; a vector
-    parameter (floor_tilt, gravity_direction) has lists; sigma is null where GTSAM could
-    not compute the marginals."""
-    if args.params_out is None:
-        return
-    import json
+def _write_params(args, result, scene) -> None:
+    """PARAMS.json, if asked for: {"restitution": {"value": 0.74, "sigma": 0.01}, ...}; a
+    vector parameter (floor_tilt, gravity_direction) has lists; sigma is null where GTSAM
+    could not compute the marginals; {} where nothing was estimated or detected. The values
+    are printed either way, those `[estimator] detect` found marked so."""
+    if args.params_out is not None:
+        import json
 
-    from fgphys.atomic import write_text_atomic
+        from fgphys.atomic import write_text_atomic
 
-    text = json.dumps({p.name: p.as_json() for p in result.parameters}, indent=2) + "\n"
-    write_text_atomic(args.params_out, text)
+        text = json.dumps({p.name: p.as_json() for p in result.parameters}, indent=2) + "\n"
+        write_text_atomic(args.params_out, text)
     for p in result.parameters:
         sigma = "" if p.sigma is None else " +- " + ", ".join(f"{s:.3g}" for s in p.sigma)
-        print(f"{p.name} = {', '.join(f'{v:.4g}' for v in p.value)}{sigma} {p.unit}".rstrip(),
-              file=sys.stderr)
+        found = ("" if p.name in scene.estimator.estimate
+                 else "  (detected: the scene leaves it out; see [estimator] detect)")
+        print(f"{p.name} = {', '.join(f'{v:.4g}' for v in p.value)}{sigma} {p.unit}".rstrip()
+              + found, file=sys.stderr)
 
 
 def _check_out_dir(path: str) -> None:

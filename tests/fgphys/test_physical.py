@@ -88,6 +88,22 @@ def test_params_out_round_trip(tmp_path):
     assert "restitution = " in done.stderr
 
 
+def test_detected_drag_is_printed_and_written(tmp_path):
+    """A scene that says nothing of drag, a flight with it: `smooth` prints the drag it
+    detected, marked as such, and --params-out holds it."""
+    from fgphys.cases import synthetic_case
+
+    case = synthetic_case("drag", np.random.default_rng(2101))
+    write_observations(tmp_path / "obs.csv", case.obs)
+    (tmp_path / "scene.toml").write_text(SCENE)
+    done = run("smooth", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
+               "bounce-global", "--out", tmp_path / "est.csv", "--params-out", tmp_path / "p.json")
+    assert done.returncode == 0, done.stderr
+    params = json.loads((tmp_path / "p.json").read_text())
+    assert set(params) == {"drag"} and abs(params["drag"]["value"] - 0.05) < 0.01
+    assert "drag = " in done.stderr and "(detected" in done.stderr
+
+
 @pytest.mark.parametrize("extra, args, message", [
     ("[estimator]\nestimate = [\"mass\"]\n", (), "unknown parameter 'mass'"),
     ("[estimator]\nestimate = [\"drag\", \"drag\"]\n", (), "named twice"),

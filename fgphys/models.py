@@ -34,8 +34,8 @@ class ModelChoice:
     # `extended(params)`: the same model with those parameters estimated as well, built when
     # first asked for (a simulator's is a pybullet world). Global models only.
     detectable: tuple[str, ...] = ()
-    extended: Callable[[str], "ModelChoice"] | None = field(default=None, compare=False,
-                                                            repr=False)
+    extended: Callable[[tuple[str, ...]], "ModelChoice"] | None = field(
+        default=None, compare=False, repr=False)
     # a simulator's analytic twin (bounce-global of the same world), on which the tests
     # run: the same physics where the world has no boxes, at a fraction of the cost
     analytic_twin: "ModelChoice | None" = None

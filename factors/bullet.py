@@ -390,7 +390,6 @@ class BulletDynamics:
         self.simulations += 1 + 2 * n
         return nominal, _guarded(plus, minus).transpose(1, 2, 0)
 
-
     def _run(self, state, durations):
         return self.simulator.run(state, durations, self.drag, self.restitution)
 

@@ -381,8 +381,6 @@ class Bounce:
                     jac = m @ jac
                 p, v = p1, v1
                 t_left -= h if hit is None else hit
-                if hit is not None:
-                    break
             if hit is None:
                 break
             events += 1

@@ -17,7 +17,7 @@ import numpy as np
 
 from fgphys.errors import InputError
 from fgphys.models import ModelChoice
-from fgphys.observations import Observations
+from fgphys.observations import Observations, cheapest_per_time
 from fgphys.ransac import RansacResult, ransac
 from fgphys.settings import EstimatorSettings
 
@@ -140,10 +140,9 @@ def _one_trajectory(obs, main: _Piece, more: list[_Piece], refit) -> _Piece | No
     if float(np.mean(miss < main.result.threshold)) < MERGE_SHARE:
         return None
     distance = np.linalg.norm(states[sub_row_time, :obs.dim] - sub.p_world, axis=1)
-    order = np.lexsort((distance, sub_row_time))  # by time, the nearest row first
-    nearest = np.zeros(len(distance), dtype=bool)
-    nearest[order[np.r_[True, np.diff(sub_row_time[order]) != 0]]] = True
-    near = nearest & (distance < main.result.threshold)
+    near = np.zeros(len(distance), dtype=bool)
+    near[cheapest_per_time(distance, sub_row_time)] = True  # one row a time
+    near &= distance < main.result.threshold
     spanned = main.rows[near]
     _, row_time = obs.times()
     return replace(main, lo=int(row_time[spanned].min()), hi=int(row_time[spanned].max()),

@@ -203,32 +203,20 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
                 raise InputError(f"{name}: {raw!r} is not one of {', '.join(POSE_COSTS)}", source)
             values[key] = raw
         elif key == "estimate":
-            if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
-                raise InputError(f"{name}: expected a list of parameter names", source)
-            for param in raw:
-                if param not in PARAMETERS:
-                    raise InputError(f"{name}: unknown parameter '{param}' (one of: "
-                                     f"{', '.join(PARAMETERS)})", source)
+            _names(raw, PARAMETERS, "unknown parameter", name, source)
             if len(set(raw)) != len(raw):
                 raise InputError(f"{name}: a parameter is named twice", source)
             values[key] = tuple(raw)
         elif key == "prior_sigma":
             if not isinstance(raw, dict):
                 raise InputError(f"{name}: expected a table, e.g. {{drag = 0.1}}", source)
+            _names(list(raw), PARAMETERS, "unknown parameter", name, source)
             for param, sigma in raw.items():
-                if param not in PARAMETERS:
-                    raise InputError(f"{name}: unknown parameter '{param}' (one of: "
-                                     f"{', '.join(PARAMETERS)})", source)
                 if _number(sigma, f"{name}.{param}", source) <= 0:
                     raise InputError(f"{name}.{param}: {sigma} must be positive", source)
             values[key] = tuple((param, float(sigma)) for param, sigma in raw.items())
         elif key == "detect":
-            if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
-                raise InputError(f"{name}: expected a list of parameter names", source)
-            for param in raw:
-                if param not in DETECTABLE:
-                    raise InputError(f"{name}: '{param}' cannot be detected (one of: "
-                                     f"{', '.join(DETECTABLE)})", source)
+            _names(raw, DETECTABLE, "cannot detect", name, source)
             values[key] = tuple(dict.fromkeys(raw))
         elif key == "detect_impulses":
             if not isinstance(raw, bool):
@@ -274,6 +262,15 @@ def floor_normal(scene: Scene) -> np.ndarray | None:
     if norm == 0.0:
         return None
     return rotated(-g / norm, scene.floor_tilt)
+
+
+def _names(raw, known, unknown: str, name: str, source: str) -> None:
+    """Checks that `raw` is a list of names, each of `known`."""
+    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
+        raise InputError(f"{name}: expected a list of parameter names", source)
+    for param in raw:
+        if param not in known:
+            raise InputError(f"{name}: {unknown} '{param}' (one of: {', '.join(known)})", source)
 
 
 def _table(data: dict, key: str, source: str) -> dict:

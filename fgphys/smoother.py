@@ -139,8 +139,9 @@ def _with_detected(obs, scene, model, covariances, seeder, fixed, end: _Start):
     mention, or a floor it takes for level, biases all of it (a local model absorbs them in
     its process noise). The test is a likelihood ratio: DETECT_ITERATIONS of
     Levenberg-Marquardt with the parameter at its configured value and with it free (what
-    DETECTABLE frees with it free on both sides), both from where the solve ended (its noise level, its inliers and RANSAC's), against the
-    chi-square 0.999 quantile of its degrees of freedom. A parameter that does not matter
+    DETECTABLE frees with it free on both sides), both from where the solve ended (its
+    noise level, its inliers and RANSAC's), against the chi-square 0.999 quantile of its
+    degrees of freedom. A parameter that does not matter
     costs these few iterations; one that does gets the full solve, begun from there (RANSAC
     is not run again). A simulator is tested on its analytic twin (the same physics
     without boxes), then solved itself. RANSAC's merge test of segments (fgphys.impulses)

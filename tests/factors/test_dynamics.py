@@ -200,3 +200,42 @@ def test_magnus_lift_matches_an_independent_fine_integrator():
         plain_state = plain.step(plain_state, float(dt))
         np.testing.assert_allclose(state[:3], truth.p_world[k], atol=1e-6)
     assert np.abs(plain_state[:3] - truth.p_world[-1]).max() > 0.1  # the lift matters here
+
+
+@pytest.mark.parametrize("inertia", [0.0, 0.4], ids=["slides", "solid"])
+def test_rolling_through_two_points_on_the_floor_rests_and_reaches_the_second(inertia):
+    """RANSAC's rolling guess: from two points on a tilted floor, the state resting at the
+    first that rolls to the second; none where either point is off the floor."""
+    a = 0.05
+    model = Bounce(G2, 0.0, 0.1, 0.5, floor_normal=(-np.sin(a), np.cos(a)), inertia=inertia)
+    start = np.array([0.3, (0.1 + 0.3 * np.sin(a)) / np.cos(a), -0.8, 0.0])
+    start[2:] -= (model.up @ start[2:]) * model.up  # along the floor
+    start[:2] += (0.1 - model.up @ start[:2]) * model.up  # on it
+    z_b = model.step(start, 0.5)[:2]
+    state = model.rolling_through(start[:2] + 0.002 * model.up, z_b, 0.5, tolerance=0.01)
+    assert abs(model.up @ state[:2] - 0.1) < 1e-12 and abs(model.up @ state[2:]) < 1e-12
+    np.testing.assert_allclose(model.step(state, 0.5)[:2], z_b, atol=1e-12)
+    np.testing.assert_allclose(state, start, atol=0.003)
+    assert model.rolling_through(start[:2] + 0.02 * model.up, z_b, 0.5, tolerance=0.01) is None
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_floor_carry_moves_a_state_with_the_floor(dim):
+    """A state relative to one floor carried to another: a ball resting on the first rests
+    on the second (same height above it, velocity along it), and the floors' difference
+    is a rigid motion."""
+    gravity = G2 if dim == 2 else G3
+    level = Bounce(gravity, 0.0, 0.1, 0.5)
+    normal = np.r_[np.zeros(dim - 1), 1.0]
+    normal[0] = -0.05
+    tilted = Bounce(gravity, 0.3, 0.1, 0.5, floor_normal=normal / np.linalg.norm(normal))
+    assert level.floor_carry(level) is None
+    carry, offset = tilted.floor_carry(level)
+    resting = np.r_[0.4, np.full(dim - 2, -0.2), 0.1, 0.7, np.zeros(dim - 1)]
+    moved = carry @ resting + offset
+    assert abs(tilted.up @ moved[:dim] - tilted.contact_height) < 1e-12
+    assert abs(tilted.up @ moved[dim:]) < 1e-12
+    turn = carry[:dim, :dim]
+    np.testing.assert_allclose(turn @ turn.T, np.eye(dim), atol=1e-12)
+    np.testing.assert_allclose(turn @ level.up, tilted.up, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(moved[dim:]), np.linalg.norm(resting[dim:]))

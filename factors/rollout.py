@@ -50,8 +50,13 @@ class Rollout:
     then names theta, and `theta_jacobians` gives d state_k / d theta."""
 
     def __init__(self, model: DynamicsModel, t_s: np.ndarray, anchor_index: int = 0,
-                 parameters=None):
+                 parameters=None, rolling: bool = False):
         self.model = model
+        # a rolling anchor is a ball at rest on the floor: only its coordinates along the
+        # floor are variables (the model's rest_embedding), so the solve cannot lift it off
+        # into hops (resting is a kink: a hair higher, the ball drops and bounces)
+        self.rolling = bool(rolling)
+        self.anchor_dim = model.state_dim - (2 if rolling else 0)
         self.t_s = np.asarray(t_s, dtype=float)
         if not getattr(model, "reversible", True) and anchor_index != 0:
             raise ValueError(f"{model.name} runs forwards only: anchor it at the earliest time")
@@ -68,9 +73,46 @@ class Rollout:
         return self.model if theta is None else self.parameters.model(theta)
 
     def _propagate(self, model, anchor, with_jacobians):
+        to_state = np.eye(model.state_dim)
+        if self.rolling:
+            embedding, offset = self._reference().rest_embedding()
+            anchor, to_state = embedding @ anchor + offset, embedding
+        carry = self._carry(model)
+        if carry is not None:
+            anchor, to_state = carry[0] @ anchor + carry[1], carry[0] @ to_state
         if hasattr(model, "rollout"):
-            return model.rollout(anchor, self.t_s, with_jacobians)
-        return propagate(model, anchor, self.t_s, self.anchor_index, with_jacobians)
+            states, jacobians = model.rollout(anchor, self.t_s, with_jacobians)
+        else:
+            states, jacobians = propagate(model, anchor, self.t_s, self.anchor_index,
+                                          with_jacobians)
+        if jacobians is not None and (self.rolling or carry is not None):
+            jacobians = jacobians @ to_state
+        return states, jacobians
+
+    def _reference(self):
+        return self.model if self.parameters is None else self.parameters.model(self.parameters.theta0)
+
+    def _carry(self, model):
+        """With parameters, the anchor is the state relative to the floor, written as the
+        world state at the configured parameters (theta0): where theta moves the floor,
+        the anchor moves with it (model.floor_carry). A ball resting on the floor then
+        stays on it, where a world-fixed anchor would be lifted into hops or sunk."""
+        floor_carry = getattr(model, "floor_carry", None)
+        if self.parameters is None or floor_carry is None:
+            return None
+        return floor_carry(self._reference())
+
+    def anchor_for(self, state: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
+        """The anchor whose trajectory at theta starts from world `state` (see _carry); a
+        rolling anchor's coordinates along the floor (the state projected onto it)."""
+        state = np.asarray(state, dtype=float)
+        carry = None if theta is None else self._carry(self._model(theta))
+        if carry is not None:
+            state = np.linalg.solve(carry[0], state - carry[1])
+        if self.rolling:
+            embedding, offset = self._reference().rest_embedding()
+            state = embedding.T @ (state - offset)  # orthonormal columns: the projection
+        return state
 
     @staticmethod
     def _key(anchor, theta):
@@ -132,7 +174,7 @@ def rollout_point_error(rollout: Rollout, k: int, z_world: np.ndarray, this: gts
     if H is None:
         return rollout.states(anchor, theta)[k, :d] - z_world
     states, jacobians = rollout.at(anchor, theta)
-    H[0] = checked(jacobians[k, :d, :], d, rollout.model.state_dim, "rollout Jacobian")
+    H[0] = checked(jacobians[k, :d, :], d, rollout.anchor_dim, "rollout Jacobian")
     if theta is not None:
         H[1] = checked(rollout.theta_jacobians(anchor, theta)[k, :d, :], d,
                        rollout.parameters.size, "rollout parameter Jacobian")

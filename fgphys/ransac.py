@@ -67,13 +67,11 @@ def ransac(obs: Observations, model: ModelChoice, settings: EstimatorSettings) -
         sample = _draw(rng, rows, row_time, model.min_sample)
         if sample is None:
             continue
-        states = _hypothesis(model, obs, times, row_time, sample, threshold)
-        if states is None:
-            continue
-        sq = weight * np.sum((states[row_time[rows], :obs.dim] - z) ** 2, axis=1) / threshold ** 2
-        cost, chosen = _per_time_best(np.minimum(sq, 1.0), row_time[rows], len(times))
-        if best is None or cost < best[0]:
-            best = (cost, states, sample, chosen, sq)
+        for states in _hypotheses(model, obs, times, row_time, sample, threshold):
+            sq = weight * np.sum((states[row_time[rows], :obs.dim] - z) ** 2, axis=1) / threshold ** 2
+            cost, chosen = _per_time_best(np.minimum(sq, 1.0), row_time[rows], len(times))
+            if best is None or cost < best[0]:
+                best = (cost, states, sample, chosen, sq)
     if best is None:
         raise InputError(f"RANSAC could not solve model '{model.name}' through any sample")
     _, states, sample, chosen, sq = best
@@ -104,25 +102,34 @@ def _per_time_best(cost_rows, row_time_rows, n_times):
     return float(cost_rows[chosen_local].sum()), chosen
 
 
-def _hypothesis(model, obs, times, row_time, sample, threshold):
-    """The model's trajectory through the sampled observations, at every distinct time."""
+def _hypotheses(model, obs, times, row_time, sample, threshold) -> list:
+    """The model's trajectories through the sampled observations, at every distinct time:
+    the one shot through both, and where both lie on the floor the one rolling from one
+    to the other (the model's `rolling_through`)."""
     dyn = model.dynamics
     a = sample[0]
     z_a = obs.p_world[a]
     if model.min_sample == 1:
-        state = z_a.copy()
+        starts = [z_a.copy()]
     elif not getattr(dyn, "reversible", True):
-        return _forward_hypothesis(dyn, obs, times, row_time, sample, threshold)
+        states = _forward_hypothesis(dyn, obs, times, row_time, sample, threshold)
+        return [] if states is None else [states]
     else:
         b = sample[1]
-        state = solve_two_points(dyn, z_a, obs.p_world[b], float(obs.t_s[b] - obs.t_s[a]))
+        dt = float(obs.t_s[b] - obs.t_s[a])
+        starts = [solve_two_points(dyn, z_a, obs.p_world[b], dt)]
+        rolling_through = getattr(dyn, "rolling_through", None)
+        if rolling_through is not None:
+            starts.append(rolling_through(z_a, obs.p_world[b], dt, threshold))
+    out = []
+    for state in starts:
         if state is None:
-            return None
-    try:
-        states, _ = propagate(dyn, state, times, int(row_time[a]))
-    except Exception:  # a wild sample can overflow a model; it is just a bad hypothesis
-        return None
-    return states
+            continue
+        try:
+            out.append(propagate(dyn, state, times, int(row_time[a]))[0])
+        except Exception:  # a wild sample can overflow a model; it is just a bad hypothesis
+            continue
+    return out
 
 
 def _forward_hypothesis(dyn, obs, times, row_time, sample, threshold):

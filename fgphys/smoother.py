@@ -146,27 +146,44 @@ def _with_detected(obs, scene, model, covariances, seeder, fixed, end: _Start):
     is not run again). A simulator is tested on its analytic twin (the same physics
     without boxes), then solved itself. RANSAC's merge test of segments (fgphys.impulses)
     frees drag too, or drag's growing misfit would pass for a break."""
+    base, base_scene, found = model, scene, []
     for param in model.detectable:
         if param not in model.detectable:  # estimated since (a model extended on the way)
             continue
         freed, tested = DETECTABLE[param]
         twin = model.analytic_twin or model
         names = () if model.parameters is None else model.parameters.names
-        solve_start = _significant(obs, scene.estimator, twin.extended(freed),
-                                   twin.extended(freed + tested), names, fixed[1], end)
-        if solve_start is None:
+        test = _likelihood_ratio(obs, scene.estimator, twin.extended(freed),
+                                 twin.extended(freed + tested), names, fixed[1], end)
+        if test is None or not test[0]:
             continue
+        found.append(freed + tested)
         model = model.extended(freed + tested)
         scene = extended_scene(scene, freed + tested)
-        *fixed, end = _smooth(obs, model, scene.estimator, covariances, seeder, solve_start)
+        *fixed, end = _smooth(obs, model, scene.estimator, covariances, seeder, test[2])
+    # Backwards: a parameter found before a later one may have stood in for it (drag
+    # slows a roll down a floor taken for level); tested again with the others free, one
+    # no longer significant is dropped.
+    for group in found[:-1]:
+        others = tuple(p for g in found if g is not group for p in g)
+        twin = base.analytic_twin or base
+        test = _likelihood_ratio(obs, scene.estimator, twin.extended(others),
+                                 twin.extended(others + group), model.parameters.names,
+                                 fixed[1], end)
+        if test is None or test[0]:
+            continue
+        found.remove(group)
+        model, scene = base.extended(others), extended_scene(base_scene, others)
+        *fixed, end = _smooth(obs, model, scene.estimator, covariances, seeder, test[1])
     return scene, tuple(fixed)
 
 
-def _significant(obs, settings, without: ModelChoice, extended: ModelChoice, names, theta,
-                 end: _Start) -> _Start | None:
-    """Where to begin the solve with the parameters `extended` has and `without` has not,
-    if their likelihood ratio (see _with_detected) passes; else None. `theta` (parameters
-    `names`) is where the solve ended."""
+def _likelihood_ratio(obs, settings, without: ModelChoice, extended: ModelChoice, names,
+                      theta, end: _Start) -> tuple[bool, _Start, _Start] | None:
+    """Whether the parameters `extended` has and `without` has not explain the data
+    significantly better (see _with_detected), and where to begin the solve without them
+    and with them; None where a probe fails. `theta` (parameters `names`) is where the
+    solve ended."""
     times, row_time = obs.times()
     # on the inliers of the solve and of RANSAC's seed: a trajectory without the parameter
     # can have given up on a part of the flight that it explains
@@ -182,18 +199,19 @@ def _significant(obs, settings, without: ModelChoice, extended: ModelChoice, nam
             return None
     size = lambda m: 0 if m.parameters is None else m.parameters.size
     ratio = 2.0 * (probes[0].costs[-1] - probes[1].costs[-1])
-    if not ratio > DETECT_CHI2[size(extended) - size(without)]:
-        return None
-    return replace(end, states=probes[1].states, theta=probes[1].theta, rows=rows)
+    starts = [replace(end, states=p.states, theta=p.theta, rows=rows) for p in probes]
+    return ratio > DETECT_CHI2[size(extended) - size(without)], starts[0], starts[1]
 
 
 def _theta_in(space, names, theta) -> np.ndarray | None:
-    """`space`'s starting theta, with the parameters `names` at `theta`'s values."""
+    """`space`'s starting theta, with those of the parameters `names` it has at `theta`'s
+    values."""
     if space is None:
         return None
     out = space.theta0.copy()
     for name, value in zip(names, () if theta is None else theta):
-        out[space.names.index(name)] = value
+        if name in space.names:
+            out[space.names.index(name)] = value
     return out
 
 
@@ -474,12 +492,14 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
         initial = gtsam.Values()
         segments = []
         for i, (a, b) in enumerate(zip(bounds, bounds[1:])):
-            rollout = Rollout(model.dynamics, times[a:b], anchor_index=0, parameters=space)
+            rests = getattr(dyn, "rests", None)
+            rollout = Rollout(model.dynamics, times[a:b], anchor_index=0, parameters=space,
+                              rolling=rests is not None and rests(initial_states[a]))
             mine = rows[(row_time[rows] >= a) & (row_time[rows] < b)]
             graph.push_back(graphs.rollout_observation_factors(
                 rollout, mine, row_time, obs.p_world, obs.score, noise.sigma, settings.kernel,
                 settings.kernel_scale, segment=i, first=a))
-            initial.insert(graphs.anchor_key(i), np.asarray(initial_states[a], dtype=float))
+            initial.insert(graphs.anchor_key(i), rollout.anchor_for(initial_states[a], theta))
             segments.append((a, rollout))
         _with_prior(graph, initial, space, theta)
         values, costs = _optimize(graph, initial, settings)

@@ -118,3 +118,25 @@ def test_slope_at_a_bound_is_the_one_sided_one():
         STATES[2], inside)
     assert np.abs(at_bound).max() > 1e-3  # the parameter does act on this flight
     np.testing.assert_allclose(at_bound, just_inside, atol=2e-3 * np.abs(just_inside).max())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_resting_anchor_stays_on_the_floor_the_parameters_move(dim):
+    """The anchor is relative to the floor: a ball rolling on the configured floor rolls on
+    a raised and tilted one too, rather than dropping onto it (or starting inside it), and
+    anchor_for gives the anchor of a world state at any theta."""
+    space = make_model("bounce-global", _scene(dim, ("floor_height", "floor_tilt"))).parameters
+    theta = space.theta0 + np.r_[0.05, np.full(space.size - 1, 0.02)]
+    t_s = np.linspace(0.0, 1.0, 11)
+    rolling = np.r_[0.0, np.zeros(dim - 2), 0.2, 0.8, np.zeros(dim - 1)]  # on the level floor
+    rollout = Rollout(space.model(theta), t_s, parameters=space)
+    moved = space.model(theta)
+    states = rollout.states(rolling, theta)
+    heights = states[:, :dim] @ moved.up - moved.contact_height
+    np.testing.assert_allclose(heights, 0.0, atol=1e-12)
+    np.testing.assert_allclose(states[:, dim:] @ moved.up, 0.0, atol=1e-12)
+    world = states[4]
+    anchor = rollout.anchor_for(states[0], theta)
+    np.testing.assert_allclose(anchor, rolling, atol=1e-12)
+    np.testing.assert_allclose(rollout.states(rollout.anchor_for(world, theta), theta)[0],
+                               world, atol=1e-12)

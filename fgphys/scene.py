@@ -35,8 +35,9 @@ class Scene:
     restitution: float = 1.0
     tangential_restitution: float = 1.0  # the velocity along the floor kept at a bounce
     # I / (m r^2): on a tilted floor a resting ball rolls down with g sin(tilt) / (1 + it);
-    # 0 (the default) a frictionless slide, 0.4 a solid ball rolling, 2/3 a hollow one
-    inertia: float = 0.0
+    # 0.4 (the default) a solid ball rolling without slipping, as pybullet's sphere does,
+    # 2/3 a hollow one, 0 a frictionless slide
+    inertia: float = 0.4
     linear_damping: float = 0.0
     friction: float = 0.0
     drag: float = 0.0

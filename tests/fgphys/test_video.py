@@ -70,10 +70,12 @@ def test_bouncing_best_physics_model_within_4_px(rendered, name):
 
 @pytest.mark.slow
 def test_tilted_roll_beats_the_oracle_tuned_cv_rts(rendered):
-    """The paper's finding holds too: on a floor tilted against the model's level one,
-    constant velocity is the best model here, not the bounce models."""
+    """The paper's finding holds for the paper's estimator (nothing detected): on a floor
+    tilted against the model's level one, constant velocity is the best model here, not
+    the bounce models."""
     seq = rendered("c", frames=60)
     scene = load_scene(seq.scene)
+    scene = dataclasses.replace(scene, estimator=dataclasses.replace(scene.estimator, detect=()))
     errors = {m: _rms_px(track(seq.video, scene, m), seq.truth) for m in ("cv",) + BOUNCE_MODELS}
     oracle = _oracle_rts_px(track(seq.video, scene, "cv"), seq.truth)
     assert min(errors.values()) < oracle, (errors, oracle)
@@ -82,20 +84,22 @@ def test_tilted_roll_beats_the_oracle_tuned_cv_rts(rendered):
 
 @pytest.mark.slow
 def test_tilted_roll_with_the_tilt_estimated_beats_the_oracle_tuned_cv_rts(rendered):
-    """Issue 10: the floor's tilt estimated, bounce-global follows the roll behind the box
-    better than the constant-velocity RTS smoother at its oracle-tuned best (the level
-    floor's model is 8 px off), and the tilt found has the true one's sign and size: a
-    frictionless slide matching a ball rolling without slipping needs 5/7 of its sine."""
+    """Issue 10: the floor estimated, bounce-global follows the roll behind the box better
+    than the constant-velocity RTS smoother at its oracle-tuned best (the level floor's
+    model is 7 px off), and finds the render's tilt (the ball rolls without slipping, as
+    the default `[ball] inertia` has it). The floor's height is estimated with its tilt:
+    the model's floor turns about the point under the origin, the render's about another,
+    and a ball rolling on the floor (as RANSAC's rolling guess and the solve keep it) is
+    held to it."""
     seq = rendered("c", frames=60)
     scene = load_scene(seq.scene)
-    scene = dataclasses.replace(scene, estimator=dataclasses.replace(scene.estimator,
-                                                                     estimate=("floor_tilt",)))
+    scene = dataclasses.replace(scene, estimator=dataclasses.replace(
+        scene.estimator, estimate=("floor_tilt", "floor_height")))
     result = track(seq.video, scene, "bounce-global")
     assert _rms_px(result, seq.truth) < _oracle_rts_px(result, seq.truth)
-    (tilt,) = [p.value[0] for p in result.estimate.parameters]
+    tilt = {p.name: p.value for p in result.estimate.parameters}["floor_tilt"][0]
     true_tilt = np.radians(paper_sequence("c", HOLDOUT_SEED, 60).floor_tilt_deg)
-    rolling = np.arcsin(5.0 / 7.0 * np.sin(true_tilt))
-    assert abs(tilt - rolling) < 0.3 * abs(rolling)
+    assert abs(tilt - true_tilt) < 0.1 * abs(true_tilt)
 
 
 @pytest.mark.slow
@@ -110,7 +114,7 @@ def test_tilted_roll_finds_the_tilt_the_scene_does_not_give(rendered):
     found = {p.name: p.value for p in result.estimate.parameters}
     assert set(found) == {"floor_tilt", "floor_height"}
     true_tilt = np.radians(paper_sequence("c", HOLDOUT_SEED, 60).floor_tilt_deg)
-    assert np.sign(found["floor_tilt"][0]) == np.sign(true_tilt)
+    assert abs(found["floor_tilt"][0] - true_tilt) < 0.1 * abs(true_tilt)
     assert _rms_px(result, seq.truth) < _oracle_rts_px(result, seq.truth)
 
 

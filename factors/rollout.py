@@ -14,6 +14,9 @@ from factors.dynamics import DynamicsModel
 from factors.jacobians import FactorError, checked
 
 
+ROLLING_STEP = 1e-6  # a rolling anchor's central-difference step, relative
+
+
 def propagate(model: DynamicsModel, state: np.ndarray, t_s: np.ndarray, index: int,
               with_jacobians: bool = False):
     """States at every time in sorted `t_s` from `state` at `t_s[index]`, chained step by
@@ -73,6 +76,8 @@ class Rollout:
         return self.model if theta is None else self.parameters.model(theta)
 
     def _propagate(self, model, anchor, with_jacobians):
+        if self.rolling and with_jacobians:
+            return self._rolling_with_jacobians(model, anchor)
         to_state = np.eye(model.state_dim)
         if self.rolling:
             embedding, offset = self._reference().rest_embedding()
@@ -87,6 +92,22 @@ class Rollout:
                                           with_jacobians)
         if jacobians is not None and (self.rolling or carry is not None):
             jacobians = jacobians @ to_state
+        return states, jacobians
+
+    def _rolling_with_jacobians(self, model, anchor):
+        """A rolling anchor's Jacobians by central differences of whole rollouts along the
+        floor: a state at rest is a kink of each step (a hair off the floor it drops and
+        bounces), and the chained steps' one-sided differences there do not make the
+        derivative along it."""
+        states = self._propagate(model, anchor, False)[0]
+        jacobians = np.empty(states.shape + (anchor.size,))
+        for j in range(anchor.size):
+            h = ROLLING_STEP * max(1.0, abs(float(anchor[j])))
+            plus, minus = anchor.copy(), anchor.copy()
+            plus[j] += h
+            minus[j] -= h
+            jacobians[:, :, j] = (self._propagate(model, plus, False)[0]
+                                  - self._propagate(model, minus, False)[0]) / (2.0 * h)
         return states, jacobians
 
     def _reference(self):

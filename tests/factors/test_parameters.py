@@ -140,3 +140,24 @@ def test_a_resting_anchor_stays_on_the_floor_the_parameters_move(dim):
     np.testing.assert_allclose(anchor, rolling, atol=1e-12)
     np.testing.assert_allclose(rollout.states(rollout.anchor_for(world, theta), theta)[0],
                                world, atol=1e-12)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rolling_anchor_jacobians(dim):
+    """A rolling anchor (its coordinates along the floor) on a floor the parameters raise
+    and tilt: the Jacobians, with respect to it and to theta, against numerical ones."""
+    scene = replace(_scene(dim, ("floor_height", "floor_tilt")), drag=0.0, magnus=0.0)
+    space = make_model("bounce-global", scene).parameters
+    theta = space.theta0 + np.r_[0.01, np.full(space.size - 1, 0.03)]
+    rollout = Rollout(space.model(theta), np.linspace(0.0, 1.0, 11), parameters=space,
+                      rolling=True)
+    anchor = np.r_[0.1, np.zeros(dim - 2), 0.7, np.zeros(dim - 2)]
+    assert rollout.anchor_dim == anchor.size
+    values = gtsam.Values()
+    values.insert(A, anchor)
+    values.insert(THETA, theta)
+    states = rollout.states(anchor, theta)
+    for k in (3, 9):
+        factor = rollout_point_factor(rollout, A, k, states[k, :dim] + 0.02,
+                                      gtsam.noiseModel.Unit.Create(dim), THETA)
+        assert_factor_jacobians(factor, values, delta=1e-6, rtol=1e-4, atol=1e-5)

@@ -25,3 +25,22 @@ def test_picks_among_candidates_at_one_time():
                         np.ones(2 * len(obs.t_s)))
     result = ransac(both, make_model("bounce-local", scene), scene.estimator)
     assert result.inlier_rows[1::2].sum() >= 28 and result.inlier_rows[0::2].sum() == 0
+
+
+def test_two_samples_on_a_tilted_floor_give_a_roll():
+    """Where both samples lie on the floor, RANSAC tries the ball rolling between them
+    beside the shot through them (a hop): a noiseless roll on a tilted floor is found
+    exactly, at rest on the floor throughout."""
+    from fgphys.scene import Scene
+    from fgphys.synthetic import simulate
+
+    scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, floor_tilt=(0.03,), radius=0.1)
+    dyn = make_model("bounce-global", scene).dynamics
+    p0 = np.array([0.2, 0.0]) + (dyn.contact_height - dyn.up[1] * 0.0 - dyn.up[0] * 0.2) * dyn.up
+    v0 = np.array([1.5, 0.0]) - 1.5 * dyn.up[0] * dyn.up
+    truth = simulate(scene, p0, v0, np.arange(40) / 30.0)
+    obs = Observations(truth.t_s, truth.p_world, np.ones(40))
+    result = ransac(obs, make_model("bounce-global", scene), scene.estimator)
+    assert result.inlier_rows.all()
+    assert all(dyn.rests(state) for state in result.states)
+    np.testing.assert_allclose(result.states[:, :2], truth.p_world, atol=1e-9)

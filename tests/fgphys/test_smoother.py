@@ -253,3 +253,49 @@ def test_detect_nothing_keeps_the_configured_drag():
     off = dataclasses.replace(case.scene, estimator=dataclasses.replace(
         case.scene.estimator, detect=()))
     assert smooth(case.obs, off, "bounce-global").parameters == ()
+
+
+def _tilted_roll(seed):
+    """60 frames at 30 Hz of a ball rolling up a floor tilted by 0.03 rad (and back), 3 mm
+    noise, 5% outliers; the scene says the floor is level."""
+    from fgphys.synthetic import observe
+
+    truth_scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, floor_tilt=(0.03,), radius=0.1,
+                        restitution=0.5)
+    dyn = make_model("bounce-global", truth_scene).dynamics
+    p0 = np.array([0.2, 0.0]) + (dyn.contact_height - 0.2 * dyn.up[0]) * dyn.up
+    v0 = np.array([1.5, 0.0]) - 1.5 * dyn.up[0] * dyn.up
+    truth = simulate(truth_scene, p0, v0, np.arange(60) / 30.0)
+    obs, _ = observe(truth, np.random.default_rng(seed), 0.003, 0.05)
+    return dataclasses.replace(truth_scene, floor_tilt=()), truth, obs
+
+
+@pytest.mark.parametrize("seed", range(2200, 2203))
+def test_a_find_that_a_later_one_explains_is_dropped(seed, monkeypatch):
+    """On a roll up a floor taken for level, drag (tested first) passes for the slope's
+    deceleration; once the tilt is found, drag tested again with it free is not
+    significant and is dropped. The tilt is the true one within 3 of its sigma, and the
+    trajectory within 1.5x the error of the solve told to estimate the floor."""
+    from fgphys import smoother as smoothing
+
+    tests = []
+    ratio = smoothing._likelihood_ratio
+
+    def recorded(obs, settings, without, extended, *rest):
+        out = ratio(obs, settings, without, extended, *rest)
+        tests.append((extended.parameters.names, out is not None and out[0]))
+        return out
+
+    monkeypatch.setattr(smoothing, "_likelihood_ratio", recorded)
+    scene, truth, obs = _tilted_roll(seed)
+    found = smooth(obs, scene, "bounce-global")
+    assert tests[0] == (("drag",), True)  # the forward pass did take drag
+    assert tests[-1] == (("floor_height", "floor_tilt", "drag"), False)
+    by_name = {p.name: p for p in found.parameters}
+    assert set(by_name) == {"floor_height", "floor_tilt"}
+    tilt = by_name["floor_tilt"]
+    assert abs(tilt.value[0] - 0.03) < 3.0 * tilt.sigma[0], tilt
+    asked = dataclasses.replace(scene, estimator=dataclasses.replace(
+        scene.estimator, estimate=("floor_tilt", "floor_height"), detect=()))
+    told = smooth(obs, asked, "bounce-global")
+    assert rms(found.p_world, truth.p_world) < 1.5 * rms(told.p_world, truth.p_world)

@@ -296,9 +296,10 @@ class Bounce:
         the origin); None where the floors are the same, or either model has none."""
         if not isinstance(reference, Bounce) or self.dim != reference.dim:
             return None
-        if not (math.isfinite(self.contact_height) and math.isfinite(reference.contact_height)):
+        mine, theirs = self.contact_height, reference.contact_height
+        if not (math.isfinite(mine) and math.isfinite(theirs)):
             return None
-        if np.array_equal(self.up, reference.up) and self.contact_height == reference.contact_height:
+        if np.array_equal(self.up, reference.up) and mine == theirs:
             return None
         d = self.dim
         turn = _rotation_between(reference.up, self.up)
@@ -306,7 +307,7 @@ class Bounce:
         carry[:d, :d] = turn
         carry[d:, d:] = turn
         offset = np.zeros(2 * d)
-        offset[:d] = self.contact_height * self.up - turn @ (reference.contact_height * reference.up)
+        offset[:d] = mine * self.up - turn @ (theirs * reference.up)
         return carry, offset
 
     def rests(self, state: np.ndarray) -> bool:

@@ -111,7 +111,10 @@ class Rollout:
         return states, jacobians
 
     def _reference(self):
-        return self.model if self.parameters is None else self.parameters.model(self.parameters.theta0)
+        """The model whose floor the anchor is written against: at the configured values."""
+        if self.parameters is None:
+            return self.model
+        return self.parameters.model(self.parameters.theta0)
 
     def _carry(self, model):
         """With parameters, the anchor is the state relative to the floor, written as the

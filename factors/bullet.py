@@ -111,7 +111,8 @@ class BulletSimulator:
             raise
 
     def _to3(self, x) -> list[float]:
-        x = [float(c) for c in x]
+        # tolist: the same Python floats as float() of each entry, without a call per entry
+        x = x.astype(float).tolist() if isinstance(x, np.ndarray) else [float(c) for c in x]
         return [x[0], 0.0, x[1]] if self.dim == 2 else x
 
     def _build(self):
@@ -186,7 +187,7 @@ class BulletSimulator:
         out = np.array(rows, dtype=float).reshape(len(rows), 6)
         if d == 2:
             out = out[:, [0, 2, 3, 5]]
-        if not np.all(np.isfinite(out)):
+        if not np.isfinite(out).all():
             raise FactorError("the bullet simulation produced non-finite values")
         return out
 

@@ -18,8 +18,13 @@ from factors.parameters import ParameterSpace, parametrised_dynamics_factor
 from factors.rollout import Rollout, rollout_point_factor
 
 
+_FIRST_STATE_KEY = gtsam.symbol("x", 0)
+
+
 def state_key(k: int) -> int:
-    return gtsam.symbol("x", k)
+    # gtsam.symbol("x", k): the character in the top byte, the index below it; added here
+    # rather than asked of GTSAM through pybind, once per key of every factor built
+    return _FIRST_STATE_KEY + int(k)
 
 
 def anchor_key(segment: int = 0) -> int:

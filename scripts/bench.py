@@ -43,6 +43,7 @@ from fgphys.smoother import smooth
 from fgphys.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
 
 SIGMA_M = 0.02
+RAW_CALLS = 10000  # the raw rate's tight loop, per run
 RATE_HZ = 30.0
 
 
@@ -201,11 +202,15 @@ def _raw_rate(simulator: BulletSimulator, substeps_per_call: float, calls: int) 
 
 
 def bullet_efficiency(seeds: int):
+    """Per model, the time raw pybullet would take for the estimator's frame simulations
+    over the estimator's time. The raw rate is measured right after each run, with that
+    run's substeps per call: this machine's speed was seen to drift by 3x between runs
+    minutes apart, which a single reference run would book against the estimator."""
     out = {}
     scene = paper_3d_scene()
     ratios = []
     for name in ("bullet-global", "bullet-local"):
-        calls = substeps = seconds = 0.0
+        calls = seconds = raw_seconds = 0.0
         errors, sims = [], []
         for seed in range(seeds):
             rng = np.random.default_rng(5000 + seed)
@@ -225,21 +230,23 @@ def bullet_efficiency(seeds: int):
             try:
                 began = time.perf_counter()
                 result = smooth(obs, scene, name)
-                seconds += time.perf_counter() - began
+                run_seconds = time.perf_counter() - began
             finally:
                 models.bullet_dynamics = original
-            for dyn, counter in made:
-                calls += counter.calls
-                substeps += dyn.simulator.substeps
+            run_calls = sum(counter.calls for _, counter in made)
+            run_substeps = sum(dyn.simulator.substeps for dyn, _ in made)
+            raw = _raw_rate(made[0][0].simulator, run_substeps / run_calls, RAW_CALLS)
+            calls += run_calls
+            seconds += run_seconds
+            raw_seconds += run_calls / raw
             errors.append(rms(result.p_world, truth.p_world))
             if result.simulations_per_linearization is not None:
                 sims.append(result.simulations_per_linearization)
-        raw = _raw_rate(made[0][0].simulator, substeps / calls, 20000)
-        ratio = (calls / seconds) / raw
+        ratio = raw_seconds / seconds
         ratios.append(ratio)
         key = name.replace("-", "_")
         out[f"{key}_frames_per_s"] = calls / seconds
-        out[f"{key}_raw_frames_per_s"] = raw
+        out[f"{key}_raw_frames_per_s"] = calls / raw_seconds
         out[f"{key}_efficiency"] = ratio
         out[f"{key}_rms_m"] = float(np.sqrt(np.mean(np.square(errors))))
         out[f"{key}_s_per_run"] = seconds / seeds

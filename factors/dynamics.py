@@ -515,20 +515,18 @@ class Bounce:
         # The height's second derivative has the fixed sign of g_n (1 + u), u = -damping vn/g_n,
         # so its slope is monotone; the slope's zero, at log1p(u)/damping, splits [0, t_max].
         u = -damping * vn / g_n
-        t_turn = None
-        if 1.0 + u > 0.0:
-            t_turn = math.log1p(u) / damping
-            if not 0.0 < t_turn < t_max:
-                t_turn = None
         if 1.0 + u > 0.0:  # concave: rises to t_turn (if vn > 0), then falls for good
-            lo = t_turn if (t_turn is not None and vn > 0.0) else 0.0
-            if vn > 0.0 and t_turn is None:
+            # t_turn can round to 0 for a tiny upward speed (u underflows): the ball is
+            # at its apex already, and falls from the start
+            t_turn = math.log1p(u) / damping
+            if vn > 0.0 and t_turn >= t_max:
                 return None  # still rising at t_max
+            lo = t_turn if (vn > 0.0 and t_turn > 0.0) else 0.0
             hi = t_max
         else:  # convex: falls only until the slope turns
             if vn >= 0.0:
                 return None
-            lo, hi = 0.0, (t_turn if t_turn is not None else t_max)
+            lo, hi = 0.0, t_max
         if height(hi) > 0.0:
             return None
         return _bracketed_root(height, speed, lo, hi)

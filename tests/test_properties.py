@@ -3,14 +3,17 @@ and the dynamics models keep their invariants on random states and steps."""
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from factors.dynamics import Bounce, LinearFlight
 from fgphys.errors import InputError
 from fgphys.observations import parse_observations
 
-FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomize: the same examples every run (a test on fixed seeds, never flaky); cases
+# that a random run once found stay as explicit examples
+FAST = settings(max_examples=150, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.too_slow])
 cells = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.text(max_size=6),
                   st.sampled_from(["", "nan", "-inf", "1e400", "0", "1"]))
 
@@ -46,6 +49,8 @@ height = st.floats(0.5, 20)
 @FAST
 @given(st.tuples(coordinate, height, velocity, velocity), st.floats(0.001, 3.0),
        st.floats(0.05, 0.95), st.floats(0.0, 1.0), st.floats(0.0, 0.5))
+# a tiny upward speed whose damped apex time rounded to 0: the ball fell through the floor
+@example(state=(0.0, 1.0, 0.0, 5e-324), dt=1.0, split=0.5, restitution=0.0, damping=0.5)
 def test_bounce_invariants(state, dt, split, restitution, damping):
     model = Bounce((0.0, -9.81), 0.0, 0.5, restitution, damping)
     x = np.array(state, dtype=float)

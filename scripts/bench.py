@@ -10,9 +10,9 @@ Keys (also printed as a table):
   (scipy's losses act per residual component, GTSAM's on each observation's norm).
 - batch_scaling_10x: the whole fgphys batch (RANSAC, refinement, noise estimation) at 3000
   states over the same at 300.
-- bullet_efficiency: pybullet frame simulations per second of estimator time (bullet-global
-  and bullet-local, whole smooth) over the raw rate of reset + the same substeps + read in
-  a tight loop on the same client.
+- bullet_efficiency: the time raw pybullet (reset + the same substeps + read in a tight loop
+  on the same client, measured right after each run) would take for the estimator's frame
+  simulations, over the estimator's time (bullet-global and bullet-local, whole smooth).
 - stream_step_ms_p50, stream_step_ms_p95: a fixed-lag step, bounce-local, 30 Hz, 0.5 s lag.
 - global_sims_per_linearization: bullet-global's simulations per linearisation.
 - detect_fps_640x480: colour-histogram detection on one core, frames per second, beside a

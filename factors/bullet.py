@@ -112,7 +112,8 @@ class BulletSimulator:
 
     def _to3(self, x) -> list[float]:
         # tolist: the same Python floats as float() of each entry, without a call per entry
-        x = x.astype(float).tolist() if isinstance(x, np.ndarray) else [float(c) for c in x]
+        x = (np.asarray(x, dtype=float).tolist() if isinstance(x, np.ndarray)
+             else [float(c) for c in x])
         return [x[0], 0.0, x[1]] if self.dim == 2 else x
 
     def _build(self):

@@ -521,9 +521,9 @@ class Bounce:
             t_turn = math.log1p(u) / damping
             if vn > 0.0 and t_turn >= t_max:
                 return None  # still rising at t_max
-            lo = t_turn if (vn > 0.0 and t_turn > 0.0) else 0.0
+            lo = t_turn if vn > 0.0 else 0.0  # t_turn >= 0 for vn > 0, either sign of damping
             hi = t_max
-        else:  # convex: falls only until the slope turns
+        else:  # convex: the slope keeps its sign, so only a ball moving down meets the floor
             if vn >= 0.0:
                 return None
             lo, hi = 0.0, t_max

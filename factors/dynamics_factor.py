@@ -50,8 +50,20 @@ def step_residual(model: DynamicsModel, dt: float, x_i: np.ndarray, x_j: np.ndar
         return checked(model.step(x_i, dt), n, None, f"{model.name} step") - x_j
     predicted, jac = model.step_and_jacobian(x_i, dt)
     H[0] = checked(jac, n, n, f"{model.name} Jacobian")
-    H[1] = -np.eye(n)
+    H[1] = _minus_identity(n)
     return checked(predicted, n, None, f"{model.name} step") - x_j
+
+
+def _minus_identity(n: int) -> np.ndarray:
+    # GTSAM copies the Jacobians it is handed, so one read-only array per size serves all
+    if n not in _MINUS_IDENTITY:
+        minus = -np.eye(n)
+        minus.flags.writeable = False
+        _MINUS_IDENTITY[n] = minus
+    return _MINUS_IDENTITY[n]
+
+
+_MINUS_IDENTITY: dict[int, np.ndarray] = {}
 
 
 def dynamics_factor(model: DynamicsModel, key_i: int, key_j: int, dt: float,
@@ -69,12 +81,21 @@ def whitened_affine(A: np.ndarray, b: np.ndarray, noise: gtsam.noiseModel.Base):
     return R @ A, -R, -(R @ b)
 
 
+def linear_dynamics_jacobian(key_i: int, key_j: int, blocks) -> gtsam.JacobianFactor:
+    """x_j = A x_i + b on whitened `blocks` (whitened_affine) as GTSAM's linear factor: its
+    error at the states themselves is dynamics_factor's for an affine model."""
+    RA, minus_R, minus_Rb = blocks
+    dim = RA.shape[0]
+    if dim not in _UNIT:
+        _UNIT[dim] = gtsam.noiseModel.Unit.Create(dim)
+    return gtsam.JacobianFactor(key_i, RA, key_j, minus_R, minus_Rb, _UNIT[dim])
+
+
+_UNIT: dict[int, gtsam.noiseModel.Base] = {}  # the blocks are whitened already: one per size
+
+
 def linear_dynamics_factor(key_i: int, key_j: int, blocks, origin: gtsam.Values
                            ) -> gtsam.NonlinearFactor:
-    """x_j = A x_i + b with the same error as dynamics_factor for an affine model, as a
-    linear factor on whitened `blocks` (whitened_affine) about `origin` (zero states): its
+    """linear_dynamics_jacobian as a nonlinear factor about `origin` (zero states): its
     error is exact at any state, and linearising it is free."""
-    RA, minus_R, minus_Rb = blocks
-    linear = gtsam.JacobianFactor(key_i, RA, key_j, minus_R, minus_Rb,
-                                  gtsam.noiseModel.Unit.Create(RA.shape[0]))
-    return gtsam.LinearContainerFactor(linear, origin)
+    return gtsam.LinearContainerFactor(linear_dynamics_jacobian(key_i, key_j, blocks), origin)

@@ -20,6 +20,6 @@ def checked(matrix: np.ndarray, rows: int, cols: int | None, what: str) -> np.nd
     shape = (rows,) if cols is None else (rows, cols)
     if matrix.shape != shape:
         raise FactorError(f"{what}: shape {matrix.shape}, expected {shape}")
-    if not np.all(np.isfinite(matrix)):
+    if not np.isfinite(matrix).all():  # the method, not np.all: this runs at every evaluation
         raise FactorError(f"{what}: non-finite values")
     return matrix

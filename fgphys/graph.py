@@ -10,7 +10,7 @@ import gtsam
 import numpy as np
 
 from factors.dynamics import DynamicsModel
-from factors.dynamics_factor import (dynamics_factor, dynamics_noise, linear_dynamics_factor,
+from factors.dynamics_factor import (dynamics_factor, dynamics_noise, linear_dynamics_jacobian,
                                      white_acceleration_covariance, white_acceleration_noise,
                                      whitened_affine)
 from factors.observation import observation_noise, point_factor
@@ -35,6 +35,17 @@ def anchor_key(segment: int = 0) -> int:
 ANCHOR_KEY = anchor_key(0)
 THETA_KEY = gtsam.symbol("p", 0)  # the estimated physical parameters
 BROKEN_VARIANCE = 1e6  # a broken step's dynamics covariance, relative to a sound one's
+STEP_RESOLUTION_S = 1e-12  # step lengths are taken to the nearest picosecond
+
+
+def step_lengths(t_s: np.ndarray) -> list[float]:
+    """The steps between consecutive times, to STEP_RESOLUTION_S. Times from a fixed rate
+    differ in their last bits (k/30 s gives ten different steps over 300 frames), and each
+    distinct length costs a noise model, a whitening and an affine map; a picosecond moves
+    a ball by picometres. A step shorter than the resolution is kept as it is."""
+    dts = np.diff(np.asarray(t_s, dtype=float))
+    rounded = np.round(dts / STEP_RESOLUTION_S) * STEP_RESOLUTION_S
+    return np.where(rounded > 0.0, rounded, dts).tolist()
 
 
 def paper_weights(obs_sigma: float, dt: float, k1: float | None, k2: float | None):
@@ -97,17 +108,17 @@ def affine_steps(model: DynamicsModel, t_s: np.ndarray, states: np.ndarray,
     `margin` metres of `states`, else None. Vectorised where the model can say at once
     which steps are free flight (`free_steps`); one map per distinct step length."""
     affine_at = getattr(model, "affine_at", None)
-    dts = np.diff(np.asarray(t_s, dtype=float))
+    dts = step_lengths(t_s)
     if affine_at is None:
         return [None] * len(dts)
     states = np.asarray(states, dtype=float)
     free_steps = getattr(model, "free_steps", None)
     if free_steps is None:
-        return [affine_at(states[k], float(dts[k]), margin) for k in range(len(dts))]
+        return [affine_at(states[k], dt, margin) for k, dt in enumerate(dts)]
     free = free_steps(states[:-1], dts, margin)
     maps = {}
     out = []
-    for k, dt in enumerate(dts.tolist()):
+    for k, dt in enumerate(dts):
         if not free[k]:
             out.append(None)
             continue
@@ -117,38 +128,56 @@ def affine_steps(model: DynamicsModel, t_s: np.ndarray, states: np.ndarray,
     return out
 
 
+@dataclass(frozen=True)
+class DynamicsFactors:
+    """A local model's dynamics factors, in two parts: `nonlinear`, the model's own
+    CustomFactors (or the parametrised ones); `linear`, the affine steps as GTSAM's
+    whitened linear factors about zero states, for a solver that assembles them once
+    (fgphys.chain_lm); `graph()` has both as one nonlinear graph."""
+
+    nonlinear: gtsam.NonlinearFactorGraph
+    linear: gtsam.GaussianFactorGraph
+    count: int  # states
+    state_dim: int
+
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        """Both parts, the linear steps as LinearContainerFactors (their error exact at
+        any state, their linearisation free)."""
+        graph = gtsam.NonlinearFactorGraph(self.nonlinear)
+        if self.linear.size() > 0:
+            graph.push_back(gtsam.LinearContainerFactor.ConvertLinearGraph(
+                self.linear, zero_values(self.state_dim, self.count)))
+        return graph
+
+
 def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
                      affine: list | None = None, parameters: ParameterSpace | None = None,
-                     broken: tuple[int, ...] = (), broken_noise_for_dt=None
-                     ) -> gtsam.NonlinearFactorGraph:
+                     broken: tuple[int, ...] = (), broken_noise_for_dt=None) -> DynamicsFactors:
     """A factor per consecutive pair: GTSAM's own linear factor where `affine` gives the
     step's map (see affine_steps), the model's CustomFactor elsewhere; with `parameters`,
     that CustomFactor also depends on theta (THETA_KEY). The `broken` steps (an unmodelled
     impulse inside) get `broken_noise_for_dt`: the same prediction, barely weighted."""
-    graph = gtsam.NonlinearFactorGraph()
-    origin = None
+    nonlinear = gtsam.NonlinearFactorGraph()
+    linear = gtsam.GaussianFactorGraph()
     blocks = {}
-    for k in range(len(t_s) - 1):
-        dt = float(t_s[k + 1] - t_s[k])
+    for k, dt in enumerate(step_lengths(t_s)):
         step = None if affine is None else affine[k]
         if k in broken:
             step, noise = None, broken_noise_for_dt(dt)
         else:
             noise = noise_for_dt(dt)
         if step is None and parameters is not None:
-            graph.add(parametrised_dynamics_factor(parameters, state_key(k), state_key(k + 1),
-                                                   THETA_KEY, dt, noise))
+            nonlinear.add(parametrised_dynamics_factor(parameters, state_key(k), state_key(k + 1),
+                                                       THETA_KEY, dt, noise))
             continue
         if step is None:
-            graph.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise))
+            nonlinear.add(dynamics_factor(model, state_key(k), state_key(k + 1), dt, noise))
             continue
-        if origin is None:
-            origin = zero_values(model.state_dim, len(t_s))
         key = (dt, id(step))
         if key not in blocks:
-            blocks[key] = whitened_affine(*step, noise_for_dt(dt))
-        graph.add(linear_dynamics_factor(state_key(k), state_key(k + 1), blocks[key], origin))
-    return graph
+            blocks[key] = whitened_affine(*step, noise)
+        linear.push_back(linear_dynamics_jacobian(state_key(k), state_key(k + 1), blocks[key]))
+    return DynamicsFactors(nonlinear, linear, len(t_s), model.state_dim)
 
 
 def zero_values(state_dim: int, count: int) -> gtsam.Values:

@@ -17,6 +17,7 @@ from factors.parameters import finite_theta, prior_factor
 from factors.rollout import Rollout
 from fgphys import graph as graphs
 from fgphys import physical
+from fgphys.chain_lm import optimize_chain, state_values
 from fgphys.errors import InputError
 from fgphys.impulses import segmented_ransac
 from fgphys.models import ModelChoice, extended_scene, make_model
@@ -518,20 +519,29 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
     else:
         affine = [None] * (len(times) - 1)
     while True:
+        steps = graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine, space, breaks,
+                                        dynamics.broken_noise_model)
         graph = gtsam.NonlinearFactorGraph(observations)
-        graph.push_back(graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine, space,
-                                                breaks, dynamics.broken_noise_model))
-        initial = gtsam.Values()
-        for k, state in enumerate(states):
-            initial.insert(graphs.state_key(k), state)
-        _with_prior(graph, initial, space, theta)
-        values, costs = _optimize(graph, initial, settings)
-        states = _finite(np.array([values.atVector(graphs.state_key(k)) for k in range(len(times))]))
+        if space is None:
+            graph.push_back(steps.nonlinear)
+            solution = optimize_chain(graph, states, settings.max_iterations,
+                                      settings.relative_tolerance, steps.linear)
+            values, costs, states = solution.values, solution.costs, _finite(solution.states)
+        else:
+            graph.push_back(steps.graph())
+            initial = state_values(states)
+            _with_prior(graph, initial, space, theta)
+            values, costs = _optimize(graph, initial, settings)
+            states = _finite(np.array([values.atVector(graphs.state_key(k))
+                                       for k in range(len(times))]))
         solved_theta = _theta(values, space)
         now = graphs.affine_steps(dyn if space is None else space.model(solved_theta), times,
                                   states, 0.0)
         moved = [k for k, step in enumerate(affine) if step is not None and now[k] is None]
         if not moved:
+            if space is None:  # the whole graph, for the marginals
+                graph = gtsam.NonlinearFactorGraph(observations)
+                graph.push_back(steps.graph())
             return _Solve(states, graph, values, costs, (), None, len(rows), solved_theta, breaks)
         for k in moved:
             affine[k] = None
@@ -650,10 +660,9 @@ def _dynamics_sq(dyn, times, states, noise: _Noise, settings, breaks=()) -> floa
     their noise."""
     dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
     total = 0.0
-    for k in range(len(times) - 1):
+    for k, dt in enumerate(graphs.step_lengths(times)):
         if k in breaks:
             continue
-        dt = float(times[k + 1] - times[k])
         residual = dyn.step(states[k], dt) - states[k + 1]
         total += float(residual @ np.linalg.solve(dynamics.covariance(dt), residual))
     return total

@@ -171,8 +171,11 @@ def test_every_linear_step_is_free_flight_at_the_solution():
     # stiff dynamics: the linear model cannot fake a bounce with process noise
     solve = _solve(obs, model, scene.estimator, times, row_time, rows, _Noise(0.1, 1e-3), seed)
     at_solution = graphs.affine_steps(model.dynamics, times, solve.states, 0.0)
-    dynamics = [solve.graph.at(i) for i in range(len(rows), solve.graph.size())]
-    linear = [isinstance(f, gtsam.LinearContainerFactor) for f in dynamics]
+    factors = [solve.graph.at(i) for i in range(solve.graph.size())]
+    steps = {f.keys()[0] - graphs.state_key(0): isinstance(f, gtsam.LinearContainerFactor)
+             for f in factors if len(f.keys()) == 2}
+    assert sorted(steps) == list(range(len(times) - 1))  # one dynamics factor per step
+    linear = [steps[k] for k in range(len(times) - 1)]
     assert not all(linear) and any(linear)
     assert all(step is not None for step, is_linear in zip(at_solution, linear) if is_linear)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 
-from factors.dynamics_factor import dynamics_factor
+from factors.dynamics_factor import dynamics_factor, linear_dynamics_factor, whitened_affine
 from factors.observation import observation_noise, point_factor
 from fgphys import graph as graphs
 from fgphys.errors import InputError
@@ -25,7 +25,7 @@ from fgphys.models import make_model
 from fgphys.observations import Observations
 from fgphys.ransac import PAPER_THRESHOLD_FRACTION, solve_two_points
 from fgphys.scene import Scene, load_scene
-from fgphys.smoother import CHI_GATE, EstimationError, smooth
+from fgphys.smoother import AFFINE_MARGIN_SIGMAS, CHI_GATE, EstimationError, smooth
 
 BACKENDS = ("isam2", "batch")
 SEED_MIN_TIMES = 4  # observed times before the first seed
@@ -79,6 +79,7 @@ class FixedLagSmoother:
         self.dim = scene.dim
         self.gate = scene.estimator.gate_sigmas or CHI_GATE[self.dim]
         self._buffer = deque()  # (t, candidates (k, d), scores (k,)): the last SEED_WINDOW observed
+        self._buffer_observed = 0  # the buffered times with candidates
         self._smoother = None
         self._seed_min = SEED_MIN_TIMES  # observed times a seed needs (more after a loss)
         self._next_seed = SEED_MIN_TIMES  # observed times at which to refresh the seed
@@ -88,6 +89,9 @@ class FixedLagSmoother:
         self._t_last = -math.inf
         self._x_last = None
         self.sigma = self.q = None
+        self._noise = None  # the DynamicsNoise at (sigma, q), remade when they change
+        self._blocks = {}  # per step length: free flight's whitened map at that noise
+        self._linear_steps = {}  # j -> (i, dt): window steps that are GTSAM's linear factors
 
     # -- the API ---------------------------------------------------------------------
     def add(self, t_s: float, p_candidates=None, scores=None) -> StreamEstimate:
@@ -95,9 +99,9 @@ class FixedLagSmoother:
         if not t_s > self._t_last:
             raise InputError(f"time {t_s!r} does not come after {self._t_last!r}")
         z, w = self._candidates(p_candidates, scores)
-        self._buffer.append((t_s, z, w))
+        self._buffer_append((t_s, z, w))
         while self._buffer and (not len(self._buffer[0][1]) or self._observed() > SEED_WINDOW):
-            self._buffer.popleft()  # leading unobserved times, and what is past the window
+            self._buffer_popleft()  # leading unobserved times, and what is past the window
         if self._smoother is None or (self._observed() >= self._next_seed
                                       and self._next_seed <= SEED_WINDOW):
             estimate = self._seed(t_s)
@@ -119,7 +123,7 @@ class FixedLagSmoother:
             # Lost: what was rejected is the new evidence. Seed again, at the next time, from
             # the buffer without what came before the run of rejections.
             while self._buffer and self._buffer[0][0] < self._run_start_t:
-                self._buffer.popleft()
+                self._buffer_popleft()
             self._smoother = None
             self._seed_min = RESEED_MIN_TIMES
         return estimate
@@ -137,7 +141,14 @@ class FixedLagSmoother:
 
     # -- inside ----------------------------------------------------------------------
     def _observed(self) -> int:
-        return sum(1 for _, z, _ in self._buffer if len(z))
+        return self._buffer_observed
+
+    def _buffer_append(self, entry):
+        self._buffer.append(entry)
+        self._buffer_observed += bool(len(entry[1]))
+
+    def _buffer_popleft(self):
+        self._buffer_observed -= bool(len(self._buffer.popleft()[1]))
 
     def _converged(self):
         """The window's graph (its marginal prior included) solved to convergence by
@@ -283,6 +294,7 @@ class FixedLagSmoother:
         else:
             smoother = gtsam.BatchFixedLagSmoother(self.lag_s)
         base = self._key + 1
+        self._linear_steps = {}
         factors = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         stamps = {}
@@ -290,7 +302,8 @@ class FixedLagSmoother:
             values.insert(graphs.state_key(base + i), x)
             stamps[graphs.state_key(base + i)] = float(t)
             if i:
-                factors.add(self._dynamics_factor(base + i - 1, base + i, float(t - times[i - 1])))
+                factors.add(self._dynamics_factor(base + i - 1, base + i, float(t - times[i - 1]),
+                                                  states[i - 1]))
         rows = result.chosen_row[result.inlier == 1.0]
         _, row_time = obs.times()
         for r in rows:
@@ -301,12 +314,67 @@ class FixedLagSmoother:
         self._x_last = states[-1]
 
     def _dynamics_noise(self) -> graphs.DynamicsNoise:
-        settings = self.scene.estimator
-        return graphs.DynamicsNoise(self.dyn, self.sigma, self.q, settings.k1, settings.k2)
+        if self._noise is None or (self._noise.obs_sigma, self._noise.q) != (self.sigma, self.q):
+            settings = self.scene.estimator
+            self._noise = graphs.DynamicsNoise(self.dyn, self.sigma, self.q, settings.k1,
+                                               settings.k2)
+            self._blocks = {}
+        return self._noise
 
-    def _dynamics_factor(self, i, j, dt):
-        return dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt,
-                               self._dynamics_noise().noise_model(dt))
+    def _dynamics_factor(self, i, j, dt, x_i):
+        """The model's factor over the step from state i (at x_i) to j; where every state
+        within AFFINE_MARGIN_SIGMAS of x_i flies free over it, GTSAM's linear factor, as in
+        the batch solve (iSAM2 then relinearises it without a Python call; _restore_contacts
+        puts the model's factor back if the estimate moves into contact)."""
+        key_i, key_j = graphs.state_key(i), graphs.state_key(j)
+        noise = self._dynamics_noise().noise_model(dt)
+        margin = AFFINE_MARGIN_SIGMAS * self.sigma
+        if not self._free(np.asarray(x_i, dtype=float)[None], [dt], margin)[0]:
+            return dynamics_factor(self.dyn, key_i, key_j, dt, noise)
+        if dt not in self._blocks:  # free flight's map depends on the step's length alone
+            self._blocks[dt] = whitened_affine(*self.dyn.affine_at(x_i, dt, margin), noise)
+        origin = gtsam.Values()
+        zero = np.zeros(self.dyn.state_dim)
+        origin.insert(key_i, zero)
+        origin.insert(key_j, zero)
+        self._linear_steps[j] = (i, dt)
+        return linear_dynamics_factor(key_i, key_j, self._blocks[dt], origin)
+
+    def _free(self, states, dts, margin) -> np.ndarray:
+        """Per step, whether it is free flight (an affine map) for every state within
+        `margin` of `states`; never for a model without affine steps (a simulator)."""
+        free_steps = getattr(self.dyn, "free_steps", None)
+        if free_steps is not None:
+            return free_steps(states, dts, margin)
+        affine_at = getattr(self.dyn, "affine_at", None)
+        return np.array([affine_at is not None and affine_at(x, dt, margin) is not None
+                         for x, dt in zip(states, dts)], dtype=bool)
+
+    def _restore_contacts(self):
+        """The linear steps of the window whose estimate no longer flies free get the
+        model's factor back (a bounce the prediction did not see coming)."""
+        stamps = self._smoother.timestamps()
+        live = [(i, j, dt) for j, (i, dt) in self._linear_steps.items()
+                if graphs.state_key(i) in stamps]
+        self._linear_steps = {j: (i, dt) for i, j, dt in live}
+        if not live:
+            return
+        states = np.array([self._smoother.calculateEstimateVector(graphs.state_key(i))
+                           for i, _, _ in live])
+        free = self._free(states, [dt for _, _, dt in live], 0.0)
+        contact = [step for step, ok in zip(live, free) if not ok]
+        if not contact:
+            return
+        pairs = {(graphs.state_key(i), graphs.state_key(j)) for i, j, _ in contact}
+        window = self._smoother.getFactors()
+        slots = [k for k in range(window.size())
+                 if window.at(k) is not None and tuple(window.at(k).keys()) in pairs]
+        factors = gtsam.NonlinearFactorGraph()
+        for i, j, dt in contact:
+            factors.add(dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt,
+                                        self._dynamics_noise().noise_model(dt)))
+            del self._linear_steps[j]
+        self._smoother.update(factors, gtsam.Values(), {}, slots)
 
     def _observation_factor(self, k, z, w):
         settings = self.scene.estimator
@@ -322,7 +390,7 @@ class FixedLagSmoother:
         self._key += 1
         key = graphs.state_key(self._key)
         factors = gtsam.NonlinearFactorGraph()
-        factors.add(self._dynamics_factor(self._key - 1, self._key, dt))
+        factors.add(self._dynamics_factor(self._key - 1, self._key, dt, self._x_last))
         inlier, chosen = None, None
         if len(z):
             d = self.dim
@@ -339,6 +407,7 @@ class FixedLagSmoother:
         values = gtsam.Values()
         values.insert(key, x_pred)
         self._smoother.update(factors, values, {key: t_s})
+        self._restore_contacts()
         estimate = self._estimate(t_s, inlier, chosen, None)
         used = (z[chosen], w[chosen]) if inlier else None
         self._check_update(x_pred, cov_pred, used)

@@ -11,7 +11,7 @@ from fgphys.fixed_lag import FixedLagSmoother
 from fgphys.metrics import rms
 from fgphys.scene import Scene
 from fgphys.smoother import smooth
-from fgphys.synthetic import observe, simulate
+from fgphys.synthetic import observe, paper_3d_scene, simulate
 from tests.fgphys.helpers import paper_case
 
 
@@ -137,3 +137,47 @@ def test_causal_estimate_beats_tuned_forward_kalman_filter(name):
     ours, reference = np.array(ours), np.array(reference)
     assert np.sqrt(np.mean(ours ** 2)) < np.sqrt(np.mean(reference ** 2)), (ours, reference)
     assert np.mean(ours < reference) >= 5 / 6, (ours, reference)
+
+
+def _bouncing_stream(**patches):
+    """Causal positions over 8 s of an elastic ball bouncing at 30 Hz (2 cm noise, 5%
+    outliers), with `patches` of fgphys.fixed_lag in place."""
+    from fgphys import fixed_lag
+
+    with pytest.MonkeyPatch.context() as patch:
+        for name, value in patches.items():
+            target = fixed_lag.FixedLagSmoother if name.startswith("_") else fixed_lag
+            patch.setattr(target, name, value)
+        scene = paper_3d_scene(restitution=1.0)
+        t_s = np.arange(240) / 30.0
+        truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
+        obs, _ = observe(truth, np.random.default_rng(1), 0.02, 0.05)
+        smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
+        return np.array([e.p_world for e in _stream(smoother, obs)]), truth
+
+
+def _model_factors_only(self, states, dts, margin):
+    return np.zeros(len(states), dtype=bool)
+
+
+def test_free_flight_as_linear_factors_changes_nothing_but_the_speed():
+    """GTSAM's linear factor where every state within the margin flies free, the model's
+    elsewhere: the same estimates as with the model's factor at every step."""
+    linear, truth = _bouncing_stream()
+    model, _ = _bouncing_stream(_free=_model_factors_only)
+    seen = ~np.isnan(model[:, 0])
+    assert seen.sum() > 200
+    np.testing.assert_allclose(linear[seen], model[seen], atol=1e-9)
+
+
+def test_a_linear_step_that_moves_into_contact_gets_the_models_factor_back():
+    """With a margin of -5 sigma, steps predicted to end up to 5 sigma inside the floor are
+    taken as free flight; once the estimate shows the bounce, the model's factor replaces
+    the linear one. The estimates then stay within a twentieth of the noise of the
+    model-only stream's; without the replacement they are off by a quarter of it or more."""
+    model, _ = _bouncing_stream(_free=_model_factors_only)
+    eager, _ = _bouncing_stream(AFFINE_MARGIN_SIGMAS=-5.0)
+    kept, _ = _bouncing_stream(AFFINE_MARGIN_SIGMAS=-5.0, _restore_contacts=lambda self: None)
+    seen = ~np.isnan(model[:, 0])
+    assert rms(eager[seen], model[seen]) < 0.05 * 0.02
+    assert rms(kept[seen], model[seen]) > 0.25 * 0.02

@@ -351,6 +351,100 @@ class Bounce:
         return np.concatenate([on_floor, v - float(up @ v) * up])
 
     # -- the physics ----------------------------------------------------------------
+    def propagate(self, state: np.ndarray, t_s: np.ndarray, index: int) -> np.ndarray | None:
+        """The states at every time of sorted `t_s` from `state` at t_s[index], forwards and
+        backwards: what stepping from time to time gives (to round-off), with the flight
+        between contacts in closed form, a Python loop per contact rather than per time.
+        None where there is no closed form (drag, lift), no floor, or the state starts
+        inside the floor (a step meets the floor where that step starts, which only
+        stepping reproduces): factors.rollout.propagate then steps."""
+        if self.integrated or not math.isfinite(self.contact_height):
+            return None
+        t_s = np.asarray(t_s, dtype=float)
+        state = np.asarray(state, dtype=float)
+        d = self.dim
+        p, v = state[:d], state[d:]
+        if float(self.up @ p) < self.contact_height:
+            return None
+        out = np.empty((len(t_s), 2 * d))
+        out[index] = state
+        e, e_t = self.restitution, self.tangential_restitution
+        if index + 1 < len(t_s):
+            ahead = self._flights(p, v, t_s[index + 1:] - t_s[index], self.damping, (e, e_t))
+            if ahead is None:
+                return None
+            out[index + 1:] = ahead
+        if index > 0:  # the time-reversed system, as step_with_events runs it backwards
+            back = tuple(1.0 / c if c > 0.0 else 0.0 for c in (e, e_t))
+            behind = self._flights(p, -v, t_s[index] - t_s[:index][::-1], -self.damping, back)
+            if behind is None:
+                return None
+            behind[:, d:] *= -1.0
+            out[:index] = behind[::-1]
+        return out
+
+    def _flights(self, p, v, taus, damping, bounce):
+        """The states at the increasing times `taus` (s, > 0) after (p, v): closed-form
+        flight from each contact to the next, the contacts as `_advance` makes them; a
+        time that falls on a contact gets the state after it. None past MAX_EVENTS."""
+        up, g_n, g_tan = self.up, -self.g_norm, self.g_tan
+        out = np.empty((len(taus), 2 * self.dim))
+        floor = self.contact_height
+        h, vn = float(up @ p), float(up @ v)
+        p_tan, v_tan = p - h * up, v - vn * up
+        t0, i, events, resting = 0.0, 0, 0, False
+        horizon = float(taus[-1])
+        while i < len(taus):
+            if resting:
+                self._roll(out[i:], p_tan, v_tan, taus[i:] - t0, damping, bounce[1])
+                break
+            t_hit = self._time_to_contact(h - floor, vn, horizon - t0, damping)
+            end = len(taus) if t_hit is None else int(np.searchsorted(taus, t0 + t_hit, "left"))
+            if end > i:
+                a, b, decay = _flight_coefficients_of(taus[i:end] - t0, damping)
+                heights = h + a * vn + b * g_n
+                out[i:end, :self.dim] = (p_tan + a[:, None] * v_tan + b[:, None] * g_tan
+                                         + heights[:, None] * up)
+                out[i:end, self.dim:] = ((decay[:, None] * v_tan + a[:, None] * g_tan)
+                                         + (decay * vn + a * g_n)[:, None] * up)
+                i = end
+            if t_hit is None:
+                break
+            a, b, decay = flight_coefficients(t_hit, damping)
+            vn = decay * vn + a * g_n
+            p_tan, v_tan = p_tan + a * v_tan + b * g_tan, decay * v_tan + a * g_tan
+            events += 1
+            if events >= self.MAX_EVENTS:
+                return None
+            h = floor
+            vn = -bounce[0] * vn
+            v_tan = bounce[1] * v_tan
+            if vn <= self.rest_speed:
+                vn = 0.0
+                resting = True
+            t0 += t_hit
+        return out
+
+    def _roll(self, out, p_tan, v_tan, taus, damping, e_t):
+        """States rolling on the floor (downhill if it is tilted) at `taus` after coming
+        to rest. A step that starts at rest meets the floor at once, and that contact's
+        tangential restitution `e_t` acts once per step: so, unless it is 1, time by time."""
+        d, up, g_rest = self.dim, self.up, self.g_rest
+        if e_t == 1.0:
+            a, b, decay = _flight_coefficients_of(taus, damping)
+            out[:, :d] = p_tan + a[:, None] * v_tan + b[:, None] * g_rest + self.contact_height * up
+            out[:, d:] = decay[:, None] * v_tan + a[:, None] * g_rest
+            return
+        start = 0.0
+        for j, tau in enumerate(taus.tolist()):
+            if j:
+                v_tan = e_t * v_tan
+            a, b, decay = flight_coefficients(tau - start, damping)
+            p_tan, v_tan = p_tan + a * v_tan + b * g_rest, decay * v_tan + a * g_rest
+            out[j, :d] = p_tan + self.contact_height * up
+            out[j, d:] = v_tan
+            start = tau
+
     def step_with_events(self, state: np.ndarray, dt: float,
                          record: list | None = None) -> tuple[np.ndarray, int, bool]:
         """The state after dt, the number of contacts on the way, and whether it ends at
@@ -544,6 +638,18 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         raise ValueError("a floor turned upside down has no smallest rotation")
     k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
     return np.eye(3) + k + k @ k / (1.0 + c)
+
+
+def _flight_coefficients_of(t: np.ndarray, damping: float):
+    """flight_coefficients over an array of durations."""
+    ct = damping * t
+    if damping == 0.0:
+        return t, 0.5 * t * t, np.ones_like(t)
+    small = np.abs(ct) < 1e-5
+    with np.errstate(over="ignore", invalid="ignore"):
+        a = np.where(small, t * (1.0 - ct / 2.0 + ct * ct / 6.0), -np.expm1(-ct) / damping)
+        b = np.where(small, t * t * (0.5 - ct / 6.0 + ct * ct / 24.0), (t - a) / damping)
+    return a, b, np.exp(-ct)
 
 
 def _bounced(u, n, e, e_t):

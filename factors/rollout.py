@@ -23,6 +23,13 @@ def propagate(model: DynamicsModel, state: np.ndarray, t_s: np.ndarray, index: i
     step forwards and backwards; with the Jacobians d state_k / d state if asked."""
     n = model.state_dim
     count = len(t_s)
+    closed_form = None if with_jacobians else getattr(model, "propagate", None)
+    if closed_form is not None:  # the model's own, where it has one (contacts in a loop)
+        states = closed_form(state, t_s, index)
+        if states is not None:
+            if not np.isfinite(states).all():
+                raise FactorError(f"{model.name} rollout produced non-finite values")
+            return states, None
     states = np.empty((count, n))
     jacobians = np.empty((count, n, n)) if with_jacobians else None
     states[index] = state

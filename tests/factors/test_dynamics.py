@@ -239,3 +239,47 @@ def test_floor_carry_moves_a_state_with_the_floor(dim):
     np.testing.assert_allclose(turn @ turn.T, np.eye(dim), atol=1e-12)
     np.testing.assert_allclose(turn @ level.up, tilted.up, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(moved[dim:]), np.linalg.norm(resting[dim:]))
+
+
+def _stepped(model, state, t_s, index):
+    """The definition: from t_s[index], one model step per time, forwards and backwards."""
+    states = np.empty((len(t_s), model.state_dim))
+    states[index] = state
+    for k in range(index + 1, len(t_s)):
+        states[k] = model.step(states[k - 1], t_s[k] - t_s[k - 1])
+    for k in range(index - 1, -1, -1):
+        states[k] = model.step(states[k + 1], t_s[k] - t_s[k + 1])
+    return states
+
+
+@pytest.mark.parametrize("name, model, state, dt", MODEL_CASES, ids=MODEL_IDS)
+def test_closed_form_rollout_is_what_stepping_gives(name, model, state, dt):
+    """A model's own `propagate` (flight in closed form from contact to contact) against a
+    step per time, from random states above the floor over regular and irregular times,
+    forwards and backwards. They agree to 1e-7 of the state's size: a grazing contact's
+    time is a square root, which turns round-off into about 1e-8."""
+    propagate = getattr(model, "propagate", None)
+    if propagate is None:
+        pytest.skip("no closed-form rollout: factors.rollout.propagate steps it")
+    rng = np.random.default_rng(11)
+    d = model.dim
+    height = model.contact_height if np.isfinite(model.contact_height) else 0.0
+    contacts = rests = closed = 0
+    for trial in range(60):
+        t_s = np.arange(60) / 30.0 if trial % 2 else np.sort(rng.uniform(0.0, 4.0, 40))
+        index = int(rng.integers(0, len(t_s)))
+        p = rng.uniform(-1.0, 1.0, d)
+        p = p - (model.up @ p) * model.up + (height + rng.uniform(0.0, 3.0)) * model.up
+        start = np.r_[p, rng.uniform(-4.0, 4.0, d)]
+        fast = propagate(start, t_s, index)
+        if fast is None:
+            assert model.integrated or not np.isfinite(model.contact_height)
+            continue
+        closed += 1
+        slow = _stepped(model, start, t_s, index)
+        np.testing.assert_allclose(fast, slow, rtol=0.0, atol=1e-7 * max(1.0, np.abs(slow).max()))
+        ends = model.step_with_events(start, t_s[-1] - t_s[index])
+        contacts += ends[1] > 0
+        rests += ends[2]
+    if closed:  # the trials went through contacts, and to rest on the floor
+        assert contacts > 10 and (rests > 0 or model.rest_speed < 1e-2)

@@ -659,12 +659,25 @@ def _dynamics_sq(dyn, times, states, noise: _Noise, settings, breaks=()) -> floa
     """Sum over steps (but the broken ones) of the dynamics residuals squared, whitened by
     their noise."""
     dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
+    dts = graphs.step_lengths(times)
+    # free flight's steps through their shared affine maps, a few matrix products in all
+    predicted = np.empty_like(states[1:])
+    groups = {}
+    for k, step in enumerate(graphs.affine_steps(dyn, times, states, 0.0)):
+        if step is None:
+            predicted[k] = dyn.step(states[k], dts[k])
+        else:
+            groups.setdefault(id(step), (step, []))[1].append(k)
+    for (A, b), ks in groups.values():
+        predicted[ks] = states[ks] @ A.T + b
+    residuals = predicted - states[1:]
+    sound = np.ones(len(dts), dtype=bool)
+    sound[list(breaks)] = False
     total = 0.0
-    for k, dt in enumerate(graphs.step_lengths(times)):
-        if k in breaks:
-            continue
-        residual = dyn.step(states[k], dt) - states[k + 1]
-        total += float(residual @ np.linalg.solve(dynamics.covariance(dt), residual))
+    for dt in set(dts):
+        ks = np.flatnonzero((np.asarray(dts) == dt) & sound)
+        r = residuals[ks]
+        total += float(np.sum(r * np.linalg.solve(dynamics.covariance(dt), r.T).T))
     return total
 
 

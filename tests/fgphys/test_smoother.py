@@ -302,3 +302,27 @@ def test_a_find_that_a_later_one_explains_is_dropped(seed, monkeypatch):
         scene.estimator, estimate=("floor_tilt", "floor_height"), detect=()))
     told = smooth(obs, asked, "bounce-global")
     assert rms(found.p_world, truth.p_world) < 1.5 * rms(told.p_world, truth.p_world)
+
+
+@pytest.mark.parametrize("breaks", [(), (3, 17)])
+def test_dynamics_residuals_summed_in_groups_are_the_sum_over_steps(breaks):
+    """_dynamics_sq takes free flight's steps through their shared maps at once: the same
+    sum, to round-off, as every step through the model, whitened by its own noise."""
+    from fgphys.smoother import _Noise, _dynamics_sq
+
+    scene, truth, obs, _, _ = paper_case(43, outlier_rate=0.0)
+    model = make_model("bounce-local", scene)
+    times, _ = obs.times()
+    states = np.hstack([truth.p_world, truth.v_world])
+    states = states + np.random.default_rng(0).normal(0.0, 0.05, states.shape)
+    steps = graphs.affine_steps(model.dynamics, times, states, 0.0)
+    assert any(s is None for s in steps) and any(s is not None for s in steps)
+    noise = _Noise(0.1, 0.5)
+    dynamics = graphs.DynamicsNoise(model.dynamics, noise.sigma, noise.q)
+    expected = 0.0
+    for k, dt in enumerate(graphs.step_lengths(times)):
+        if k not in breaks:
+            r = model.dynamics.step(states[k], dt) - states[k + 1]
+            expected += float(r @ np.linalg.solve(dynamics.covariance(dt), r))
+    got = _dynamics_sq(model.dynamics, times, states, noise, scene.estimator, breaks)
+    assert got == pytest.approx(expected, rel=1e-12)

@@ -146,10 +146,14 @@ def _scipy_solve(obs, problem):
 
 
 def batch_vs_scipy(repeats: int):
+    """The fastest of `repeats` runs of each, taken in turn (one of ours, one of scipy's):
+    this machine's speed drifts over seconds, which runs taken in two blocks would book
+    against one of them."""
     scene, truth, obs = bouncing_case(300)
     problem = _same_problem(scene, obs)
-    ours = min((_fgphys_solve(scene, obs, problem) for _ in range(repeats)), key=lambda r: r[0])
-    theirs = min((_scipy_solve(obs, problem) for _ in range(repeats)), key=lambda r: r[0])
+    runs = [(_fgphys_solve(scene, obs, problem), _scipy_solve(obs, problem)) for _ in range(repeats)]
+    ours = min((r[0] for r in runs), key=lambda r: r[0])
+    theirs = min((r[1] for r in runs), key=lambda r: r[0])
     return {
         "batch_speed_vs_scipy": theirs[0] / ours[0],
         "batch_300_solve_s": ours[0], "scipy_300_solve_s": theirs[0],
@@ -160,13 +164,18 @@ def batch_vs_scipy(repeats: int):
 
 
 def batch_scaling():
+    """The 300-state batch timed before and after the 3000-state one, their mean taken:
+    a drift of the machine's speed during the long run then cancels to first order."""
     out = {}
-    for n in (300, 3000):
+    seconds = {300: [], 3000: []}
+    for n in (300, 3000, 300):
         scene, truth, obs = bouncing_case(n)
         began = time.perf_counter()
         result = smooth(obs, scene, "bounce-local")
-        out[f"batch_{n}_s"] = time.perf_counter() - began
+        seconds[n].append(time.perf_counter() - began)
         out[f"batch_{n}_rms_m"] = rms(result.p_world, truth.p_world)
+    out["batch_300_s"] = float(np.mean(seconds[300]))
+    out["batch_3000_s"] = seconds[3000][0]
     out["batch_scaling_10x"] = out["batch_3000_s"] / out["batch_300_s"]
     return out
 
@@ -286,7 +295,7 @@ def main(argv=None) -> int:
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)
     results = {}
-    for what, run in (("batch vs scipy", lambda: batch_vs_scipy(2 if args.quick else 5)),
+    for what, run in (("batch vs scipy", lambda: batch_vs_scipy(5 if args.quick else 15)),
                       ("batch scaling", batch_scaling),
                       ("bullet in the estimator", lambda: bullet_efficiency(2 if args.quick else 6)),
                       ("stream", lambda: stream_steps(600 if args.quick else 3000)),

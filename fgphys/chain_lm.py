@@ -43,9 +43,11 @@ class _Rows:
 
 @dataclass(frozen=True)
 class _Linearised:
-    rows: tuple[_Rows, ...]
-    band: np.ndarray  # the sum of J^T J over the rows, in LAPACK's lower banded storage
-    gradient: np.ndarray  # the sum of J^T rhs
+    varying: _Rows  # the graph's, linearised here
+    fixed: _Rows | None  # the linear factors', their rhs at these states
+    band: np.ndarray  # J^T J over both, in LAPACK's lower banded storage
+    gradient: np.ndarray  # J^T rhs over both
+    cost: float  # |rhs|^2 / 2 over both: the linearised cost of a zero step
 
 
 def state_values(states: np.ndarray) -> gtsam.Values:
@@ -80,14 +82,19 @@ def optimize_chain(graph: gtsam.NonlinearFactorGraph, states: np.ndarray, max_it
     lam = LAMBDA_INITIAL
     for _ in range(max_iterations):
         varying = _whitened_rows(graph.linearize(values), count, state_dim)
-        parts = [(varying, _band(varying.jacobian, state_dim))]
+        band = _band(varying.jacobian, state_dim)
+        gradient = varying.jacobian.T @ varying.rhs
+        linear_cost = 0.5 * float(varying.rhs @ varying.rhs)
+        here = None
         if fixed is not None:
-            rhs = fixed.rhs - fixed.jacobian @ states.ravel()
-            parts.append((_Rows(fixed.jacobian, rhs), fixed_band))
-        system = _summed(parts)
+            here = _Rows(fixed.jacobian, fixed.rhs - fixed.jacobian @ states.ravel())
+            band = band + fixed_band
+            gradient = gradient + fixed.jacobian.T @ here.rhs
+            linear_cost += 0.5 * float(here.rhs @ here.rhs)
+        system = _Linearised(varying, here, band, gradient, linear_cost)
         accepted = None
         while accepted is None:
-            trial, stop = _try(graph, fixed, system, states, cost, lam, relative_tolerance)
+            trial, stop = _try(graph, system, states, cost, lam, relative_tolerance)
             if trial is not None:
                 accepted = trial
                 lam /= LAMBDA_FACTOR
@@ -116,7 +123,7 @@ def _cost(graph, values, fixed: _Rows | None, states) -> float:
     return cost
 
 
-def _try(graph, fixed, system: _Linearised, states, cost, lam, relative_tolerance):
+def _try(graph, system: _Linearised, states, cost, lam, relative_tolerance):
     """One trial at `lam`: ((states, values, cost), False) if accepted, else (None, whether
     to stop searching: the cost change is below the tolerance either way)."""
     damped = system.band.copy()
@@ -126,19 +133,20 @@ def _try(graph, fixed, system: _Linearised, states, cost, lam, relative_toleranc
                                            check_finite=False)
     except np.linalg.LinAlgError:  # not positive definite at this lambda: damp more
         return None, False
-    old_linear = new_linear = 0.0
-    for rows in system.rows:
-        left = rows.rhs - rows.jacobian @ delta
-        old_linear += 0.5 * float(rows.rhs @ rows.rhs)
-        new_linear += 0.5 * float(left @ left)
-    predicted = old_linear - new_linear
+    left = system.varying.rhs - system.varying.jacobian @ delta
+    new_linear = 0.5 * float(left @ left)
+    fixed_cost = 0.0  # exact: the linear factors' cost after the step
+    if system.fixed is not None:
+        left = system.fixed.rhs - system.fixed.jacobian @ delta
+        fixed_cost = 0.5 * float(left @ left)
+    predicted = system.cost - (new_linear + fixed_cost)
     if not predicted >= 0.0:
         return None, False
     new_states = states + delta.reshape(states.shape)
     new_values = state_values(new_states)
-    new_cost = _cost(graph, new_values, fixed, new_states)
+    new_cost = graph.error(new_values) + fixed_cost
     change = cost - new_cost
-    accepted = (predicted > np.finfo(float).eps * old_linear
+    accepted = (predicted > np.finfo(float).eps * system.cost
                 and change / predicted > MIN_MODEL_FIDELITY)
     if accepted:
         return (new_states, new_values, new_cost), False
@@ -183,9 +191,3 @@ def _band(jacobian: scipy.sparse.csr_matrix, state_dim: int) -> np.ndarray:
     band = np.zeros((2 * state_dim, jacobian.shape[1]))
     band[offset, normal.col[below]] = normal.data[below]
     return band
-
-
-def _summed(parts) -> _Linearised:
-    band = sum(b for _, b in parts)
-    gradient = sum(rows.jacobian.T @ rows.rhs for rows, _ in parts)
-    return _Linearised(tuple(rows for rows, _ in parts), band, gradient)

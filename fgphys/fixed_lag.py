@@ -32,6 +32,7 @@ SEED_MIN_TIMES = 4  # observed times before the first seed
 RESEED_MIN_TIMES = 8  # after a loss: enough for gravity to tell a throw from a distractor
 SEED_WINDOW = 40  # observed times kept for seeding and noise estimation (bounded memory)
 RELINEARIZE_SIGMAS = 0.1  # iSAM2's relinearisation threshold, in observation sigmas
+STEP_CACHE = 16  # step lengths (and scores) whose maps and noises are kept
 LOST_AFTER = 3  # consecutive observed times rejected before the track counts as lost
 # The stream's dynamics intensity, relative to the batch's paper-like start (3 sigma^2/dt^3),
 # is kept within [floor, cap]: the floor so that it can still follow what its seed did not
@@ -90,7 +91,9 @@ class FixedLagSmoother:
         self._x_last = None
         self.sigma = self.q = None
         self._noise = None  # the DynamicsNoise at (sigma, q), remade when they change
-        self._blocks = {}  # per step length: free flight's whitened map at that noise
+        self._maps = {}  # per step length: free flight's map (A, b)
+        self._blocks = {}  # per step length: that map whitened by the dynamics noise
+        self._obs_noise = {}  # per score: the observation noise at sigma
         self._linear_steps = {}  # j -> (i, dt): window steps that are GTSAM's linear factors
 
     # -- the API ---------------------------------------------------------------------
@@ -302,8 +305,9 @@ class FixedLagSmoother:
             values.insert(graphs.state_key(base + i), x)
             stamps[graphs.state_key(base + i)] = float(t)
             if i:
-                factors.add(self._dynamics_factor(base + i - 1, base + i, float(t - times[i - 1]),
-                                                  states[i - 1]))
+                dt = float(t - times[i - 1])
+                factors.add(self._dynamics_factor(base + i - 1, base + i, dt,
+                                                  self._affine(states[i - 1], dt)))
         rows = result.chosen_row[result.inlier == 1.0]
         _, row_time = obs.times()
         for r in rows:
@@ -314,25 +318,40 @@ class FixedLagSmoother:
         self._x_last = states[-1]
 
     def _dynamics_noise(self) -> graphs.DynamicsNoise:
-        if self._noise is None or (self._noise.obs_sigma, self._noise.q) != (self.sigma, self.q):
+        # the caches per step length are kept small: with jittered times every step has its
+        # own length, and the stream's memory must stay bounded
+        if (self._noise is None or (self._noise.obs_sigma, self._noise.q) != (self.sigma, self.q)
+                or len(self._blocks) > STEP_CACHE):  # (its own cache is bounded: graph.NOISE_CACHE)
             settings = self.scene.estimator
             self._noise = graphs.DynamicsNoise(self.dyn, self.sigma, self.q, settings.k1,
                                                settings.k2)
             self._blocks = {}
+            self._obs_noise = {}
         return self._noise
 
-    def _dynamics_factor(self, i, j, dt, x_i):
-        """The model's factor over the step from state i (at x_i) to j; where every state
-        within AFFINE_MARGIN_SIGMAS of x_i flies free over it, GTSAM's linear factor, as in
-        the batch solve (iSAM2 then relinearises it without a Python call; _restore_contacts
-        puts the model's factor back if the estimate moves into contact)."""
+    def _affine(self, x, dt):
+        """Free flight's map (A, b) over dt where every state within AFFINE_MARGIN_SIGMAS of
+        x flies free over it (as in the batch solve), else None."""
+        margin = AFFINE_MARGIN_SIGMAS * self.sigma
+        if not self._free(np.asarray(x, dtype=float)[None], [dt], margin)[0]:
+            return None
+        if dt not in self._maps:  # free flight's map depends on the step's length alone
+            if len(self._maps) > STEP_CACHE:
+                self._maps = {}
+            self._maps[dt] = self.dyn.affine_at(x, dt, margin)
+        return self._maps[dt]
+
+    def _dynamics_factor(self, i, j, dt, affine):
+        """The model's factor over the step from state i to j; GTSAM's linear factor where
+        the step is free flight (`affine`, from _affine): iSAM2 then relinearises it without
+        a Python call, and _restore_contacts puts the model's factor back if the estimate
+        moves into contact."""
         key_i, key_j = graphs.state_key(i), graphs.state_key(j)
         noise = self._dynamics_noise().noise_model(dt)
-        margin = AFFINE_MARGIN_SIGMAS * self.sigma
-        if not self._free(np.asarray(x_i, dtype=float)[None], [dt], margin)[0]:
+        if affine is None:
             return dynamics_factor(self.dyn, key_i, key_j, dt, noise)
-        if dt not in self._blocks:  # free flight's map depends on the step's length alone
-            self._blocks[dt] = whitened_affine(*self.dyn.affine_at(x_i, dt, margin), noise)
+        if dt not in self._blocks:
+            self._blocks[dt] = whitened_affine(*affine, noise)
         origin = gtsam.Values()
         zero = np.zeros(self.dyn.state_dim)
         origin.insert(key_i, zero)
@@ -377,20 +396,30 @@ class FixedLagSmoother:
         self._smoother.update(factors, gtsam.Values(), {}, slots)
 
     def _observation_factor(self, k, z, w):
-        settings = self.scene.estimator
-        noise = observation_noise(self.dim, self.sigma, float(w), settings.kernel,
-                                  settings.kernel_scale, self.dyn.state_dim)
-        return point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
+        self._dynamics_noise()  # clears the noises if sigma changed
+        w = float(w)
+        if w not in self._obs_noise:
+            if len(self._obs_noise) > STEP_CACHE:  # video scores are many
+                self._obs_noise = {}
+            settings = self.scene.estimator
+            self._obs_noise[w] = observation_noise(self.dim, self.sigma, w, settings.kernel,
+                                                   settings.kernel_scale, self.dyn.state_dim)
+        return point_factor(graphs.state_key(k), z, self.dyn.state_dim, self._obs_noise[w])
 
     def _step(self, t_s, z, w):
         dt = t_s - self._t_last
-        x_pred, jac = self.dyn.step_and_jacobian(self._x_last, dt)
+        affine = self._affine(self._x_last, dt)
+        if affine is not None and AFFINE_MARGIN_SIGMAS >= 0.0:
+            # free within a margin: the map is the model's own step from x_last
+            x_pred, jac = affine[0] @ self._x_last + affine[1], affine[0]
+        else:
+            x_pred, jac = self.dyn.step_and_jacobian(self._x_last, dt)
         cov_prev = self._cov_last  # the marginal computed at the last time: nothing new since
         cov_pred = jac @ cov_prev @ jac.T + self._dynamics_noise().covariance(dt)
         self._key += 1
         key = graphs.state_key(self._key)
         factors = gtsam.NonlinearFactorGraph()
-        factors.add(self._dynamics_factor(self._key - 1, self._key, dt, self._x_last))
+        factors.add(self._dynamics_factor(self._key - 1, self._key, dt, affine))
         inlier, chosen = None, None
         if len(z):
             d = self.dim
@@ -421,7 +450,10 @@ class FixedLagSmoother:
         shift = self._x_last - x_pred
         if not np.all(np.isfinite(shift)):
             raise RuntimeError("non-finite state after the update")
-        m2 = float(shift @ np.linalg.lstsq(cov_pred, shift, rcond=None)[0])
+        try:  # the dynamics noise makes it positive definite; lstsq only if round-off did not
+            m2 = float(shift @ np.linalg.solve(cov_pred, shift))
+        except np.linalg.LinAlgError:
+            m2 = float(shift @ np.linalg.lstsq(cov_pred, shift, rcond=None)[0])
         if m2 > 4.0 * self.gate ** 2:
             raise RuntimeError(f"the update moved the state {np.sqrt(m2):.0f} sigmas")
         if used is not None:  # and it brings the state nearer the observation it used

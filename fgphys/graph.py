@@ -36,6 +36,7 @@ ANCHOR_KEY = anchor_key(0)
 THETA_KEY = gtsam.symbol("p", 0)  # the estimated physical parameters
 BROKEN_VARIANCE = 1e6  # a broken step's dynamics covariance, relative to a sound one's
 STEP_RESOLUTION_S = 1e-12  # step lengths are taken to the nearest picosecond
+NOISE_CACHE = 64  # noise models kept per DynamicsNoise, by step length
 
 
 def step_lengths(t_s: np.ndarray) -> list[float]:
@@ -78,6 +79,8 @@ class DynamicsNoise:
     def _cached(self, make, dt: float):
         key = (make.__name__, dt)
         if key not in self._cache:
+            if len(self._cache) >= NOISE_CACHE:  # jittered times: a new length every step
+                self._cache.clear()
             self._cache[key] = make(dt)
         return self._cache[key]
 

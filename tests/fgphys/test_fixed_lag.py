@@ -79,15 +79,17 @@ def test_track_lost_and_seeded_again():
     assert rms(p[-10:], truth[-10:]) < 0.05  # following the new throw
 
 
-@pytest.mark.parametrize("backend", ["isam2", "batch"])
-def test_memory_and_window_stay_bounded_on_a_long_stream(backend):
+@pytest.mark.parametrize("backend, jitter_s", [("isam2", 0.0), ("batch", 0.0), ("isam2", 0.005)])
+def test_memory_and_window_stay_bounded_on_a_long_stream(backend, jitter_s):
+    """Also with jittered times, where every step has a length of its own (the maps and
+    noises kept per step length must not pile up)."""
     scene = Scene(gravity=(0.0, 0.0, 0.0))
     smoother = FixedLagSmoother(scene, "cv", 0.5, backend)
     rng = np.random.default_rng(0)
 
     def feed(start, count):
         for k in range(start, start + count):
-            t = k / 30.0
+            t = k / 30.0 + rng.uniform(0.0, jitter_s)
             smoother.add(t, np.array([[t, 2 * t, 0.0]]) + rng.normal(0, 0.01, 3))
 
     feed(0, 300)

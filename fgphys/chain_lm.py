@@ -50,11 +50,18 @@ class _Linearised:
     cost: float  # |rhs|^2 / 2 over both: the linearised cost of a zero step
 
 
-def state_values(states: np.ndarray) -> gtsam.Values:
+def state_values(states: np.ndarray, indices=None) -> gtsam.Values:
+    """The states as GTSAM's variables: all of them, or those at `indices`."""
+    states = np.asarray(states, dtype=float)
     values = gtsam.Values()
     insert = values.insert
-    for key, state in zip(range(state_key(0), state_key(len(states))), np.asarray(states, dtype=float)):
-        insert(key, state)
+    if indices is None:
+        for key, state in zip(range(state_key(0), state_key(len(states))), states):
+            insert(key, state)
+    else:
+        first = state_key(0)
+        for k in indices.tolist():
+            insert(first + k, states[k])
     return values
 
 
@@ -69,14 +76,14 @@ def optimize_chain(graph: gtsam.NonlinearFactorGraph, states: np.ndarray, max_it
     ValueError if the factors are not a chain of the states."""
     states = np.array(states, dtype=float)
     count, state_dim = states.shape
-    for factors in (graph, linear):
-        if factors is not None:
-            _state_indices(factors, count)
+    used = _state_indices(graph, count)  # the states the graph's own factors act on
+    if linear is not None:
+        _state_indices(linear, count)
     fixed = None
     if linear is not None and linear.size() > 0:
         fixed = _whitened_rows(linear, count, state_dim)
         fixed_band = _band(fixed.jacobian, state_dim)
-    values = state_values(states)
+    values = state_values(states, used)
     cost = _cost(graph, values, fixed, states)
     costs = [cost]
     lam = LAMBDA_INITIAL
@@ -94,7 +101,7 @@ def optimize_chain(graph: gtsam.NonlinearFactorGraph, states: np.ndarray, max_it
         system = _Linearised(varying, here, band, gradient, linear_cost)
         accepted = None
         while accepted is None:
-            trial, stop = _try(graph, system, states, cost, lam, relative_tolerance)
+            trial, stop = _try(graph, system, states, used, cost, lam, relative_tolerance)
             if trial is not None:
                 accepted = trial
                 lam /= LAMBDA_FACTOR
@@ -112,7 +119,7 @@ def optimize_chain(graph: gtsam.NonlinearFactorGraph, states: np.ndarray, max_it
         costs.append(cost)
         if (before - cost) / before <= relative_tolerance:
             break
-    return ChainSolution(states, values, tuple(costs))
+    return ChainSolution(states, state_values(states), tuple(costs))
 
 
 def _cost(graph, values, fixed: _Rows | None, states) -> float:
@@ -123,7 +130,7 @@ def _cost(graph, values, fixed: _Rows | None, states) -> float:
     return cost
 
 
-def _try(graph, system: _Linearised, states, cost, lam, relative_tolerance):
+def _try(graph, system: _Linearised, states, used, cost, lam, relative_tolerance):
     """One trial at `lam`: ((states, values, cost), False) if accepted, else (None, whether
     to stop searching: the cost change is below the tolerance either way)."""
     damped = system.band.copy()
@@ -143,7 +150,7 @@ def _try(graph, system: _Linearised, states, cost, lam, relative_tolerance):
     if not predicted >= 0.0:
         return None, False
     new_states = states + delta.reshape(states.shape)
-    new_values = state_values(new_states)
+    new_values = state_values(new_states, used)
     new_cost = graph.error(new_values) + fixed_cost
     change = cost - new_cost
     accepted = (predicted > np.finfo(float).eps * system.cost
@@ -173,8 +180,8 @@ def _whitened_rows(linear: gtsam.GaussianFactorGraph, count: int, state_dim: int
 
 
 def _state_indices(factors, count: int) -> np.ndarray:
-    """The state index of each of the factors' variables, in key order; ValueError for a
-    variable that is not one of the `count` states."""
+    """The state index of each of the factors' variables, in key order (sorted); ValueError
+    for a variable that is not one of the `count` states."""
     index = np.asarray(factors.keyVector(), dtype=np.int64) - state_key(0)
     if index.size and (index.min() < 0 or index.max() >= count):
         raise ValueError(f"not a chain: a variable other than states 0..{count - 1}")

@@ -181,10 +181,12 @@ class FixedLagSmoother:
             return np.empty((0, self.dim)), np.empty(0)
         if z.ndim != 2 or z.shape[1] != self.dim:
             raise InputError(f"candidates have {z.shape[1]} coordinates; the scene is {self.dim}D")
-        if not np.all(np.isfinite(z)):
+        if not np.isfinite(z).all():
             raise InputError("candidate coordinates must be finite")
-        w = np.ones(len(z)) if scores is None else np.asarray(scores, dtype=float).reshape(-1)
-        if len(w) != len(z) or np.any(~(w > 0)) or np.any(w > 1):
+        if scores is None:
+            return z, np.ones(len(z))
+        w = np.asarray(scores, dtype=float).reshape(-1)
+        if len(w) != len(z) or not ((w > 0).all() and (w <= 1).all()):
             raise InputError("scores: one per candidate, each in (0, 1]")
         return z, w
 
@@ -424,8 +426,12 @@ class FixedLagSmoother:
         if len(z):
             d = self.dim
             innovation = z - x_pred[:d]
-            m2 = np.array([e @ np.linalg.solve(cov_pred[:d, :d] + self.sigma ** 2 / wi * np.eye(d), e)
-                           for e, wi in zip(innovation, w)])
+            m2 = np.empty(len(z))
+            for wi in np.unique(w):  # one solve per distinct score (points all score 1)
+                these = w == wi
+                cov = cov_pred[:d, :d] + self.sigma ** 2 / wi * np.eye(d)
+                m2[these] = np.sum(innovation[these] * np.linalg.solve(cov, innovation[these].T).T,
+                                   axis=1)
             chosen = int(np.argmin(m2))
             inlier = bool(m2[chosen] < self.gate ** 2)
             if inlier:
@@ -448,7 +454,7 @@ class FixedLagSmoother:
         innovation that passed the gate; re-smoothing the window may add a little. Twice
         the gate (or a non-finite state) is a failed step."""
         shift = self._x_last - x_pred
-        if not np.all(np.isfinite(shift)):
+        if not np.isfinite(shift).all():
             raise RuntimeError("non-finite state after the update")
         try:  # the dynamics noise makes it positive definite; lstsq only if round-off did not
             m2 = float(shift @ np.linalg.solve(cov_pred, shift))

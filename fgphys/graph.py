@@ -144,13 +144,20 @@ class DynamicsFactors:
     state_dim: int
 
     def graph(self) -> gtsam.NonlinearFactorGraph:
-        """Both parts, the linear steps as LinearContainerFactors (their error exact at
-        any state, their linearisation free)."""
+        """Both parts, the linear steps as LinearContainerFactors."""
         graph = gtsam.NonlinearFactorGraph(self.nonlinear)
-        if self.linear.size() > 0:
-            graph.push_back(gtsam.LinearContainerFactor.ConvertLinearGraph(
-                self.linear, zero_values(self.state_dim, self.count)))
+        graph.push_back(as_nonlinear(self.linear, self.state_dim, self.count))
         return graph
+
+
+def as_nonlinear(linear: gtsam.GaussianFactorGraph, state_dim: int, count: int
+                 ) -> gtsam.NonlinearFactorGraph:
+    """Linear factors on the states about zero states (as the linear steps and Gaussian
+    observations are built) as LinearContainerFactors: their error exact at any state,
+    their linearisation free."""
+    if linear.size() == 0:
+        return gtsam.NonlinearFactorGraph()
+    return gtsam.LinearContainerFactor.ConvertLinearGraph(linear, zero_values(state_dim, count))
 
 
 def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
@@ -206,6 +213,26 @@ def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sig
         if w not in noises:
             noises[w] = _noise(dim, obs_sigma, w, kernel, kernel_scale, state_dim)
         graph.add(point_factor(state_key(int(row_time[r])), z_world[r], state_dim, noises[w]))
+    return graph
+
+
+def linear_observation_factors(rows, row_time, z_world, score, state_dim, obs_sigma
+                               ) -> gtsam.GaussianFactorGraph:
+    """Gaussian observations of the states' positions (no robust kernel) as GTSAM's linear
+    factors about zero states: the error of state_observation_factors with kernel "none",
+    with a Jacobian that never changes (fgphys.chain_lm assembles it once)."""
+    graph = gtsam.GaussianFactorGraph()
+    dim = z_world.shape[1]
+    unit = gtsam.noiseModel.Unit.Create(dim)
+    select = np.zeros((dim, state_dim))
+    select[:, :dim] = np.eye(dim)
+    blocks = {}  # per distinct score
+    for r in rows:
+        w = float(score[r])
+        if w not in blocks:
+            blocks[w] = (np.sqrt(w) / obs_sigma * select, np.sqrt(w) / obs_sigma)
+        A, scale = blocks[w]
+        graph.push_back(gtsam.JacobianFactor(state_key(int(row_time[r])), A, scale * z_world[r], unit))
     return graph
 
 

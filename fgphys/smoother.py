@@ -509,9 +509,16 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
                                  for i, (_, rollout) in enumerate(segments)])
         return _Solve(_finite(states), graph, values, costs, tuple(segments),
                       sum(r.rollouts for _, r in segments), len(rows), theta, breaks)
-    observations = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
-                                                    dyn.state_dim, noise.sigma, settings.kernel,
-                                                    settings.kernel_scale)
+    gaussian = settings.kernel == "none" and space is None  # then the observations are linear
+    if gaussian:
+        observations = gtsam.NonlinearFactorGraph()
+        linear_observations = graphs.linear_observation_factors(
+            rows, row_time, obs.p_world, obs.score, dyn.state_dim, noise.sigma)
+    else:
+        observations = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
+                                                        dyn.state_dim, noise.sigma,
+                                                        settings.kernel, settings.kernel_scale)
+        linear_observations = gtsam.GaussianFactorGraph()
     dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
     states = np.asarray(initial_states, dtype=float)
     if space is None or set(p.split("[")[0] for p in space.names) <= physical.CONTACT_ONLY:
@@ -524,8 +531,11 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
         graph = gtsam.NonlinearFactorGraph(observations)
         if space is None:
             graph.push_back(steps.nonlinear)
+            linear = gtsam.GaussianFactorGraph()
+            linear.push_back(steps.linear)
+            linear.push_back(linear_observations)
             solution = optimize_chain(graph, states, settings.max_iterations,
-                                      settings.relative_tolerance, steps.linear)
+                                      settings.relative_tolerance, linear)
             values, costs, states = solution.values, solution.costs, _finite(solution.states)
         else:
             graph.push_back(steps.graph())
@@ -542,6 +552,8 @@ def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_s
             if space is None:  # the whole graph, for the marginals
                 graph = gtsam.NonlinearFactorGraph(observations)
                 graph.push_back(steps.graph())
+                graph.push_back(graphs.as_nonlinear(linear_observations, dyn.state_dim,
+                                                    len(times)))
             return _Solve(states, graph, values, costs, (), None, len(rows), solved_theta, breaks)
         for k in moved:
             affine[k] = None

@@ -107,3 +107,49 @@ def test_a_variable_other_than_the_states_is_refused():
         optimize_chain(graph, start, 10, 1e-7, steps.linear)
     with pytest.raises(ValueError, match="not a chain"):  # a state beyond the count
         optimize_chain(observations, start[:-1], 10, 1e-7)
+
+
+def test_gaussian_observations_as_linear_factors_give_the_same_steps():
+    """Without a robust kernel the observations are linear factors too (assembled once,
+    kept out of GTSAM's linearisation): the same costs and solution as GTSAM's optimiser on
+    the observations as priors."""
+    observations, steps, start, settings = _problem("none")
+    whole = gtsam.NonlinearFactorGraph(observations)
+    whole.push_back(steps.graph())
+    reference, reference_costs = _gtsam(whole, start, settings)
+    scene, _, obs, _, _ = paper_case(3, outlier_rate=0.1, steps=60, dt=0.05)
+    times, row_time = obs.times()
+    rows = np.flatnonzero(obs.observed)
+    sigma = observations.at(0).noiseModel().sigmas()[0]  # the priors' own noise level
+    linear = gtsam.GaussianFactorGraph()
+    linear.push_back(steps.linear)
+    linear.push_back(graphs.linear_observation_factors(rows, row_time, obs.p_world, obs.score,
+                                                       6, sigma))
+    solution = optimize_chain(steps.nonlinear, start, settings.max_iterations,
+                              settings.relative_tolerance, linear)
+    np.testing.assert_allclose(solution.costs, reference_costs, rtol=1e-9)
+    np.testing.assert_allclose(solution.states, reference, atol=1e-8)
+
+
+def test_a_graph_of_linear_factors_only_is_solved_in_one_step():
+    """Nothing nonlinear (constant velocity, Gaussian observations): one Levenberg-
+    Marquardt step is the least-squares solution, GTSAM's own elimination's."""
+    scene, truth, obs, _, _ = paper_case(5, outlier_rate=0.0)
+    model = make_model("cv", scene)
+    times, row_time = obs.times()
+    rows = np.flatnonzero(obs.observed)
+    dyn = model.dynamics
+    noise = graphs.DynamicsNoise(dyn, 0.1, 0.5)
+    steps = graphs.dynamics_factors(dyn, times, noise.noise_model,
+                                    graphs.affine_steps(dyn, times, np.zeros((len(times), 6)), 0.0))
+    assert steps.nonlinear.size() == 0
+    linear = gtsam.GaussianFactorGraph()
+    linear.push_back(steps.linear)
+    linear.push_back(graphs.linear_observation_factors(rows, row_time, obs.p_world, obs.score,
+                                                       6, 0.1))
+    solution = optimize_chain(gtsam.NonlinearFactorGraph(), np.zeros((len(times), 6)), 100,
+                              1e-7, linear)
+    exact = linear.optimize()
+    expected = np.array([exact.at(graphs.state_key(k)) for k in range(len(times))])
+    np.testing.assert_allclose(solution.states, expected, atol=1e-9)
+    assert solution.costs[-1] == pytest.approx(linear.error(exact), rel=1e-9)

@@ -7,9 +7,10 @@ Keys (also printed as a table):
 - batch_speed_vs_scipy: scipy.optimize.least_squares on the same cost (vectorised numpy
   residuals, analytic sparse Jacobian) over fgphys's solve of it; 3D bounce-local, 300
   states, the same start (the smoother's seed), inliers and noise levels, no robust kernel
-  (scipy's losses act per residual component, GTSAM's on each observation's norm).
+  (scipy's losses act per residual component, GTSAM's on each observation's norm); the
+  fastest of several runs of each, taken in turn.
 - batch_scaling_10x: the whole fgphys batch (RANSAC, refinement, noise estimation) at 3000
-  states over the same at 300.
+  states over the same at 300 (timed before and after the long run, the mean taken).
 - bullet_efficiency: the time raw pybullet (reset + the same substeps + read in a tight loop
   on the same client, measured right after each run) would take for the estimator's frame
   simulations, over the estimator's time (bullet-global and bullet-local, whole smooth).

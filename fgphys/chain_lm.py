@@ -4,9 +4,9 @@ the factors and evaluates the cost, as in its own optimiser; the step is solved 
 chain's damped normal equations are banded (under two states wide), and LAPACK's banded
 Cholesky solves them in a time linear in the length with a small constant, where GTSAM's
 general elimination rebuilds the damped graph and its cliques at every trial. Factors that
-are linear already (free flight's steps) can be handed over as such: their Jacobian is
-the same at every iteration, so it is assembled once and kept out of GTSAM's linearisation
-and cost. The trial rules are those of GTSAM's LevenbergMarquardtOptimizer with its
+are linear already (free flight's steps, observations without a robust kernel) can be
+handed over as such: their Jacobian is the same at every iteration, so it is assembled once
+and kept out of GTSAM's linearisation and cost. The trial rules are those of GTSAM's LevenbergMarquardtOptimizer with its
 default parameters, so that the two take the same steps and reach the same solution."""
 
 from __future__ import annotations

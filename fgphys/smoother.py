@@ -477,10 +477,12 @@ class _Solve:
 
 def _solve(obs, model, settings, times, row_time, rows, noise: _Noise, initial_states,
            theta: np.ndarray | None = None, breaks: tuple[int, ...] = ()) -> _Solve:
-    """Levenberg-Marquardt on the graph. A local model's steps that are free flight around
-    the start (AFFINE_MARGIN_SIGMAS from any contact) are native linear factors; a step the
-    solution then moves into contact gets the model's factor back, and the solve goes on
-    from there, until every linear step is still free flight at the solution. With
+    """Levenberg-Marquardt on the graph: a local model's without parameters on the chain
+    (fgphys.chain_lm), the others by GTSAM's optimiser. A local model's steps that are free
+    flight around the start (AFFINE_MARGIN_SIGMAS from any contact) are native linear
+    factors, and so are the observations without a robust kernel; a step the solution then
+    moves into contact gets the model's factor back, and the solve goes on from there,
+    until every linear step is still free flight at the solution. With
     `theta` (model.parameters' starting values) the parameters are a variable too, with
     their prior; free flight stays linear only if no parameter acts on it. `breaks` (see
     fgphys.impulses) cut the motion: a global model has an anchor per segment, a local one

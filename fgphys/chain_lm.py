@@ -77,18 +77,16 @@ def optimize_chain(graph: gtsam.NonlinearFactorGraph, states: np.ndarray, max_it
     states = np.array(states, dtype=float)
     count, state_dim = states.shape
     used = _state_indices(graph, count)  # the states the graph's own factors act on
-    if linear is not None:
-        _state_indices(linear, count)
     fixed = None
     if linear is not None and linear.size() > 0:
-        fixed = _whitened_rows(linear, count, state_dim)
+        fixed = _whitened_rows(linear, _state_indices(linear, count), count, state_dim)
         fixed_band = _band(fixed.jacobian, state_dim)
     values = state_values(states, used)
     cost = _cost(graph, values, fixed, states)
     costs = [cost]
     lam = LAMBDA_INITIAL
     for _ in range(max_iterations):
-        varying = _whitened_rows(graph.linearize(values), count, state_dim)
+        varying = _whitened_rows(graph.linearize(values), used, count, state_dim)
         band = _band(varying.jacobian, state_dim)
         gradient = varying.jacobian.T @ varying.rhs
         linear_cost = 0.5 * float(varying.rhs @ varying.rhs)
@@ -160,10 +158,11 @@ def _try(graph, system: _Linearised, states, used, cost, lam, relative_tolerance
     return None, bool(abs(change) < relative_tolerance * cost)
 
 
-def _whitened_rows(linear: gtsam.GaussianFactorGraph, count: int, state_dim: int) -> _Rows:
+def _whitened_rows(linear: gtsam.GaussianFactorGraph, index: np.ndarray, count: int,
+                   state_dim: int) -> _Rows:
     """GTSAM's whitened triplets (1-based rows and columns, the columns in key order, the
-    right-hand side as the column after them) on the columns of all `count` states."""
-    index = _state_indices(linear, count)
+    right-hand side as the column after them) on the columns of all `count` states; `index`
+    the state of each of the graph's variables (_state_indices)."""
     size = count * state_dim
     triplets = linear.sparseJacobian_()
     rows = triplets[0].astype(np.int64) - 1

@@ -91,9 +91,10 @@ class FixedLagSmoother:
         self._x_last = None
         self.sigma = self.q = None
         self._noise = None  # the DynamicsNoise at (sigma, q), remade when they change
-        self._maps = {}  # per step length: free flight's map (A, b)
-        self._blocks = {}  # per step length: that map whitened by the dynamics noise
-        self._obs_noise = {}  # per score: the observation noise at sigma
+        # small caches (see _cached): with jittered times every step has its own length
+        self._maps = {}  # dt -> free flight's map (A, b)
+        self._blocks = {}  # (sigma, q, dt) -> that map whitened by the dynamics noise
+        self._obs_noise = {}  # (sigma, score) -> the observation noise
         self._linear_steps = {}  # j -> (i, dt): window steps that are GTSAM's linear factors
 
     # -- the API ---------------------------------------------------------------------
@@ -320,28 +321,21 @@ class FixedLagSmoother:
         self._x_last = states[-1]
 
     def _dynamics_noise(self) -> graphs.DynamicsNoise:
-        # the caches per step length are kept small: with jittered times every step has its
-        # own length, and the stream's memory must stay bounded
-        if (self._noise is None or (self._noise.obs_sigma, self._noise.q) != (self.sigma, self.q)
-                or len(self._blocks) > STEP_CACHE):  # (its own cache is bounded: graph.NOISE_CACHE)
+        # (its own cache per step length is bounded: graph.NOISE_CACHE)
+        if self._noise is None or (self._noise.obs_sigma, self._noise.q) != (self.sigma, self.q):
             settings = self.scene.estimator
             self._noise = graphs.DynamicsNoise(self.dyn, self.sigma, self.q, settings.k1,
                                                settings.k2)
-            self._blocks = {}
-            self._obs_noise = {}
         return self._noise
 
     def _affine(self, x, dt):
         """Free flight's map (A, b) over dt where every state within AFFINE_MARGIN_SIGMAS of
         x flies free over it (as in the batch solve), else None."""
         margin = AFFINE_MARGIN_SIGMAS * self.sigma
-        if not self._free(np.asarray(x, dtype=float)[None], [dt], margin)[0]:
+        if not graphs.free_steps(self.dyn, np.asarray(x, dtype=float)[None], [dt], margin)[0]:
             return None
-        if dt not in self._maps:  # free flight's map depends on the step's length alone
-            if len(self._maps) > STEP_CACHE:
-                self._maps = {}
-            self._maps[dt] = self.dyn.affine_at(x, dt, margin)
-        return self._maps[dt]
+        # free flight's map depends on the step's length alone
+        return _cached(self._maps, dt, lambda: self.dyn.affine_at(x, dt, margin))
 
     def _dynamics_factor(self, i, j, dt, affine):
         """The model's factor over the step from state i to j; GTSAM's linear factor where
@@ -352,24 +346,14 @@ class FixedLagSmoother:
         noise = self._dynamics_noise().noise_model(dt)
         if affine is None:
             return dynamics_factor(self.dyn, key_i, key_j, dt, noise)
-        if dt not in self._blocks:
-            self._blocks[dt] = whitened_affine(*affine, noise)
+        blocks = _cached(self._blocks, (self.sigma, self.q, dt),
+                         lambda: whitened_affine(*affine, noise))
         origin = gtsam.Values()
         zero = np.zeros(self.dyn.state_dim)
         origin.insert(key_i, zero)
         origin.insert(key_j, zero)
         self._linear_steps[j] = (i, dt)
-        return linear_dynamics_factor(key_i, key_j, self._blocks[dt], origin)
-
-    def _free(self, states, dts, margin) -> np.ndarray:
-        """Per step, whether it is free flight (an affine map) for every state within
-        `margin` of `states`; never for a model without affine steps (a simulator)."""
-        free_steps = getattr(self.dyn, "free_steps", None)
-        if free_steps is not None:
-            return free_steps(states, dts, margin)
-        affine_at = getattr(self.dyn, "affine_at", None)
-        return np.array([affine_at is not None and affine_at(x, dt, margin) is not None
-                         for x, dt in zip(states, dts)], dtype=bool)
+        return linear_dynamics_factor(key_i, key_j, blocks, origin)
 
     def _restore_contacts(self):
         """The linear steps of the window whose estimate no longer flies free get the
@@ -382,7 +366,7 @@ class FixedLagSmoother:
             return
         states = np.array([self._smoother.calculateEstimateVector(graphs.state_key(i))
                            for i, _, _ in live])
-        free = self._free(states, [dt for _, _, dt in live], 0.0)
+        free = graphs.free_steps(self.dyn, states, [dt for _, _, dt in live], 0.0)
         contact = [step for step, ok in zip(live, free) if not ok]
         if not contact:
             return
@@ -398,15 +382,11 @@ class FixedLagSmoother:
         self._smoother.update(factors, gtsam.Values(), {}, slots)
 
     def _observation_factor(self, k, z, w):
-        self._dynamics_noise()  # clears the noises if sigma changed
+        settings = self.scene.estimator
         w = float(w)
-        if w not in self._obs_noise:
-            if len(self._obs_noise) > STEP_CACHE:  # video scores are many
-                self._obs_noise = {}
-            settings = self.scene.estimator
-            self._obs_noise[w] = observation_noise(self.dim, self.sigma, w, settings.kernel,
-                                                   settings.kernel_scale, self.dyn.state_dim)
-        return point_factor(graphs.state_key(k), z, self.dyn.state_dim, self._obs_noise[w])
+        noise = _cached(self._obs_noise, (self.sigma, w), lambda: observation_noise(
+            self.dim, self.sigma, w, settings.kernel, settings.kernel_scale, self.dyn.state_dim))
+        return point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
 
     def _step(self, t_s, z, w):
         dt = t_s - self._t_last
@@ -497,3 +477,13 @@ class FixedLagSmoother:
             return np.full(self.dim, np.nan)
         dt = t_s - self._smoother.timestamps()[prev]
         return (values.atVector(graphs.state_key(self._key)) - values.atVector(prev)) / dt
+
+
+def _cached(cache: dict, key, make):
+    """cache[key], made if missing; the cache is emptied when it holds STEP_CACHE entries,
+    so that the stream's memory stays bounded whatever its times and scores."""
+    if key not in cache:
+        if len(cache) >= STEP_CACHE:
+            cache.clear()
+        cache[key] = make()
+    return cache[key]

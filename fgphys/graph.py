@@ -115,10 +115,7 @@ def affine_steps(model: DynamicsModel, t_s: np.ndarray, states: np.ndarray,
     if affine_at is None:
         return [None] * len(dts)
     states = np.asarray(states, dtype=float)
-    free_steps = getattr(model, "free_steps", None)
-    if free_steps is None:
-        return [affine_at(states[k], dt, margin) for k, dt in enumerate(dts)]
-    free = free_steps(states[:-1], dts, margin)
+    free = free_steps(model, states[:-1], dts, margin)
     maps = {}
     out = []
     for k, dt in enumerate(dts):
@@ -158,6 +155,19 @@ def as_nonlinear(linear: gtsam.GaussianFactorGraph, state_dim: int, count: int
     if linear.size() == 0:
         return gtsam.NonlinearFactorGraph()
     return gtsam.LinearContainerFactor.ConvertLinearGraph(linear, zero_values(state_dim, count))
+
+
+def free_steps(model: DynamicsModel, states: np.ndarray, dts, margin: float) -> np.ndarray:
+    """Per step from each of `states` over its `dts`, whether it is free flight (an affine
+    map) for every state within `margin` metres: the model's own vectorised answer where it
+    has one, else its `affine_at` step by step; never for a model without affine steps (a
+    simulator)."""
+    own = getattr(model, "free_steps", None)
+    if own is not None:
+        return own(states, dts, margin)
+    affine_at = getattr(model, "affine_at", None)
+    return np.array([affine_at is not None and affine_at(x, dt, margin) is not None
+                     for x, dt in zip(states, dts)], dtype=bool)
 
 
 def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,

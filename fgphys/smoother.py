@@ -673,7 +673,7 @@ def _dynamics_sq(dyn, times, states, noise: _Noise, settings, breaks=()) -> floa
     """Sum over steps (but the broken ones) of the dynamics residuals squared, whitened by
     their noise."""
     dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
-    dts = graphs.step_lengths(times)
+    dts = np.array(graphs.step_lengths(times))
     # free flight's steps through their shared affine maps, a few matrix products in all
     predicted = np.empty_like(states[1:])
     groups = {}
@@ -688,8 +688,8 @@ def _dynamics_sq(dyn, times, states, noise: _Noise, settings, breaks=()) -> floa
     sound = np.ones(len(dts), dtype=bool)
     sound[list(breaks)] = False
     total = 0.0
-    for dt in set(dts):
-        ks = np.flatnonzero((np.asarray(dts) == dt) & sound)
+    for dt in np.unique(dts).tolist():
+        ks = np.flatnonzero((dts == dt) & sound)
         r = residuals[ks]
         total += float(np.sum(r * np.linalg.solve(dynamics.covariance(dt), r.T).T))
     return total

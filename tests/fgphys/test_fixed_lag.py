@@ -158,15 +158,15 @@ def _bouncing_stream(**patches):
         return np.array([e.p_world for e in _stream(smoother, obs)]), truth
 
 
-def _model_factors_only(self, states, dts, margin):
-    return np.zeros(len(states), dtype=bool)
+def _model_factors_only(self, x, dt):
+    return None  # no step is taken for free flight: the model's factor everywhere
 
 
 def test_free_flight_as_linear_factors_changes_nothing_but_the_speed():
     """GTSAM's linear factor where every state within the margin flies free, the model's
     elsewhere: the same estimates as with the model's factor at every step."""
     linear, truth = _bouncing_stream()
-    model, _ = _bouncing_stream(_free=_model_factors_only)
+    model, _ = _bouncing_stream(_affine=_model_factors_only)
     seen = ~np.isnan(model[:, 0])
     assert seen.sum() > 200
     np.testing.assert_allclose(linear[seen], model[seen], atol=1e-9)
@@ -177,7 +177,7 @@ def test_a_linear_step_that_moves_into_contact_gets_the_models_factor_back():
     taken as free flight; once the estimate shows the bounce, the model's factor replaces
     the linear one. The estimates then stay within a twentieth of the noise of the
     model-only stream's; without the replacement they are off by a quarter of it or more."""
-    model, _ = _bouncing_stream(_free=_model_factors_only)
+    model, _ = _bouncing_stream(_affine=_model_factors_only)
     eager, _ = _bouncing_stream(AFFINE_MARGIN_SIGMAS=-5.0)
     kept, _ = _bouncing_stream(AFFINE_MARGIN_SIGMAS=-5.0, _restore_contacts=lambda self: None)
     seen = ~np.isnan(model[:, 0])

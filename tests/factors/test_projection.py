@@ -9,14 +9,15 @@ import gtsam
 import numpy as np
 import pytest
 
-from factors.dynamics import Bounce, LinearFlight
+from factors.bounce import Bounce
+from factors.dynamics import LinearFlight
 from factors.jacobians import FactorError
 from factors.projection import (MIN_DEPTH_M, PinholeCamera, projection_factor,
                                 rollout_projection_factor)
 from factors.rollout import Rollout
-from fgphys.models import make_model
-from fgphys.scene import Scene
-from fgphys.settings import EstimatorSettings
+from fgphys.estimate.models import make_model
+from fgphys.io.scene import Scene
+from fgphys.io.settings import EstimatorSettings
 from tests.jacobian_check import assert_factor_jacobians
 from tests.models_under_test import G3
 

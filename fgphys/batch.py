@@ -194,7 +194,7 @@ def solve(task: Task) -> Outcome:
     observed = None
     try:
         scene = decode_scene(task.scene, task.scene_source)
-        obs = decode_observations(task.observations, scene.dim, task.file)
+        obs = decode_observations(task.observations, scene, task.file)
         observed = len(np.unique(obs.t_s[obs.observed]))
         result = smooth(obs, scene, task.model)
         return Outcome("", estimate_csv(result), observed, int(np.sum(result.inlier == 1.0)),

@@ -129,7 +129,7 @@ def _smooth(args) -> int:
     _check_params_out(args, scene)
     check_output_path(args.out)
     rrd = _rrd_path(args)
-    obs = read_observations(args.observations, scene.dim)
+    obs = read_observations(args.observations, scene)
     result = smooth(obs, scene, args.model, covariances=rrd is not None)
     if rrd:
         from fgphys.rerun_log import RunLog
@@ -142,7 +142,8 @@ def _smooth(args) -> int:
     _print_notes(result.notes)
     observed = int((result.inlier == result.inlier).sum())
     inliers = int((result.inlier == 1.0).sum())
-    noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} m"
+    unit = "px" if obs.pixels else "m"
+    noise = "" if result.obs_sigma != result.obs_sigma else f", sigma {result.obs_sigma:.4g} {unit}"
     sims = result.simulations_per_linearization
     # a simulator's count (an analytic model's Jacobians chain along its one rollout)
     sims = "" if sims is None or sims <= 1 else f", {sims:g} simulations per linearisation"
@@ -174,7 +175,7 @@ def _stream(args) -> int:
     scene = load_scene(args.config)
     check_output_path(args.out)
     rrd = _rrd_path(args)
-    obs = read_observations(args.observations, scene.dim)
+    obs = read_observations(args.observations, scene)
     with optional_log(rrd, scene.dim) as log:
         count, inliers = stream_to_csv(obs, scene, args.model, args.lag, args.out,
                                        args.backend, log)

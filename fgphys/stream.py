@@ -20,6 +20,9 @@ def stream_to_csv(obs: Observations, scene: Scene, model: str, lag_s: float, pat
                   backend: str = "isam2", log=None) -> tuple[int, int]:
     """Stream `obs` through a FixedLagSmoother into EST.csv at `path` (and the rerun `log`,
     if one is given). Returns (times, inlier times)."""
+    if obs.pixels:
+        raise InputError("pixel observations u,v: the fixed-lag smoother takes world positions; "
+                         "use `fgphys smooth` for pixels")
     if obs.q_world is not None:
         raise InputError("orientation columns qw,qx,qy,qz: the fixed-lag smoother estimates "
                          "positions only; use `fgphys smooth` for poses")

@@ -13,24 +13,26 @@ from fgphys.estimate import graph as graphs
 from fgphys.estimate.solve import Solve
 from fgphys.io.observations import cheapest_per_time
 
-# sqrt of the chi-square 0.999 quantile for 2 and 3 degrees of freedom: the final gate
+# sqrt of the chi-square 0.999 quantile for 2 and 3 degrees of freedom (a measurement's
+# coordinates): the final gate
 CHI_GATE = {2: 3.7169, 3: 4.0331}
 
 
-def gate(obs, row_time, n_times, states, cov, sigma, threshold, in_graph):
+def gate(problem, states, cov, sigma, threshold, in_graph):
     """(per time the row nearest the trajectory or -1, the sorted rows that pass): a
     candidate passes on its studentized residual, whose variance is sigma^2/w minus the
-    estimate's (position) variance for a row the fit used, plus it for a row the fit left
-    out; `threshold` in sigmas."""
+    estimate's (its measured part's) variance for a row the fit used, plus it for a row the
+    fit left out; `threshold` in sigmas."""
+    obs, row_time = problem.obs, problem.row_time
     rows = np.flatnonzero(obs.observed)
-    d = obs.dim
     k_rows = row_time[rows]
-    sq = np.sum((states[k_rows, :d] - obs.p_world[rows]) ** 2, axis=1)
+    sq = np.sum(problem.residuals(states, rows) ** 2, axis=1)
     best = cheapest_per_time(sq, k_rows)
-    chosen = np.full(n_times, -1)
+    chosen = np.full(len(problem.times), -1)
     chosen[k_rows[best]] = rows[best]
     obs_var = sigma ** 2 / obs.score[rows[best]]
-    est_var = 0.0 if cov is None else np.trace(cov[k_rows[best], :d, :d], axis1=1, axis2=2) / d
+    est_var = (0.0 if cov is None else
+               problem.measured_traces(states, cov, rows[best]) / problem.measure.size)
     used = np.isin(rows[best], in_graph)
     resid_var = np.where(used, np.maximum(obs_var - est_var, 0.05 * obs_var), obs_var + est_var)
     keep = best[sq[best] / resid_var < threshold ** 2]

@@ -209,15 +209,23 @@ def _noise(dim, obs_sigma, score, kernel, kernel_scale, state_dim=None):
 
 
 def state_observation_factors(rows, row_time, z_world, score, state_dim, obs_sigma, kernel,
-                              kernel_scale) -> gtsam.NonlinearFactorGraph:
+                              kernel_scale, measure=None, which=None) -> gtsam.NonlinearFactorGraph:
+    """A factor per observation row on its time's state: a position (GTSAM's own prior),
+    or, with a `measure` of pixels, a projection (`which`: each row's camera)."""
     graph = gtsam.NonlinearFactorGraph()
+    pixels = measure is not None and not measure.linear
     dim = z_world.shape[1]
     noises = {}  # one noise model per distinct score (video scores repeat, points are all 1)
     for r in rows:
         w = float(score[r])
         if w not in noises:
-            noises[w] = _noise(dim, obs_sigma, w, kernel, kernel_scale, state_dim)
-        graph.add(point_factor(state_key(int(row_time[r])), z_world[r], state_dim, noises[w]))
+            noises[w] = (measure.noise(obs_sigma, w, kernel, kernel_scale) if pixels
+                         else _noise(dim, obs_sigma, w, kernel, kernel_scale, state_dim))
+        key = state_key(int(row_time[r]))
+        if pixels:
+            graph.add(measure.state_factor(key, z_world[r], which[r], state_dim, noises[w]))
+        else:
+            graph.add(point_factor(key, z_world[r], state_dim, noises[w]))
     return graph
 
 
@@ -242,15 +250,23 @@ def linear_observation_factors(rows, row_time, z_world, score, state_dim, obs_si
 
 
 def rollout_observation_factors(rollout: Rollout, rows, row_time, z_world, score, obs_sigma,
-                                kernel, kernel_scale, segment: int = 0, first: int = 0
-                                ) -> gtsam.NonlinearFactorGraph:
+                                kernel, kernel_scale, segment: int = 0, first: int = 0,
+                                measure=None, which=None) -> gtsam.NonlinearFactorGraph:
     """Observation factors on the shared rollout of a segment (anchored at time index
-    `first`); on theta (THETA_KEY) too where the rollout has parameters."""
+    `first`); on theta (THETA_KEY) too where the rollout has parameters. Positions, or with
+    a `measure` of pixels, projections (`which`: each row's camera)."""
     graph = gtsam.NonlinearFactorGraph()
     dim = z_world.shape[1]
     theta_key = None if rollout.parameters is None else THETA_KEY
+    pixels = measure is not None and not measure.linear
     for r in rows:
-        graph.add(rollout_point_factor(rollout, anchor_key(segment), int(row_time[r]) - first, z_world[r],
-                                       _noise(dim, obs_sigma, score[r], kernel, kernel_scale),
-                                       theta_key))
+        k = int(row_time[r]) - first
+        if pixels:
+            noise = measure.noise(obs_sigma, score[r], kernel, kernel_scale)
+            graph.add(measure.rollout_factor(rollout, anchor_key(segment), k, z_world[r],
+                                             which[r], noise, theta_key))
+        else:
+            graph.add(rollout_point_factor(rollout, anchor_key(segment), k, z_world[r],
+                                           _noise(dim, obs_sigma, score[r], kernel, kernel_scale),
+                                           theta_key))
     return graph

@@ -61,7 +61,7 @@ def segmented_ransac(problem: Problem,
                     key=lambda piece: piece.lo)
     if len(pieces) > 1 and refit is not None:
         pieces = [_refitted(obs, p, refit) for p in pieces]
-    bounds = _bounds(obs, row_time, times, pieces)
+    bounds = _bounds(problem, pieces)
     states = np.empty((len(times), pieces[0].result.states.shape[1]))
     inliers = np.zeros(len(obs.t_s), dtype=bool)
     for piece, start, stop in zip(pieces, bounds, bounds[1:]):
@@ -75,10 +75,10 @@ def segmented_ransac(problem: Problem,
     return Segmented(joined, tuple(b - 1 for b in bounds[1:-1]))
 
 
-def _bounds(obs, row_time, times, pieces) -> list[int]:
+def _bounds(problem: Problem, pieces) -> list[int]:
     """Each segment's first time index, and the number of times."""
-    return [0] + [_split(obs, row_time, times, a, b) for a, b in zip(pieces, pieces[1:])] \
-        + [len(times)]
+    return [0] + [_split(problem, a, b) for a, b in zip(pieces, pieces[1:])] \
+        + [len(problem.times)]
 
 
 def _refitted(obs, piece: _Piece, refit) -> _Piece:
@@ -112,7 +112,7 @@ def _pieces(problem: Problem, time_index, budget, refit=None) -> list[_Piece]:
         explained = sum(int(p.result.inlier_rows.sum()) for p in more)
         if explained < max(MIN_SEGMENT_SHARE * observed, MIN_SEGMENT_TIMES):
             continue
-        merged = None if refit is None else _one_trajectory(obs, pieces[0], more, refit)
+        merged = None if refit is None else _one_trajectory(problem, pieces[0], more, refit)
         if merged is not None:
             pieces[0] = merged
             continue
@@ -120,26 +120,28 @@ def _pieces(problem: Problem, time_index, budget, refit=None) -> list[_Piece]:
     return pieces
 
 
-def _one_trajectory(obs, main: _Piece, more: list[_Piece], refit) -> _Piece | None:
+def _one_trajectory(problem: Problem, main: _Piece, more: list[_Piece], refit) -> _Piece | None:
     """`main` grown over the side segments `more`, if one trajectory, refitted to the
     inliers of all of them, passes within the threshold of MERGE_SHARE of them: then the side
     was RANSAC's two-point hypothesis falling short (an unmodelled drag, say), not a break.
     The grown piece has that trajectory, and as inliers the observations it passes within
     the threshold of; else None."""
+    obs = problem.obs
     sub = _observations(obs, main.rows)
+    here = problem.on(sub)
     inliers = main.result.inlier_rows.copy()
     for piece in more:
         inliers |= np.isin(main.rows, piece.rows[piece.result.inlier_rows])
     states = refit(sub, replace(main.result, inlier_rows=inliers))
     _, sub_row_time = sub.times()
-    miss = np.linalg.norm(states[sub_row_time[inliers], :obs.dim] - sub.p_world[inliers], axis=1)
+    miss = np.linalg.norm(here.residuals(states, np.flatnonzero(inliers)), axis=1)
     # Within RANSAC's threshold, not the noise: tried with the chi-square gate of the
     # third-difference sigma, a refit from a wrong restitution that stayed in another basin
     # made breaks at bounces; the price is that a trajectory with many free parameters can
-    # pass a weak hit within the threshold (README, "Unmodelled impulses")
+    # pass a weak hit within the threshold (docs/estimator.md, "Unmodelled impulses")
     if float(np.mean(miss < main.result.threshold)) < MERGE_SHARE:
         return None
-    distance = np.linalg.norm(states[sub_row_time, :obs.dim] - sub.p_world, axis=1)
+    distance = np.linalg.norm(here.residuals(states, np.arange(len(sub.t_s))), axis=1)
     near = np.zeros(len(distance), dtype=bool)
     near[cheapest_per_time(distance, sub_row_time)] = True  # one row a time
     near &= distance < main.result.threshold
@@ -150,21 +152,23 @@ def _one_trajectory(obs, main: _Piece, more: list[_Piece], refit) -> _Piece | No
 
 
 def _observations(obs: Observations, rows: np.ndarray) -> Observations:
-    return Observations(obs.t_s[rows], obs.p_world[rows], obs.score[rows])
+    return obs.subset(rows)
 
 
-def _split(obs, row_time, times, before: _Piece, after: _Piece) -> int:
+def _split(problem: Problem, before: _Piece, after: _Piece) -> int:
     """The first time index of the later segment: of the splits of the times between the
     two segments' inliers, the one that costs least, each observation scored (MSAC)
     against the hypothesis of the side it falls on."""
     lo, hi = max(before.lo + 1, after.first), min(after.hi, before.last + 1)
-    d = obs.dim
+    obs, row_time, times, d = problem.obs, problem.row_time, problem.times, problem.dim
 
     def cost(k, piece):
         at_k = np.flatnonzero((row_time == k) & obs.observed)
         if not len(at_k):
             return 0.0
-        sq = np.sum((obs.p_world[at_k] - piece.state_at(times[k])[:d]) ** 2, axis=1)
+        p_world = np.tile(piece.state_at(times[k])[:d], (len(at_k), 1))
+        sq = np.sum((problem.measure.predict(p_world, problem.which(at_k)) - obs.z[at_k]) ** 2,
+                    axis=1)
         return float(np.min(np.minimum(sq / piece.result.threshold ** 2, 1.0)))
 
     totals = np.array([sum(cost(k, before) for k in range(lo, split))

@@ -41,37 +41,51 @@ class Noise:
             close(self.q, before.q) or self.q <= self.q_floor)
 
 
-def third_difference_sigma(t_s: np.ndarray, z_world: np.ndarray) -> float | None:
-    """Sigma per coordinate from time-sorted points at distinct times; None if under 4."""
-    count = len(t_s)
-    if count < 4:
-        return None
+def third_differences(t_s: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The normalised third differences of time-sorted points at distinct times (each
+    coordinate's), whose spread is the noise's."""
     values = []
-    for i in range(count - 3):
+    for i in range(len(t_s) - 3):
         t = t_s[i:i + 4]
         weights = np.array([1.0 / np.prod([t[j] - t[m] for m in range(4) if m != j])
                             for j in range(4)])
         weights /= np.linalg.norm(weights)
-        values.append(weights @ z_world[i:i + 4])
-    return MAD_TO_SIGMA * float(np.median(np.abs(np.asarray(values))))
+        values.append(weights @ z[i:i + 4])
+    return np.asarray(values)
+
+
+def third_difference_sigma(t_s: np.ndarray, z_world: np.ndarray) -> float | None:
+    """Sigma per coordinate from time-sorted points at distinct times; None if under 4."""
+    if len(t_s) < 4:
+        return None
+    return MAD_TO_SIGMA * float(np.median(np.abs(third_differences(t_s, z_world))))
 
 
 def start_sigma(obs, rows, settings, threshold) -> tuple[float, float]:
-    """The starting observation sigma, and the floor it is never let below."""
+    """The starting observation sigma (in the observations' units), and the floor it is
+    never let below. Pixels are differenced camera by camera: each sees its own image."""
     if settings.obs_sigma is not None:
         return settings.obs_sigma, 0.0
-    observed = obs.p_world[obs.observed]
+    observed = obs.z[obs.observed]
     extent = float(np.max(np.ptp(observed, axis=0))) if len(observed) else 0.0
     floor = max(1e-7 * extent, 1e-12)  # noiseless data: weights finite, above round-off
-    estimate = third_difference_sigma(obs.t_s[rows], obs.p_world[rows])
+    if obs.camera is None:
+        estimate = third_difference_sigma(obs.t_s[rows], obs.p_world[rows])
+    else:
+        values = [third_differences(obs.t_s[mine], obs.uv_px[mine])
+                  for c in np.unique(obs.camera[rows]) for mine in [rows[obs.camera[rows] == c]]
+                  if len(mine) >= 4]
+        values = np.concatenate([v.ravel() for v in values]) if values else np.empty(0)
+        estimate = MAD_TO_SIGMA * float(np.median(np.abs(values))) if len(values) else None
     if estimate is None:
         estimate = threshold / 3.0
     return max(estimate, floor), floor
 
 
-def initial_noise(problem, rows, threshold) -> Noise:
+def initial_noise(problem, rows, threshold, states=None) -> Noise:
     """Sigma from third differences of the rows (RANSAC's inliers) or the scene; q such
-    that one step's displacement noise equals sigma, as loose as the paper's rule."""
+    that one step's displacement noise equals sigma (in metres: a pixel is depth over
+    focal length at `states`, the seed's), as loose as the paper's rule."""
     obs, model, settings = problem.obs, problem.model, problem.settings
     sigma, floor = start_sigma(obs, rows, settings, threshold)
     if model.parametrisation != "local" or settings.dynamics_noise != "adaptive":
@@ -80,7 +94,11 @@ def initial_noise(problem, rows, threshold) -> Noise:
         return Noise(sigma, settings.process_noise ** 2, sigma_floor=floor)
     times = problem.times
     dt = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
-    q0 = 3.0 * sigma ** 2 / dt ** 3 if model.dynamics.state_dim > obs.dim else sigma ** 2 / dt
+    sigma_m = sigma
+    if obs.pixels and states is not None:
+        sigma_m = sigma * problem.measure.metres_per_unit(
+            states[problem.row_time[rows], :obs.dim], problem.which(rows))
+    q0 = 3.0 * sigma_m ** 2 / dt ** 3 if model.dynamics.state_dim > obs.dim else sigma_m ** 2 / dt
     return Noise(sigma, q0, q_floor=Q_FLOOR * q0, sigma_floor=floor)
 
 
@@ -90,13 +108,12 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
     covariances. Scales sigma and q by their factors, for what the scene does not fix.
     `model` is the problem's at the solved parameters; `solve` its fgphys.estimate.solve.Solve."""
     obs, settings = problem.obs, problem.settings
-    d = obs.dim
+    m = problem.measure.size
     n = model.dynamics.state_dim
     w = obs.score[rows]
-    k_rows = problem.row_time[rows]
-    obs_sq = float(np.sum(w * np.sum((solve.states[k_rows, :d] - obs.p_world[rows]) ** 2,
+    obs_sq = float(np.sum(w * np.sum(problem.residuals(solve.states, rows) ** 2,
                                      axis=1))) / noise.sigma ** 2
-    redundancy_total = d * len(rows) - n
+    redundancy_total = m * len(rows) - n
     if redundancy_total < MIN_REDUNDANCY:
         return noise
     dyn_sq = dynamics_sq(model.dynamics, problem.times, solve.states, noise, settings, solve.breaks)
@@ -105,8 +122,8 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
         factor = (obs_sq + dyn_sq) / redundancy_total
         sigma = noise.sigma if settings.obs_sigma else noise.sigma * np.sqrt(_clamp(factor))
         return replace(noise, sigma=max(sigma, noise.sigma_floor))
-    obs_redundancy = d * len(rows) - float(np.sum(w * np.trace(cov[k_rows, :d, :d], axis1=1,
-                                                                   axis2=2))) / noise.sigma ** 2
+    obs_redundancy = m * len(rows) - float(np.sum(
+        w * problem.measured_traces(solve.states, cov, rows))) / noise.sigma ** 2
     dyn_redundancy = redundancy_total - obs_redundancy
     sigma, q = noise.sigma, noise.q
     if settings.obs_sigma is None and obs_redundancy >= MIN_REDUNDANCY:

@@ -36,7 +36,7 @@ def refine(problem: Problem, seeder: Problem, want_covariances: bool,
     if start is None:
         start = ransac_start(problem, seeder)
     obs, model, times, row_time = problem.obs, problem.model, problem.times, problem.row_time
-    threshold = problem.settings.gate_sigmas or CHI_GATE[obs.dim]
+    threshold = problem.settings.gate_sigmas or CHI_GATE[problem.measure.size]
     space = model.parameters
     rows, noise = start.rows, start.noise
     earlier = None  # the inlier set two passes back
@@ -52,18 +52,17 @@ def refine(problem: Problem, seeder: Problem, want_covariances: bool,
         marg = marginals(fit)
         cov = covariances(fit, marg)
         updated = variance_components(problem, current, rows, noise, fit, cov)
-        _, new_rows = gate(obs, row_time, len(times), fit.states, cov, updated.sigma, threshold,
-                           rows)
+        _, new_rows = gate(problem, fit.states, cov, updated.sigma, threshold, rows)
         # A gate that has flipped between the same two sets since CYCLE_PASSES settles
         # nothing more: a long sequence has a few observations on its threshold.
         cycling = passes >= CYCLE_PASSES and earlier is not None and np.array_equal(new_rows, earlier)
         settled = (np.array_equal(new_rows, rows) or cycling) and updated.settled(noise)
         noise = updated
-        if len(new_rows) <= model.min_sample or settled:
+        if len(new_rows) <= problem.min_sample or settled:
             break
         earlier, rows = rows, new_rows
-    chosen, rows = gate(obs, row_time, len(times), start.states, cov, noise.sigma, threshold, rows)
-    if len(np.unique(row_time[rows])) < model.min_sample:
+    chosen, rows = gate(problem, start.states, cov, noise.sigma, threshold, rows)
+    if len(np.unique(row_time[rows])) < problem.min_sample:
         raise EstimationError(f"model '{model.name}': only {len(rows)} observations are "
                               "consistent with any one trajectory; too few to estimate it")
     result = _result(problem, start.states, chosen, rows, noise, fit, passes, start.seed,

@@ -14,6 +14,7 @@ import numpy as np
 from factors.jacobians import FactorError
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate import physical
+from fgphys.estimate.measurement import measurement_of
 from fgphys.estimate.models import ModelChoice, make_model
 from fgphys.estimate.passes import refine
 from fgphys.estimate.problem import Problem
@@ -44,13 +45,29 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
     if n_times > MAX_BATCH_TIMES and model.parametrisation != "none":
         raise InputError(f"{n_times} distinct times is beyond the {MAX_BATCH_TIMES} a batch "
                          "solve supports; use `fgphys stream` (constant memory) or split the file")
+    measure = measurement_of(obs, scene)
     if model.parametrisation == "none":
+        if obs.pixels:
+            raise InputError("model 'none' takes each observation as it is, and a pixel is not a "
+                             "position: give a model with physics to place the ball in 3D")
         return best_observation(obs, model.name)
+    if obs.pixels and model.dynamics.state_dim == obs.dim:
+        raise InputError(f"model '{model.name}' cannot place pixels in 3D (a ball that does not "
+                         "move is the same pixel at any depth): give a model with velocity")
     check_against_scene(obs, scene, model)
-    result = _estimated(Problem.of(obs, model, scene.estimator), scene, seeder, covariances)
+    problem = Problem.of(obs, model, scene.estimator, measure)
+    result = _estimated(problem, scene, seeder, covariances)
     if model.spec.floor and scene.floor_height is None:
         result = replace(result, notes=result.notes + (NO_FLOOR,))
+    if obs.pixels:
+        result = replace(result, uv_px=reprojected(measure, scene, result.p_world))
     return result
+
+
+def reprojected(measure, scene: Scene, p_world: np.ndarray) -> tuple:
+    """The estimate seen by each of the scene's cameras: (name, (T, 2) pixels)."""
+    return tuple((settings.name, camera.project(p_world))
+                 for settings, camera in zip(scene.pinhole_cameras, measure.cameras))
 
 
 def _estimated(problem: Problem, scene: Scene, seeder: ModelChoice, covariances: bool

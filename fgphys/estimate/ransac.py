@@ -13,6 +13,8 @@ import numpy as np
 from factors.capabilities import FloorContact, ForwardSimulator, Gravitating
 from factors.rollout import propagate
 from fgphys.errors import InputError
+from fgphys.estimate.measurement import Pixels
+from fgphys.estimate.pixel_samples import pixel_hypothesis
 from fgphys.estimate.problem import Problem
 from fgphys.io.observations import Observations, cheapest_per_time
 
@@ -36,18 +38,20 @@ class RansacResult:
 
 
 def default_threshold(obs: Observations) -> float:
-    p = obs.p_world[obs.observed]
+    """14% of the observations' extent, in their units (metres, or pixels)."""
+    p = obs.z[obs.observed]
     extent = np.linalg.norm(np.percentile(p, 95, axis=0) - np.percentile(p, 5, axis=0))
     return max(PAPER_THRESHOLD_FRACTION * extent, MIN_THRESHOLD_M)
 
 
-def default_min_inliers(times: np.ndarray, model) -> int:
-    """(t_f - t_i) / (5 t_s) with t_s the median step, and never below a determined fit."""
+def default_min_inliers(times: np.ndarray, min_sample: int) -> int:
+    """(t_f - t_i) / (5 t_s) with t_s the median step, and never below a determined fit
+    (the minimal sample and one more)."""
     if len(times) < 2:
-        return model.min_sample
+        return min_sample
     t_step = float(np.median(np.diff(times)))
     paper = int((times[-1] - times[0]) / (5.0 * t_step)) if t_step > 0 else 0
-    return max(paper, model.min_sample + 1)
+    return max(paper, min_sample + 1)
 
 
 def ransac(problem: Problem) -> RansacResult:
@@ -55,21 +59,21 @@ def ransac(problem: Problem) -> RansacResult:
     times, row_time = problem.times, problem.row_time
     rows = np.flatnonzero(obs.observed)
     observed_times = np.unique(row_time[rows])
-    if len(observed_times) < model.min_sample:
-        raise InputError(f"model '{model.name}' needs observations at {model.min_sample} or "
+    size = problem.min_sample
+    if len(observed_times) < size:
+        raise InputError(f"model '{model.name}' needs observations at {size} or "
                          f"more times; there are {len(observed_times)}")
     threshold = settings.ransac_threshold or default_threshold(obs)
-    min_inliers = settings.ransac_min_inliers or default_min_inliers(times, model)
+    min_inliers = settings.ransac_min_inliers or default_min_inliers(times, size)
     rng = np.random.default_rng(settings.seed)
-    z = obs.p_world[rows]
     weight = obs.score[rows]
     best = None
     for _ in range(settings.ransac_iterations):
-        sample = _draw(rng, rows, row_time, model.min_sample)
+        sample = _draw(rng, rows, row_time, size)
         if sample is None:
             continue
-        for states in _hypotheses(model, obs, times, row_time, sample, threshold):
-            sq = weight * np.sum((states[row_time[rows], :obs.dim] - z) ** 2, axis=1) / threshold ** 2
+        for states in _hypotheses(problem, sample, threshold):
+            sq = weight * np.sum(problem.residuals(states, rows) ** 2, axis=1) / threshold ** 2
             cost, chosen = _per_time_best(np.minimum(sq, 1.0), row_time[rows], len(times))
             if best is None or cost < best[0]:
                 best = (cost, states, sample, chosen, sq)
@@ -83,7 +87,8 @@ def ransac(problem: Problem) -> RansacResult:
     if inliers.sum() < min_inliers:
         raise InputError(f"RANSAC: the best '{model.name}' trajectory has {int(inliers.sum())} "
                          f"inliers, fewer than the {min_inliers} needed (threshold "
-                         f"{threshold:.3g} m; see estimator.ransac_threshold and ransac_min_inliers)")
+                         f"{threshold:.3g} {problem.measure.unit}; see estimator.ransac_threshold "
+                         "and ransac_min_inliers)")
     return RansacResult(states, inliers, tuple(int(s) for s in sample), threshold, min_inliers,
                         settings.ransac_iterations)
 
@@ -103,10 +108,14 @@ def _per_time_best(cost_rows, row_time_rows, n_times):
     return float(cost_rows[chosen_local].sum()), chosen
 
 
-def _hypotheses(model, obs, times, row_time, sample, threshold) -> list:
+def _hypotheses(problem, sample, threshold) -> list:
     """The model's trajectories through the sampled observations, at every distinct time:
     the one shot through both, and where both lie on the floor the one rolling from one
-    to the other (the model's `rolling_through`)."""
+    to the other (the model's `rolling_through`); from pixels, the one through three."""
+    if isinstance(problem.measure, Pixels):
+        states = pixel_hypothesis(problem, sample, threshold)
+        return [] if states is None else [states]
+    model, obs, times, row_time = problem.model, problem.obs, problem.times, problem.row_time
     dyn = model.dynamics
     a = sample[0]
     z_a = obs.p_world[a]

@@ -42,3 +42,5 @@ class SmootherResult:
     rot_sigma: float | None = None
     # what the run should tell its user beyond the numbers (e.g. "no floor: free flight")
     notes: tuple[str, ...] = ()
+    # from pixels: the estimate reprojected into each camera, (name, (T, 2) pixels)
+    uv_px: tuple[tuple[str | None, np.ndarray], ...] = ()

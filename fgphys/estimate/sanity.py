@@ -20,7 +20,7 @@ IMPOSSIBLE_SHARE = 0.5  # more than this share of the observations: the scene is
 def check_against_scene(obs: Observations, scene: Scene, model) -> None:
     """InputError where most observations lie below the floor or inside a box that the
     model (a fgphys.estimate.models.ModelChoice) would bounce them off."""
-    if not model.spec.floor:
+    if not model.spec.floor or obs.pixels:  # a pixel is a ray, anywhere along it
         return
     p = obs.p_world[obs.observed]
     margin = scene.estimator.ransac_threshold or default_threshold(obs)

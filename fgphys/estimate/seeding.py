@@ -42,7 +42,7 @@ def ransac_start(problem: Problem, seeder: Problem) -> Start:
         seed, theta = _best_seed(problem, seed, theta)
     states = states_for(model, seed.states, problem.times, problem.dim)
     rows = np.flatnonzero(seed.result.inlier_rows)
-    noise = initial_noise(problem, rows, seed.result.threshold)
+    noise = initial_noise(problem, rows, seed.result.threshold, states)
     return Start(states, rows, noise, theta, seed.breaks, seed.result)
 
 
@@ -61,9 +61,9 @@ def seeded(problem: Problem) -> Seed:
     for start in starts:
         stop = start + SEED_WINDOW_TIMES
         mask = (row_time >= start) & (row_time < stop)
-        window = Observations(obs.t_s[mask], obs.p_world[mask], obs.score[mask])
         try:
-            seeds.append((start, stop, _window_seed(problem.on(window)), np.flatnonzero(mask)))
+            seeds.append((start, stop, _window_seed(problem.on(obs.subset(mask))),
+                          np.flatnonzero(mask)))
         except InputError as exc:
             first_error = first_error or exc
     if not seeds:
@@ -110,7 +110,7 @@ def _window_seed(problem: Problem) -> Seed:
     else:
         result, breaks = ransac(problem), ()
     rows = np.flatnonzero(result.inlier_rows)
-    noise = initial_noise(problem, rows, result.threshold)
+    noise = initial_noise(problem, rows, result.threshold, result.states)
     return Seed(result, refined_seed(problem, Start(result.states, rows, noise, breaks=breaks)),
                 breaks)
 

@@ -75,8 +75,9 @@ def _solve_global(problem: Problem, start: Start) -> Solve:
                           rolling=rolling)
         mine = rows[(row_time[rows] >= a) & (row_time[rows] < b)]
         graph.push_back(graphs.rollout_observation_factors(
-            rollout, mine, row_time, obs.p_world, obs.score, noise.sigma, settings.kernel,
-            settings.kernel_scale, segment=i, first=a))
+            rollout, mine, row_time, obs.z, obs.score, noise.sigma, settings.kernel,
+            settings.kernel_scale, segment=i, first=a, measure=problem.measure,
+            which=obs.camera))
         initial.insert(graphs.anchor_key(i), rollout.anchor_for(start.states[a], theta))
         segments.append((a, rollout))
     with_prior(graph, initial, space, theta)
@@ -94,15 +95,17 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
     theta, rows, breaks, noise = start.theta, start.rows, start.breaks, start.noise
     space = model.parameters if theta is not None else None
     dyn = model.dynamics if space is None else space.model(theta)
-    gaussian = settings.kernel == "none" and space is None  # then the observations are linear
+    # without a robust kernel, points (not pixels) are linear observations
+    gaussian = settings.kernel == "none" and space is None and problem.measure.linear
     if gaussian:
         observations = gtsam.NonlinearFactorGraph()
         linear_observations = graphs.linear_observation_factors(
             rows, row_time, obs.p_world, obs.score, dyn.state_dim, noise.sigma)
     else:
-        observations = graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score,
+        observations = graphs.state_observation_factors(rows, row_time, obs.z, obs.score,
                                                         dyn.state_dim, noise.sigma,
-                                                        settings.kernel, settings.kernel_scale)
+                                                        settings.kernel, settings.kernel_scale,
+                                                        problem.measure, obs.camera)
         linear_observations = gtsam.GaussianFactorGraph()
     dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
     states = np.asarray(start.states, dtype=float)

@@ -39,7 +39,19 @@ def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
     else:
         rows = [estimate_row(t, p, v, f, q, w) for t, p, v, f, q, w in
                 zip(result.t_s, result.p_world, result.v_world, flags, q_world, result.w_world)]
-    return estimate_header(result.p_world.shape[1], q_world is not None), rows
+    header = estimate_header(result.p_world.shape[1], q_world is not None)
+    if result.uv_px:  # from pixels: the estimate seen by each camera, after the flags
+        header += pixel_columns([name for name, _ in result.uv_px])
+        pixels = np.hstack([uv for _, uv in result.uv_px])
+        rows = [row + [format_number(c) for c in uv] for row, uv in zip(rows, pixels)]
+    return header, rows
+
+
+def pixel_columns(names) -> list[str]:
+    """`u,v` for one camera; `u_NAME,v_NAME` for each of several."""
+    if len(names) == 1:
+        return ["u", "v"]
+    return [f"{axis}_{name}" for name in names for axis in ("u", "v")]
 
 
 def estimate_csv(result) -> str:

@@ -19,8 +19,10 @@ import numpy as np
 
 from fgphys.io.atomic import write_text_atomic
 from fgphys.errors import InputError, read_input_file
+from fgphys.io.scene import Scene
 
 AXES = ("x", "y", "z")
+PIXEL_AXES = ("u", "v")
 # Beyond these no scene is physical, and squares of them would no longer be finite.
 MAX_COORDINATE_M = 1e9
 MAX_TIME_S = 1e12
@@ -31,29 +33,49 @@ MIN_QUAT_NORM = 1e-9  # below it a quaternion has no direction to normalise
 
 @dataclass(frozen=True)
 class Observations:
-    """Rows of one track. Rows sharing a time are alternative candidates; a row with NaN
-    coordinates marks a time with no observation, where an estimate is still wanted."""
+    """Rows of one track: world positions (`p_world`) or pixels in calibrated cameras
+    (`uv_px`, with the camera of each row). Rows sharing a time are alternative candidates;
+    a row with NaN coordinates marks a time with no observation, where an estimate is still
+    wanted."""
 
     t_s: np.ndarray  # (N,) seconds, non-decreasing
-    p_world: np.ndarray  # (N, dim) metres; NaN rows are unobserved times
+    p_world: np.ndarray | None  # (N, dim) metres; NaN rows are unobserved times
     score: np.ndarray  # (N,) weight in (0, 1]
     frame: np.ndarray | None = None  # (N,) ints, when the file has a frame column
     # (N, 4) unit quaternions (w, x, y, z), body to world, when orientation was observed;
     # NaN on the rows of unobserved times
     q_world: np.ndarray | None = None
+    uv_px: np.ndarray | None = None  # (N, 2) pixels, where the rows are pixels (p_world None)
+    camera: np.ndarray | None = None  # (N,) the index of each pixel row's camera
+
+    @property
+    def pixels(self) -> bool:
+        return self.p_world is None
+
+    @property
+    def z(self) -> np.ndarray:
+        """What was measured, in its own units: positions (m) or pixels (px)."""
+        return self.uv_px if self.p_world is None else self.p_world
 
     @property
     def dim(self) -> int:
-        return self.p_world.shape[1]
+        """The world's dimension (pixels are seen in a 3D world)."""
+        return 3 if self.p_world is None else self.p_world.shape[1]
 
     @property
     def observed(self) -> np.ndarray:
-        return ~np.isnan(self.p_world[:, 0])
+        return ~np.isnan(self.z[:, 0])
 
     def times(self) -> tuple[np.ndarray, np.ndarray]:
         """The distinct times, and for each row the index of its time."""
         times, row_time = np.unique(self.t_s, return_inverse=True)
         return times, row_time
+
+    def subset(self, rows) -> "Observations":
+        """The rows `rows` (indices or a mask), every column kept."""
+        pick = lambda a: None if a is None else a[rows]
+        return Observations(self.t_s[rows], pick(self.p_world), self.score[rows], pick(self.frame),
+                            pick(self.q_world), pick(self.uv_px), pick(self.camera))
 
 
 def cheapest_per_time(cost: np.ndarray, row_time: np.ndarray) -> np.ndarray:
@@ -65,23 +87,30 @@ def cheapest_per_time(cost: np.ndarray, row_time: np.ndarray) -> np.ndarray:
     return order[first]
 
 
-def read_observations(path: str | Path, dim: int) -> Observations:
-    """Read and check OBS.csv for a scene of dimension `dim`."""
-    return decode_observations(read_input_file(path, "a CSV file"), dim, str(path))
+def read_observations(path: str | Path, scene: Scene | int, cameras: tuple = ()) -> Observations:
+    """Read and check OBS.csv for `scene` (or a world of dimension `scene`): positions, or
+    pixels where the scene has pinhole cameras (`cameras`: their names, None for a single
+    unnamed one, where a dimension is given)."""
+    return decode_observations(read_input_file(path, "a CSV file"), scene, str(path), cameras)
 
 
-def decode_observations(raw: bytes, dim: int, source: str = "observations") -> Observations:
+def decode_observations(raw: bytes, scene: Scene | int, source: str = "observations",
+                        cameras: tuple = ()) -> Observations:
     """Check and parse the bytes of an OBS.csv; `source` names it in errors."""
+    dim = scene.dim if isinstance(scene, Scene) else scene
+    if isinstance(scene, Scene):
+        cameras = tuple(c.name for c in scene.pinhole_cameras)
     if b"\x00" in raw:
         raise InputError("not a text CSV file (binary data)", source)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise InputError("not a text CSV file (not UTF-8)", source) from None
-    return parse_observations(text, dim, source)
+    return parse_observations(text, dim, source, cameras)
 
 
-def parse_observations(text: str, dim: int, source: str = "observations") -> Observations:
+def parse_observations(text: str, dim: int, source: str = "observations",
+                       cameras: tuple = ()) -> Observations:
     reader = csv.reader(io.StringIO(text))
     try:
         header = next(reader)
@@ -89,9 +118,10 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
         raise InputError("empty file: expected a header line", source) from None
     except csv.Error as exc:
         raise InputError(f"malformed CSV: {exc}", source, 1) from None
-    col = _columns([h.strip() for h in header], dim, source)
+    col = _columns([h.strip() for h in header], dim, source, bool(cameras))
+    axes = PIXEL_AXES if cameras else AXES[:dim]
     has_quat = QUAT[0] in col
-    t_rows, p_rows, s_rows, f_rows, q_rows = [], [], [], [], []
+    t_rows, p_rows, s_rows, f_rows, q_rows, c_rows = [], [], [], [], [], []
     last_t = -math.inf
     line = 1
     try:
@@ -106,7 +136,9 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
                 raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
                                  "(time must not go backwards)", source, line)
             last_t = t
-            p = _coordinates(fields, col, AXES[:dim], source, line)
+            p = _coordinates(fields, col, axes, source, line)
+            if cameras:
+                c_rows.append(_camera(fields, col, cameras, not math.isnan(p[0]), source, line))
             if has_quat:
                 q_rows.append(_quaternion([fields[col[q]].strip() for q in QUAT],
                                           not math.isnan(p[0]), source, line))
@@ -119,18 +151,26 @@ def parse_observations(text: str, dim: int, source: str = "observations") -> Obs
         raise InputError(f"malformed CSV: {exc}", source, line) from None
     if not t_rows:
         raise InputError("no data rows after the header", source)
-    p_world = np.array(p_rows, dtype=float).reshape(len(p_rows), dim)
-    if np.all(np.isnan(p_world[:, 0])):
+    z = np.array(p_rows, dtype=float).reshape(len(p_rows), len(axes))
+    if np.all(np.isnan(z[:, 0])):
         raise InputError("no row has coordinates: nothing was observed", source)
     frame = np.array(f_rows, dtype=np.int64) if "frame" in col else None
+    if cameras:
+        return Observations(np.array(t_rows), None, np.array(s_rows), frame, None, z,
+                            np.array(c_rows, dtype=np.int64))
     q_world = np.array(q_rows, dtype=float).reshape(-1, 4) if has_quat else None
-    return Observations(np.array(t_rows), p_world, np.array(s_rows), frame, q_world)
+    return Observations(np.array(t_rows), z, np.array(s_rows), frame, q_world)
 
 
-def _columns(header: list[str], dim: int, source: str) -> dict[str, int]:
+def _columns(header: list[str], dim: int, source: str, pixels: bool = False) -> dict[str, int]:
     """The header checked: each column's index by name."""
+    if pixels:
+        return _pixel_columns(header, source)
     needed = ("t",) + AXES[:dim]
     known = set(needed) | OPTIONAL
+    if any(name in header for name in PIXEL_AXES) and not any(a in header for a in AXES):
+        raise InputError("columns u,v are pixels: the scene needs a pinhole [camera] (or "
+                         "[[cameras]]) to see them through", source, 1)
     for name in header:
         if name not in known:
             if name == "z" and dim == 2:
@@ -150,6 +190,38 @@ def _columns(header: list[str], dim: int, source: str) -> dict[str, int]:
     if has_quat and dim != 3:
         raise InputError("orientation columns qw,qx,qy,qz need a 3D scene", source, 1)
     return {name: i for i, name in enumerate(header)}
+
+
+def _pixel_columns(header: list[str], source: str) -> dict[str, int]:
+    known = {"t", *PIXEL_AXES, "score", "frame", "camera"}
+    for name in header:
+        if name not in known:
+            raise InputError(f"unknown column '{name}' for pixel observations (known: "
+                             f"{', '.join(sorted(known))})", source, 1)
+    if len(set(header)) != len(header):
+        raise InputError("a column name appears twice in the header", source, 1)
+    missing = [n for n in ("t", *PIXEL_AXES) if n not in header]
+    if missing:
+        raise InputError(f"missing column{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(repr(m) for m in missing)}: the scene's camera is a "
+                         "pinhole camera, so rows are pixels t,u,v", source, 1)
+    return {name: i for i, name in enumerate(header)}
+
+
+def _camera(fields, col, cameras: tuple, observed: bool, source: str, line: int) -> int:
+    """The index of the row's camera: the `camera` column names one of `cameras` (which a
+    single camera may leave out)."""
+    name = fields[col["camera"]].strip() if "camera" in col else ""
+    if not name:
+        if len(cameras) == 1 or not observed:
+            return 0
+        raise InputError(f"column 'camera' is empty: name one of {', '.join(cameras)}",
+                         source, line)
+    if name not in cameras:
+        known = ", ".join(c for c in cameras if c is not None) or "(an unnamed [camera])"
+        raise InputError(f"column 'camera': {name!r} is not one of the scene's cameras "
+                         f"({known})", source, line)
+    return cameras.index(name)
 
 
 def _coordinates(fields, col, axes, source: str, line: int) -> list[float]:

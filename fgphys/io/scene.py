@@ -25,13 +25,28 @@ class Box:
 
 @dataclass(frozen=True)
 class CameraSettings:
-    """`[camera]`, checked: what the user gave, before a video adds its frame rate and,
-    where `px_per_m` is missing, the ball's apparent size adds the scale."""
+    """`[camera]` (or one of `[[cameras]]`), checked. A planar camera maps the world's x-y
+    plane to pixels (`px_per_m`, `origin_px`; `px_per_m` found from the ball's size or
+    gravity where missing); a pinhole camera is a calibrated perspective camera in OpenCV's
+    conventions (world-to-camera `rvec`, `tvec`; focal lengths and principal point in
+    pixels; OpenCV's distortion coefficients)."""
 
     kind: str = "planar"
     px_per_m: float | None = None
     origin_px: tuple[float, float] | None = None  # (u, v) pixel of the world origin
     fps: float | None = None
+    name: str | None = None  # required with several cameras: the `camera` column's values
+    image_size: tuple[int, int] | None = None  # pinhole: (width, height) px
+    fx_px: float | None = None
+    fy_px: float | None = None
+    principal_px: tuple[float, float] | None = None  # the image centre where not given
+    rvec: tuple[float, float, float] | None = None
+    tvec: tuple[float, float, float] | None = None
+    distortion: tuple[float, ...] = ()  # OpenCV's k1, k2, p1, p2[, k3]
+
+    @property
+    def pinhole(self) -> bool:
+        return self.kind == "pinhole"
 
 
 @dataclass(frozen=True)
@@ -66,12 +81,21 @@ class Scene:
     spin: tuple[float, ...] = ()
     boxes: tuple[Box, ...] = ()
     camera: CameraSettings | None = None  # None: no [camera] table
+    cameras: tuple[CameraSettings, ...] = ()  # [[cameras]]: several, each named
     track: TrackSettings = TrackSettings()
     estimator: EstimatorSettings = EstimatorSettings()
 
     @property
     def dim(self) -> int:
         return len(self.gravity)
+
+    @property
+    def pinhole_cameras(self) -> tuple[CameraSettings, ...]:
+        """The calibrated perspective cameras pixel observations are seen through: the
+        `[[cameras]]`, or a pinhole `[camera]`; () where there are none."""
+        if self.cameras:
+            return self.cameras
+        return (self.camera,) if self.camera is not None and self.camera.pinhole else ()
 
 
 def ball_radius(scene: Scene, needed_by: str) -> float:
@@ -86,10 +110,12 @@ _WORLD_KEYS = {"gravity", "floor_height", "floor_tilt", "box"}
 _BALL_KEYS = {"radius", "mass", "restitution", "tangential_restitution", "linear_damping",
               "friction", "drag", "magnus", "spin", "inertia"}
 _BOX_KEYS = {"center", "half_extents", "restitution"}
-_CAMERA_KEYS = {"kind", "px_per_m", "origin_px", "fps"}
-_CAMERA_KINDS = ("planar",)
+_CAMERA_KEYS = {"planar": {"kind", "px_per_m", "origin_px", "fps", "name"},
+                "pinhole": {"kind", "image_size", "f_px", "fx_px", "fy_px", "principal_px",
+                            "rvec", "tvec", "distortion", "fps", "name"}}
+_CAMERA_KINDS = tuple(_CAMERA_KEYS)
 _TRACK_KEYS = {"first_bbox", "bbox_frame"}
-_TOP_KEYS = {"world", "ball", "camera", "track", "estimator"}
+_TOP_KEYS = {"world", "ball", "camera", "cameras", "track", "estimator"}
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -117,7 +143,9 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     return Scene(gravity=gravity, floor_height=floor, floor_tilt=tilt,
                  boxes=_boxes(world, len(gravity), source),
                  **_ball(_table(data, "ball", source), len(gravity), source),
-                 camera=_camera(data, source), track=_track(_table(data, "track", source), source),
+                 camera=_camera(data, len(gravity), source),
+                 cameras=_cameras(data, len(gravity), source),
+                 track=_track(_table(data, "track", source), source),
                  estimator=_estimator(_table(data, "estimator", source), source))
 
 
@@ -207,23 +235,95 @@ def _boxes(world: dict, dim: int, source: str) -> tuple[Box, ...]:
     return tuple(boxes)
 
 
-def _camera(data: dict, source: str) -> CameraSettings | None:
+def _camera(data: dict, dim: int, source: str) -> CameraSettings | None:
     if "camera" not in data:
         return None
-    table = _table(data, "camera", source)
-    _no_unknown(table, _CAMERA_KEYS, "camera.", source)
+    camera = _camera_table(_table(data, "camera", source), dim, "camera", source)
+    if camera.pinhole and "cameras" in data:
+        raise InputError("camera: give one pinhole [camera] or several [[cameras]], not both",
+                         source)
+    return camera
+
+
+def _cameras(data: dict, dim: int, source: str) -> tuple[CameraSettings, ...]:
+    raw = data.get("cameras", [])
+    if not isinstance(raw, list) or not all(isinstance(c, dict) for c in raw):
+        raise InputError("cameras: expected [[cameras]] tables", source)
+    cameras = tuple(_camera_table(table, dim, f"cameras[{i}]", source)
+                    for i, table in enumerate(raw))
+    for i, camera in enumerate(cameras):
+        if not camera.pinhole:
+            raise InputError(f"cameras[{i}].kind: [[cameras]] are pinhole cameras", source)
+        if camera.name is None:
+            raise InputError(f"cameras[{i}]: missing 'name' (the camera column's value)", source)
+    names = [c.name for c in cameras]
+    if len(set(names)) != len(names):
+        raise InputError("cameras: two cameras share a name", source)
+    return cameras
+
+
+def _camera_table(table: dict, dim: int, key: str, source: str) -> CameraSettings:
     kind = table.get("kind", "planar")
     if kind not in _CAMERA_KINDS:
-        raise InputError(f"camera.kind: {kind!r} is not supported (one of: "
+        raise InputError(f"{key}.kind: {kind!r} is not supported (one of: "
                          f"{', '.join(_CAMERA_KINDS)})", source)
-    origin = table.get("origin_px")
-    if origin is not None:
-        if (not isinstance(origin, list) or len(origin) != 2
-                or not all(_is_number(x) and math.isfinite(x) for x in origin)):
-            raise InputError(f"camera.origin_px: expected two numbers, got {origin!r}", source)
-        origin = (float(origin[0]), float(origin[1]))
-    return CameraSettings(kind, _positive(table, "px_per_m", "camera", source), origin,
-                          _positive(table, "fps", "camera", source))
+    _no_unknown(table, _CAMERA_KEYS[kind], f"{key}.", source)
+    name = table.get("name")
+    if name is not None and (not isinstance(name, str) or not name.strip()):
+        raise InputError(f"{key}.name: expected a name, got {name!r}", source)
+    fps = _positive(table, "fps", key, source)
+    if kind == "planar":
+        origin = table.get("origin_px")
+        origin = None if origin is None else _pair(origin, f"{key}.origin_px", source)
+        return CameraSettings(kind, _positive(table, "px_per_m", key, source), origin, fps, name)
+    return _pinhole(table, dim, key, name, fps, source)
+
+
+def _pinhole(table: dict, dim: int, key: str, name, fps, source: str) -> CameraSettings:
+    if dim != 3:
+        raise InputError(f"{key}.kind: a pinhole camera sees a 3D world; world.gravity needs "
+                         "3 numbers", source)
+    for needed in ("image_size", "rvec", "tvec"):
+        if needed not in table:
+            raise InputError(f"{key}: missing '{needed}'", source)
+    size = table["image_size"]
+    if (not isinstance(size, list) or len(size) != 2
+            or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in size)):
+        raise InputError(f"{key}.image_size: expected [width, height] in whole pixels, got "
+                         f"{size!r}", source)
+    if "f_px" in table and ("fx_px" in table or "fy_px" in table):
+        raise InputError(f"{key}: give f_px or fx_px and fy_px, not both", source)
+    if "f_px" in table:
+        fx = fy = _positive(table, "f_px", key, source)
+    elif "fx_px" in table and "fy_px" in table:
+        fx, fy = _positive(table, "fx_px", key, source), _positive(table, "fy_px", key, source)
+    else:
+        raise InputError(f"{key}: missing 'f_px' (or 'fx_px' and 'fy_px'), the focal length "
+                         "in pixels", source)
+    principal = table.get("principal_px")
+    principal = ((size[0] / 2.0, size[1] / 2.0) if principal is None
+                 else _pair(principal, f"{key}.principal_px", source))
+    rvec = _vector(table["rvec"], f"{key}.rvec", source)
+    tvec = _vector(table["tvec"], f"{key}.tvec", source)
+    for field_name, vector in (("rvec", rvec), ("tvec", tvec)):
+        if len(vector) != 3:
+            raise InputError(f"{key}.{field_name}: {len(vector)} numbers; give 3 (OpenCV's "
+                             "world-to-camera " + ("Rodrigues rotation)" if field_name == "rvec"
+                                                   else "translation, m)"), source)
+    distortion = _vector(table.get("distortion", []), f"{key}.distortion", source)
+    if len(distortion) not in (0, 4, 5):
+        raise InputError(f"{key}.distortion: {len(distortion)} numbers; give none, or OpenCV's "
+                         "k1, k2, p1, p2[, k3]", source)
+    return CameraSettings("pinhole", fps=fps, name=name, image_size=(size[0], size[1]),
+                          fx_px=fx, fy_px=fy, principal_px=principal, rvec=rvec, tvec=tvec,
+                          distortion=distortion)
+
+
+def _pair(value, name: str, source: str) -> tuple[float, float]:
+    if (not isinstance(value, list) or len(value) != 2
+            or not all(_is_number(x) and math.isfinite(x) for x in value)):
+        raise InputError(f"{name}: expected two numbers, got {value!r}", source)
+    return float(value[0]), float(value[1])
 
 
 def _track(table: dict, source: str) -> TrackSettings:

@@ -1,0 +1,202 @@
+"""3D table-tennis flights from the pixels of one calibrated camera (or two, unsynchronised),
+on TT3D's benchmark (`shared/data/real/tt3d`: 69 real flights measured by a multi-camera rig,
+their pixels in three calibrated views at 25 fps, with about 2 px of noise and without).
+Only `t,u,v` and the camera are the input; the rig's `X,Y,Z` is the truth. The metric is
+TT3D's: the mean Euclidean 3D error over a flight (at the views' sample times), averaged
+over flights; a flight fails where that error exceeds 1 m or nothing comes out.
+
+    PYTHONPATH=. python scripts/evaluate_tt3d.py --views side,oblique,back [--no-noise]
+        [--flights 1-69] [--model bounce-local] [--jobs 2] [--two-cameras] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import multiprocessing
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from factors.projection import PinholeCamera
+from fgphys.errors import EstimationError, InputError
+from fgphys.estimate.smoother import smooth
+from fgphys.io.observations import Observations
+from fgphys.io.scene import CameraSettings, Scene
+from fgphys.io.settings import EstimatorSettings
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "tt3d"
+VIEWS = ("side", "oblique", "back")
+FAIL_M = 1.0
+CLOCK_OFFSET_S = 0.013  # the second camera's clock, in the two-camera case
+PIXEL_NOISE = 2.0
+# What a user knows of a table-tennis ball and its table, from physics, not from these
+# flights: the table's top is the floor (z = 0) and the ball's centre bounces at its radius,
+# 20 mm; 2.7 g; drag rho Cd A / (2 m) with Cd 0.5 at these speeds, 0.14 1/m; a bounce keeps
+# about 0.9 of the normal speed (the ITTF's rule: dropped from 30.5 cm, up to 23 cm).
+BALL = dict(radius=0.02, mass=0.0027, restitution=0.9, drag=0.14)
+
+
+@dataclass(frozen=True)
+class Flight:
+    name: str
+    t_s: np.ndarray
+    uv_px: np.ndarray
+    p_true: np.ndarray
+
+
+def read_yaml_camera(path: Path, name: str | None = None) -> CameraSettings:
+    values = {}
+    for line in path.read_text().splitlines():
+        key, _, value = line.partition(":")
+        values[key.strip()] = value.strip()
+    vector = lambda text: tuple(float(x) for x in text.strip("[]").split(","))
+    w, h = int(values["w"]), int(values["h"])
+    return CameraSettings("pinhole", name=name, image_size=(w, h), fx_px=float(values["f"]),
+                          fy_px=float(values["f"]), principal_px=(w / 2.0, h / 2.0),
+                          rvec=vector(values["rvec"]), tvec=vector(values["tvec"]))
+
+
+def read_flight(view_dir: Path, name: str) -> Flight:
+    rows = list(csv.DictReader(open(view_dir / f"{name}.csv")))
+    column = lambda *keys: np.array([[float(r[k]) for k in keys] for r in rows])
+    return Flight(name, column("Timestamp")[:, 0], column("u", "v"), column("X", "Y", "Z"))
+
+
+def scene_for(cameras: tuple[CameraSettings, ...], settings: EstimatorSettings) -> Scene:
+    if len(cameras) == 1:
+        return Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, camera=cameras[0],
+                     estimator=settings, **BALL)
+    return Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, cameras=cameras,
+                 estimator=settings, **BALL)
+
+
+def mean_error(result, t_s: np.ndarray, p_true: np.ndarray) -> float:
+    """The mean 3D error at the truth's times (the estimate interpolated between its own)."""
+    estimate = np.column_stack([np.interp(t_s, result.t_s, result.p_world[:, i]) for i in range(3)])
+    return float(np.mean(np.linalg.norm(estimate - p_true, axis=1)))
+
+
+def run_one(job) -> tuple[str, float, float]:
+    """(flight, mean error or inf, seconds) of one monocular or fused run."""
+    name, observations, scene, model, t_true, p_true = job
+    started = time.perf_counter()
+    try:
+        result = smooth(observations, scene, model)
+        error = mean_error(result, t_true, p_true)
+    except (InputError, EstimationError) as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        error = float("inf")
+    return name, error, time.perf_counter() - started
+
+
+def monocular_jobs(view: str, noise: bool, flights, scene: Scene, model: str):
+    folder = DATA / (view if noise else f"{view}_no_noise")
+    for name in flights:
+        flight = read_flight(folder, name)
+        obs = Observations(flight.t_s, None, np.ones(len(flight.t_s)), uv_px=flight.uv_px,
+                           camera=np.zeros(len(flight.t_s), dtype=np.int64))
+        yield name, obs, scene, model, flight.t_s, flight.p_true
+
+
+def two_camera_jobs(flights, cameras, settings, model, seed: int = 0):
+    """The rig's 180 Hz truth projected into side and oblique at 25 fps, the oblique clock
+    CLOCK_OFFSET_S late, 2 px of noise: each camera alone, and both fused."""
+    rng = np.random.default_rng(seed)
+    pinholes = [PinholeCamera(c.fx_px, c.fy_px, *c.principal_px, c.rvec, c.tvec, (), c.image_size)
+                for c in cameras]
+    for name in flights:
+        gt = np.loadtxt(DATA / "3D_gt" / f"{name}.csv", delimiter=",", skiprows=1)
+        t_gt = gt[:, 0] - gt[0, 0]
+        per_camera = []
+        for i, camera in enumerate(pinholes):
+            t = np.arange(t_gt[0] + i * CLOCK_OFFSET_S, t_gt[-1], 0.04)
+            p = np.column_stack([np.interp(t, t_gt, gt[:, 1 + a]) for a in range(3)])
+            uv = camera.project(p) + rng.normal(0.0, PIXEL_NOISE, (len(t), 2))
+            per_camera.append((t, uv, p))
+        t_true = np.concatenate([t for t, _, _ in per_camera])
+        p_true = np.concatenate([p for _, _, p in per_camera])
+        for i, (t, uv, p) in enumerate(per_camera):
+            obs = Observations(t, None, np.ones(len(t)), uv_px=uv,
+                               camera=np.zeros(len(t), dtype=np.int64))
+            yield f"{name}:{cameras[i].name}", obs, scene_for((cameras[i],), settings), model, t, p
+        order = np.argsort(t_true, kind="stable")
+        which = np.concatenate([np.full(len(t), i) for i, (t, _, _) in enumerate(per_camera)])
+        obs = Observations(t_true[order], None, np.ones(len(order)),
+                           uv_px=np.concatenate([uv for _, uv, _ in per_camera])[order],
+                           camera=which[order].astype(np.int64))
+        yield f"{name}:both", obs, scene_for(tuple(cameras), settings), model, t_true[order], \
+            p_true[order]
+
+
+def summary(errors: dict[str, float]) -> str:
+    e = np.array(list(errors.values()))
+    ok = e[np.isfinite(e) & (e <= FAIL_M)]
+    failures = len(e) - len(ok)
+    return (f"mean {100 * np.mean(ok):.1f} cm, median {100 * np.median(ok):.1f} cm, worst "
+            f"{100 * np.max(ok):.1f} cm, failures {failures} of {len(e)}")
+
+
+def _flights(text: str) -> list[str]:
+    first, _, last = text.partition("-")
+    return [f"{k:03d}" for k in range(int(first), int(last or first) + 1)]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--views", default="side,oblique,back")
+    parser.add_argument("--no-noise", action="store_true", help="the *_no_noise pixels")
+    parser.add_argument("--flights", default="1-69")
+    parser.add_argument("--model", default="bounce-local")
+    parser.add_argument("--estimate", default="", help="parameters to estimate, e.g. drag,spin")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--two-cameras", action="store_true")
+    parser.add_argument("--out", help="folder for per-flight CSVs")
+    args = parser.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"evaluate_tt3d: {DATA} is not here", file=sys.stderr)
+        return 2
+    flights = _flights(args.flights)
+    settings = EstimatorSettings(estimate=tuple(p for p in args.estimate.split(",") if p))
+    out = Path(args.out) if args.out else None
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+    if args.two_cameras:
+        cameras = tuple(read_yaml_camera(DATA / f"{v}.yaml", v) for v in ("side", "oblique"))
+        tables = {"two cameras": list(two_camera_jobs(flights, cameras, settings, args.model))}
+    else:
+        tables = {}
+        for view in args.views.split(","):
+            scene = scene_for((read_yaml_camera(DATA / f"{view}.yaml"),), settings)
+            tables[view] = list(monocular_jobs(view, not args.no_noise, flights, scene,
+                                               args.model))
+    context = multiprocessing.get_context("spawn")
+    for label, jobs in tables.items():
+        with context.Pool(args.jobs) as pool:
+            results = pool.map(run_one, jobs)
+        errors = {name: error for name, error, _ in results}
+        seconds = sum(s for _, _, s in results)
+        if args.two_cameras:
+            for suffix in ("side", "oblique", "both"):
+                part = {k: v for k, v in errors.items() if k.endswith(":" + suffix)}
+                print(f"{label} {suffix:8s} {summary(part)}")
+            both = np.array([errors[f"{n}:both"] for n in flights])
+            alone = np.minimum([errors[f"{n}:side"] for n in flights],
+                               [errors[f"{n}:oblique"] for n in flights])
+            print(f"fused below either camera alone on {int(np.sum(both < alone))} of {len(flights)}")
+        else:
+            print(f"{label:8s} {'no noise' if args.no_noise else 'noisy'} {args.model}: "
+                  f"{summary(errors)}  ({seconds / len(results):.1f} s a flight)")
+        if out:
+            with open(out / f"{label.replace(' ', '_')}.csv", "w") as handle:
+                handle.write("flight,mean_error_m,seconds\n")
+                for name, error, s in results:
+                    handle.write(f"{name},{error!r},{s:.2f}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -64,6 +64,13 @@ class Gravitating(Protocol):
 
 
 @runtime_checkable
+class Dragged(Protocol):
+    """A model with quadratic air drag: acceleration -drag |v| v (1/m)."""
+
+    drag: float
+
+
+@runtime_checkable
 class FloorContact(Protocol):
     """A model with a floor to bounce, rest and roll on."""
 

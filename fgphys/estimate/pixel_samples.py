@@ -11,26 +11,45 @@ from __future__ import annotations
 
 import numpy as np
 
-from factors.capabilities import ForwardSimulator, Gravitating
+from factors.capabilities import Dragged, ForwardSimulator, Gravitating
+from factors.dynamics import flight_coefficients
 from factors.rollout import propagate
 
 PIXEL_SAMPLE = 3  # pixels fix a state of six numbers
-SHOOT_ITERATIONS = 8
-SHOOT_TOLERANCE = 1e-3  # of the inlier threshold: closer than this, the sample is met
+DRAG_ROUNDS = 3  # linear solves at the damping drag gives the speed found by the last
+SHOOT_ITERATIONS = 4
+# Of the inlier threshold: closer than this, the sample is met (a miss of 1% of the
+# threshold changes no inlier decision that matters, as for points)
+SHOOT_TOLERANCE = 0.01
 
 
-def free_flight_through(rays, tau_s: np.ndarray, gravity: np.ndarray) -> np.ndarray | None:
-    """The free-flight state at tau = 0 whose positions at `tau_s` lie on the viewing rays
-    (origin, unit direction), by least squares; None where the rays do not fix it."""
+def free_flight_through(rays, tau_s: np.ndarray, gravity: np.ndarray,
+                        damping: float = 0.0) -> np.ndarray | None:
+    """The state at tau = 0 whose positions at `tau_s` lie on the viewing rays (origin, unit
+    direction), in free flight with linear damping (p0 + a(tau) v0 + b(tau) g, linear in
+    the state), by least squares; None where the rays do not fix it."""
     rows, rhs = [], []
     eye = np.eye(3)
     for (origin, direction), tau in zip(rays, tau_s):
+        a, b, _ = flight_coefficients(float(tau), damping)
         across = eye - np.outer(direction, direction)  # what is not along the ray
-        rows.append(np.hstack([across, tau * across]))
-        rhs.append(across @ (origin - 0.5 * tau * tau * gravity))
-    A, b = np.vstack(rows), np.concatenate(rhs)
-    state, _, rank, _ = np.linalg.lstsq(A, b, rcond=None)
+        rows.append(np.hstack([across, a * across]))
+        rhs.append(across @ (origin - b * gravity))
+    A, rhs = np.vstack(rows), np.concatenate(rhs)
+    state, _, rank, _ = np.linalg.lstsq(A, rhs, rcond=None)
     return state if rank == 6 and np.all(np.isfinite(state)) else None
+
+
+def flight_guess(rays, tau_s, gravity, drag: float) -> np.ndarray | None:
+    """free_flight_through with quadratic drag taken as linear damping at the speed found
+    (drag |v|: exact at the start, the speed changing little over three frames), found
+    again at that damping a few times."""
+    state = free_flight_through(rays, tau_s, gravity)
+    for _ in range(DRAG_ROUNDS if drag > 0.0 else 0):
+        if state is None:
+            return None
+        state = free_flight_through(rays, tau_s, gravity, drag * float(np.linalg.norm(state[3:])))
+    return state
 
 
 def pixel_hypothesis(problem, sample, threshold: float) -> np.ndarray | None:
@@ -43,7 +62,8 @@ def pixel_hypothesis(problem, sample, threshold: float) -> np.ndarray | None:
     t_sample = obs.t_s[sample]
     judge = dyn.surrogate if isinstance(dyn, ForwardSimulator) else dyn
     gravity = judge.gravity if isinstance(judge, Gravitating) else np.zeros(3)
-    guess = free_flight_through(rays, t_sample - t_sample[0], gravity)
+    drag = judge.drag if isinstance(judge, Dragged) else 0.0
+    guess = flight_guess(rays, t_sample - t_sample[0], gravity, drag)
     if guess is None:
         return None
     try:
@@ -72,16 +92,18 @@ def _shoot(problem, sample, state, span, first, threshold, dyn):
     which = problem.which(sample)
     z = obs.uv_px[sample]
     for _ in range(SHOOT_ITERATIONS):
-        if isinstance(dyn, ForwardSimulator):
-            states, jac = dyn.rollout(state, span, True)
-        else:
-            states, jac = propagate(dyn, state, span, 0, True)
+        states = (dyn.rollout(state, span)[0] if isinstance(dyn, ForwardSimulator)
+                  else propagate(dyn, state, span, 0)[0])
         p = states[ks, :3]
         miss = (measure.predict(p, which) - z).ravel()
         if not np.all(np.isfinite(miss)):
             return None
         if np.linalg.norm(miss) <= SHOOT_TOLERANCE * threshold:
             return state
+        if isinstance(dyn, ForwardSimulator):
+            _, jac = dyn.rollout(state, span, True)
+        else:
+            _, jac = propagate(dyn, state, span, 0, True)
         J = np.einsum("kij,kjl->kil", measure.jacobians(p, which),
                       jac[ks, :3, :]).reshape(-1, state.size)
         step = np.linalg.lstsq(J, -miss, rcond=None)[0]

@@ -3,8 +3,8 @@ nothing it lacks: the layers above choose their path by them."""
 
 import pytest
 
-from factors.capabilities import (AffineSteps, ClosedFormRollout, DynamicsModel, FloorContact,
-                                  ForwardSimulator, Gravitating)
+from factors.capabilities import (AffineSteps, ClosedFormRollout, Dragged, DynamicsModel,
+                                  FloorContact, ForwardSimulator, Gravitating)
 from factors.bullet import BulletDynamics
 from factors.bounce import Bounce
 from factors.dynamics import ConstantDisplacement, LinearFlight
@@ -13,8 +13,8 @@ from tests.models_under_test import MODEL_CASES, MODEL_IDS
 ABILITIES = {
     ConstantDisplacement: {AffineSteps},
     LinearFlight: {AffineSteps, Gravitating},
-    Bounce: {AffineSteps, ClosedFormRollout, Gravitating, FloorContact},
-    BulletDynamics: {Gravitating, ForwardSimulator},
+    Bounce: {AffineSteps, ClosedFormRollout, Gravitating, FloorContact, Dragged},
+    BulletDynamics: {Gravitating, ForwardSimulator, Dragged},
 }
 
 
@@ -23,5 +23,5 @@ def test_each_model_has_exactly_its_abilities(case):
     _, model, _, _ = case
     assert isinstance(model, DynamicsModel)
     have = {p for p in (AffineSteps, ClosedFormRollout, Gravitating, FloorContact,
-                        ForwardSimulator) if isinstance(model, p)}
+                        ForwardSimulator, Dragged) if isinstance(model, p)}
     assert have == ABILITIES[type(model)]

@@ -72,7 +72,11 @@ class Dragged(Protocol):
 
 @runtime_checkable
 class FloorContact(Protocol):
-    """A model with a floor to bounce, rest and roll on."""
+    """A model with a floor to bounce, rest and roll on: the floor's unit normal `up`, and
+    the height of the ball's centre in contact along it (-inf without a floor)."""
+
+    up: np.ndarray
+    contact_height: float
 
     def rests(self, state: np.ndarray) -> bool:
         """Whether `state` is at rest on the floor."""

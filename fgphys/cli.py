@@ -120,6 +120,7 @@ def _demo(args) -> int:
 
 
 def _smooth(args) -> int:
+    from fgphys.estimate.measurement import camera_names
     from fgphys.estimate.smoother import smooth
     from fgphys.io.estimate_csv import write_estimate
     from fgphys.io.observations import read_observations
@@ -135,7 +136,7 @@ def _smooth(args) -> int:
         from fgphys.rerun_log import RunLog
 
         with RunLog(rrd, scene.dim) as log:
-            log.log_observations(obs)
+            log.log_observations(obs, camera_names(scene))
             log.log_estimate(obs, result)
     write_estimate(args.out, result)
     _write_params(args, result, scene)
@@ -265,7 +266,7 @@ def _track(args) -> int:
     if rrd:
         from fgphys.rerun_log import RunLog
 
-        with RunLog(rrd, 2, focus=(args.model,)) as log:
+        with RunLog(rrd, scene.dim, focus=(args.model,)) as log:
             log.log_track(args.video, result)
     estimate = result.estimate
     write_track_estimate(args.out, range(result.detections.n_frames), result.uv_px, estimate)
@@ -273,8 +274,9 @@ def _track(args) -> int:
     _print_notes(result.notes + estimate.notes)
     detected = int((estimate.inlier == estimate.inlier).sum())
     inliers = int((estimate.inlier == 1.0).sum())
+    px = 1.0 if result.camera is None else result.camera.px_per_m  # a planar camera's metres
     noise = ("" if estimate.obs_sigma != estimate.obs_sigma
-             else f", sigma {estimate.obs_sigma * result.camera.px_per_m:.3g} px")
+             else f", sigma {estimate.obs_sigma * px:.3g} px")
     print(f"{args.model}: {result.detections.n_frames} frames, {detected} with a detection, "
           f"{inliers} inliers{noise} -> {args.out}", file=sys.stderr)
     _print_breaks(estimate)

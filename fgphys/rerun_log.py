@@ -26,6 +26,10 @@ Entity layout (timelines: `frame`, the index of each distinct time, and `time`, 
   video/<model>/estimate              track: the estimate in pixels (static line strip)
   video/<model>/position              track: the estimate at each frame, a ball-sized circle
   video/<model>/uncertainty           track: its 2-sigma ellipse in pixels
+  cameras/<name>/observations/all     pixel observations: what each camera saw (static)
+  cameras/<name>/<model>/inliers, /outliers, /estimate
+                                      the pixels the model used and rejected, and the
+                                      estimate reprojected into the camera (static)
 Pixel coordinates are OpenCV's (pixel centres at whole numbers) shifted by half a pixel to
 rerun's (pixel centres at halves), so points sit on the image where OpenCV found them.
 """
@@ -56,10 +60,12 @@ ELLIPSE_POINTS = 33
 MAX_VIDEO_FRAMES = 30  # logged frames of a tracked video: enough to see it, a small file
 JPEG_QUALITY = 75
 CHOSEN_COLOR = (255, 60, 60)
+# OpenCV's pixel centres are at whole numbers, rerun's at halves
+PIXEL_CENTRE = np.array([0.5, 0.5])
 
 
 def blueprint(dim: int, models: list[str], focus: list[str], costs: list[str],
-              stream: bool, video: bool = False) -> rrb.Blueprint:
+              stream: bool, video: bool = False, cameras: tuple = ()) -> rrb.Blueprint:
     """The world view opens on the observations, the truth and the `focus` models (the
     viewer frames everything it shows, and a failing model's estimate can be metres off);
     a second tab shows every model; a tracked video comes first, in pixels. Beside it:
@@ -73,6 +79,8 @@ def blueprint(dim: int, models: list[str], focus: list[str], costs: list[str],
     tabs = [world, everything]
     if video:
         tabs.insert(0, rrb.Spatial2DView(origin="/video", name="video (pixels)"))
+    for name in cameras:  # pixel observations: each camera's image, its pixels and the estimate
+        tabs.append(rrb.Spatial2DView(origin=f"/cameras/{name}", name=f"camera {name} (pixels)"))
     plots = [rrb.BarChartView(origin=f"/plots/{m}/cost_by_iteration", name=f"{m}: cost")
              for m in costs]
     if stream:
@@ -92,6 +100,7 @@ class RunLog:
         self.costs: list[str] = []  # models with an optimiser cost
         self.stream = False
         self.video = False
+        self.cameras: tuple[str, ...] = ()  # entity names of the cameras pixels were seen by
         self._causal: dict[str, list] = {}  # stream: the estimates as they were
         self._tmp = temporary_beside(self.path)
         self.rec = rr.RecordingStream(application_id, recording_id="fgphys-run")
@@ -111,9 +120,17 @@ class RunLog:
         self.rec.set_time("time", duration=float(t_s))
 
     # -- what a run has -----------------------------------------------------------------
-    def log_observations(self, obs) -> None:
-        self.rec.log("world/observations/all",
-                     self._points(obs.p_world[obs.observed], colors=OBS_COLOR), static=True)
+    def log_observations(self, obs, cameras: tuple = ()) -> None:
+        """Every observed point; pixels under each camera (`cameras`: their names)."""
+        if not obs.pixels:
+            self.rec.log("world/observations/all",
+                         self._points(obs.p_world[obs.observed], colors=OBS_COLOR), static=True)
+            return
+        self.cameras = tuple(_camera_entity(name) for name in cameras)
+        for c, name in enumerate(self.cameras):
+            mine = obs.observed & (obs.camera == c)
+            self.rec.log(f"cameras/{name}/observations/all",
+                         rr.Points2D(obs.uv_px[mine] + PIXEL_CENTRE, colors=OBS_COLOR), static=True)
 
     def log_truth(self, p_world) -> None:
         self.rec.log("world/truth", self._strips([p_world], colors=TRUTH_COLOR), static=True)
@@ -134,6 +151,9 @@ class RunLog:
         used = np.zeros(len(obs.t_s), dtype=bool)
         used[result.chosen_row[result.inlier == 1.0]] = True
         rejected = obs.observed & ~used
+        if obs.pixels:
+            self._log_pixels_used(result, obs, used, rejected)
+            return
         self.rec.log(f"{base}/inliers", self._points(obs.p_world[used], colors=INLIER_COLOR),
                      static=True)
         self.rec.log(f"{base}/outliers", self._points(obs.p_world[rejected], colors=OUTLIER_COLOR),
@@ -144,6 +164,19 @@ class RunLog:
                                                                colors=(255, 220, 0)), static=True)
             self.rec.log(f"{base}/ransac/hypothesis",
                          self._strips([result.ransac.states[:, :self.dim]], colors=(255, 220, 0)),
+                         static=True)
+
+    def _log_pixels_used(self, result, obs, used, rejected) -> None:
+        """Per camera: the pixels the model used and rejected, and the estimate seen by it."""
+        color = MODEL_COLORS.get(result.model, (255, 255, 255))
+        for c, ((_, uv), name) in enumerate(zip(result.uv_px, self.cameras)):
+            mine = obs.camera == c
+            base = f"cameras/{name}/{result.model}"
+            self.rec.log(f"{base}/inliers", rr.Points2D(obs.uv_px[used & mine] + PIXEL_CENTRE,
+                                                        colors=INLIER_COLOR), static=True)
+            self.rec.log(f"{base}/outliers", rr.Points2D(obs.uv_px[rejected & mine] + PIXEL_CENTRE,
+                                                         colors=OUTLIER_COLOR), static=True)
+            self.rec.log(f"{base}/estimate", rr.LineStrips2D([uv + PIXEL_CENTRE], colors=color),
                          static=True)
 
     def _log_states(self, base: str, result, color) -> None:
@@ -237,10 +270,9 @@ class RunLog:
                 ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
                 self.rec.log("video/frame", rr.EncodedImage(contents=jpeg.tobytes(),
                                                             media_type="image/jpeg"))
-        uv_obs = camera.to_px(obs.p_world) + half
+        uv_obs = (obs.uv_px if camera is None else camera.to_px(obs.p_world)) + half
         _, row_time = obs.times()
         radius = result.detections.model.radius_px
-        scale = np.diag([camera.px_per_m, -camera.px_per_m])
         for k in range(n_frames):
             self._at(k, estimate.t_s[k])
             rows = np.flatnonzero((row_time == k) & obs.observed)
@@ -252,14 +284,14 @@ class RunLog:
             self.rec.log(f"video/{name}/position", rr.Ellipses2D(
                 centers=[result.uv_px[k] + half], half_sizes=[[radius, radius]], colors=color))
             if estimate.covariance is not None:
-                cov_px = scale @ estimate.covariance[k][:2, :2] @ scale.T
+                cov_px = _pixel_covariance(result, estimate.p_world[k], estimate.covariance[k])
                 self.rec.log(f"video/{name}/uncertainty",
-                             self._uncertainty(result.uv_px[k] + half, cov_px, color))
+                             self._uncertainty(result.uv_px[k] + half, cov_px, color, 2))
         self.rec.reset_time()
 
-    def _uncertainty(self, center, covariance, color):
+    def _uncertainty(self, center, covariance, color, dim: int | None = None):
         """Two-sigma ellipsoid (3D) or ellipse (2D) of the position part of a covariance."""
-        d = self.dim
+        d = dim or self.dim
         values, vectors = np.linalg.eigh(np.asarray(covariance, dtype=float)[:d, :d])
         half = 2.0 * np.sqrt(np.maximum(values, 0.0))
         if d == 3:
@@ -282,7 +314,7 @@ class RunLog:
             self.rec.log(f"world/{model}/estimate", self._strips(
                 [np.array(path)], colors=MODEL_COLORS.get(model, (255, 255, 255))), static=True)
         self.rec.send_blueprint(blueprint(self.dim, self.models, self.focus or self.models,
-                                          self.costs, self.stream, self.video))
+                                          self.costs, self.stream, self.video, self.cameras))
         self.rec.flush()
         self.rec.disconnect()
         commit(self._tmp, self.path)
@@ -310,6 +342,20 @@ def optional_log(path, dim: int, focus: tuple[str, ...] = ()):
         return
     with RunLog(path, dim, focus) as log:
         yield log
+
+
+def _pixel_covariance(result, p_world, covariance) -> np.ndarray:
+    """A tracked position's covariance in pixels: through the planar camera's scale (v
+    down), or the pinhole camera's projection."""
+    if result.pinhole is not None:
+        J = result.pinhole.project_with_jacobian(np.asarray(p_world, dtype=float))[1]
+        return J @ covariance[:3, :3] @ J.T
+    scale = np.diag([result.camera.px_per_m, -result.camera.px_per_m])
+    return scale @ covariance[:2, :2] @ scale.T
+
+
+def _camera_entity(name) -> str:
+    return "camera" if name is None else str(name)
 
 
 def _quaternion_xyzw(rotation: np.ndarray) -> list[float]:

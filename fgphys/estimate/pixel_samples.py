@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from factors.capabilities import Dragged, ForwardSimulator, Gravitating
+from factors.capabilities import Dragged, FloorContact, ForwardSimulator, Gravitating
 from factors.dynamics import flight_coefficients
 from factors.rollout import propagate
 
@@ -21,6 +21,9 @@ SHOOT_ITERATIONS = 4
 # Of the inlier threshold: closer than this, the sample is met (a miss of 1% of the
 # threshold changes no inlier decision that matters, as for points)
 SHOOT_TOLERANCE = 0.01
+# A hypothesis that sinks further than this into the floor is not one (the bounce model
+# meets a ball found inside the floor where it is, so it would not come back out)
+FLOOR_TOLERANCE_M = 0.01
 
 
 def free_flight_through(rays, tau_s: np.ndarray, gravity: np.ndarray,
@@ -81,6 +84,9 @@ def pixel_hypothesis(problem, sample, threshold: float) -> np.ndarray | None:
         return None
     if np.any(measure.depths(states[row_time[sample], :3], which) <= 0.0):
         return None  # behind a camera
+    if isinstance(judge, FloorContact) and np.any(
+            states[:, :3] @ judge.up < judge.contact_height - FLOOR_TOLERANCE_M):
+        return None  # through the floor: a ray meets the floor's far side too
     return states
 
 

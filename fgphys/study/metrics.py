@@ -34,13 +34,18 @@ def pose_rms(p_est, q_est, p_true, q_true, radius: float) -> tuple[float, float]
 
 
 def global_crb_mse(model: DynamicsModel, anchor_state: np.ndarray, t_s: np.ndarray,
-                   observed: np.ndarray, sigma: float, weights: np.ndarray | None = None) -> float:
+                   observed: np.ndarray, sigma: float, weights: np.ndarray | None = None,
+                   measure=None, which: np.ndarray | None = None) -> float:
     """Lower bound on the mean (over all times) squared position error of any unbiased
-    estimator of the anchor state, from observations at the times flagged `observed`."""
-    _, jac = propagate(model, np.asarray(anchor_state, float), np.asarray(t_s, float), 0, True)
+    estimator of the anchor state, from observations at the times flagged `observed`:
+    positions, or with a `measure` of pixels (fgphys.estimate.measurement.Pixels) each time
+    seen by the camera `which` names, sigma then in pixels."""
+    states, jac = propagate(model, np.asarray(anchor_state, float), np.asarray(t_s, float), 0, True)
     d = model.dim
     jp = jac[:, :d, :]
     w = np.ones(len(t_s)) if weights is None else np.asarray(weights, float)
-    fisher = np.einsum("k,kij,kil->jl", w * observed, jp, jp) / sigma ** 2
+    seen = jp if measure is None else np.einsum(
+        "kij,kjl->kil", measure.jacobians(states[:, :d], which), jp)
+    fisher = np.einsum("k,kij,kil->jl", w * observed, seen, seen) / sigma ** 2
     cov = np.linalg.inv(fisher)
     return float(np.mean(np.einsum("kij,jl,kil->k", jp, cov, jp)))

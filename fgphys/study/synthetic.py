@@ -155,6 +155,26 @@ def observe(truth: Trajectory, rng: np.random.Generator, sigma: float,
     return Observations(truth.t_s.copy(), z, np.ones(n)), outlier
 
 
+def observe_pixels(truth: Trajectory, cameras, rng: np.random.Generator, sigma_px: float,
+                   outlier_rate: float = 0.0, which: np.ndarray | None = None
+                   ) -> tuple[Observations, np.ndarray]:
+    """The truth seen as pixels by calibrated cameras (factors.projection.PinholeCamera):
+    each time by the camera `which` names (the first by default), Gaussian noise of
+    `sigma_px`, and each time an outlier with probability `outlier_rate`, uniform over the
+    image. Returns the observations and which rows are outliers."""
+    n = len(truth.t_s)
+    which = np.zeros(n, dtype=np.int64) if which is None else np.asarray(which, dtype=np.int64)
+    uv = np.empty((n, 2))
+    for c, camera in enumerate(cameras):
+        mine = which == c
+        uv[mine] = camera.project(truth.p_world[mine])
+    uv += rng.normal(0.0, sigma_px, size=(n, 2))
+    outlier = rng.random(n) < outlier_rate
+    sizes = np.array([cameras[c].image_size for c in which[outlier]], dtype=float).reshape(-1, 2)
+    uv[outlier] = rng.uniform(0.0, 1.0, size=(int(outlier.sum()), 2)) * sizes
+    return Observations(truth.t_s.copy(), None, np.ones(n), uv_px=uv, camera=which), outlier
+
+
 def jittered_times(n: int, dt: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
     """n increasing timestamps about dt apart, each off by up to +-jitter*dt."""
     return np.arange(n) * dt + rng.uniform(-jitter, jitter, size=n) * dt

@@ -16,12 +16,15 @@ import cv2
 import numpy as np
 
 from factors.native import native_stderr_silenced
-from fgphys.video.camera import PlanarCamera, scale_from_ball
-from fgphys.video.detect import BallModel, DetectorSettings, detect, learn_ball, match_weights
+from factors.projection import PinholeCamera
 from fgphys.errors import InputError
+from fgphys.estimate.measurement import pinhole_camera
+from fgphys.estimate.result import SmootherResult
+from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
 from fgphys.io.scene import CameraSettings, Scene
-from fgphys.estimate.smoother import SmootherResult, smooth
+from fgphys.video.camera import PlanarCamera, scale_from_ball
+from fgphys.video.detect import BallModel, DetectorSettings, detect, learn_ball, match_weights
 
 # The paper's Table I(g) threshold was 40 px; in ball radii it holds at any resolution.
 RANSAC_THRESHOLD_RADII = 2.0
@@ -43,12 +46,13 @@ class Detections:
 
 @dataclass(frozen=True)
 class TrackResult:
-    camera: PlanarCamera
+    camera: PlanarCamera | None  # a planar camera's (None for a pinhole camera's)
     detections: Detections
-    observations: Observations  # the detections in metres, t = frame / fps
+    observations: Observations  # the detections in metres (planar) or pixels, t = frame / fps
     estimate: SmootherResult  # one state per frame
     uv_px: np.ndarray  # (n_frames, 2): the estimate in pixels
     notes: tuple[str, ...] = ()  # what was derived rather than given (e.g. the scale)
+    pinhole: PinholeCamera | None = None  # a calibrated perspective camera's
 
 
 def open_video(path: str | Path) -> cv2.VideoCapture:
@@ -177,15 +181,18 @@ def video_scene(scene: Scene, camera: PlanarCamera, radius_px: float) -> Scene:
 
 
 def check_track_scene(scene: Scene, source: str = "scene") -> tuple[tuple, int]:
-    """What `track` needs of a scene beyond what every scene has: 2D, a planar camera
-    with its origin, a box. Returns the box and the frame it is drawn on."""
-    if scene.dim != 2:
-        raise InputError("fgphys track estimates in the image plane: world.gravity needs 2 "
-                         "numbers (gravity along -y)", source)
+    """What `track` needs of a scene beyond what every scene has: a planar camera with its
+    origin in a 2D world, or a pinhole camera in a 3D one; a box. Returns the box and the
+    frame it is drawn on."""
     if scene.camera is None:
         raise InputError("a video needs a [camera] table (kind = \"planar\", origin_px, "
-                         "and px_per_m or a ball radius)", source)
-    if scene.camera.origin_px is None:
+                         "and px_per_m or a ball radius; or kind = \"pinhole\")", source)
+    if scene.camera.pinhole:
+        pass  # a 3D world (the scene's parser holds it)
+    elif scene.dim != 2:
+        raise InputError("fgphys track with a planar camera estimates in the image plane: "
+                         "world.gravity needs 2 numbers (gravity along -y)", source)
+    elif scene.camera.origin_px is None:
         raise InputError("camera.origin_px: missing (the pixel of the world origin)", source)
     if scene.track.first_bbox is None:
         raise InputError("track.first_bbox: missing (the ball's box [x, y, w, h] in pixels)",
@@ -199,6 +206,9 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     """The whole pipeline: detections, camera, observations, smoothing, pixels back."""
     bbox, bbox_frame = check_track_scene(scene, source)
     detections = detect_video(video, bbox, bbox_frame, settings, progress, source)
+    if scene.camera.pinhole:
+        return _track_in_3d(video, scene, detections, model_name, covariances, seed_model,
+                            source)
     camera, notes = planar_camera(scene, detections, source)
     obs = to_observations(detections, camera)
     if not obs.observed.any():
@@ -209,3 +219,30 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     if scale is not None:  # the estimate is in metres of the estimated scale
         camera = replace(camera, px_per_m=scale)
     return TrackResult(camera, detections, obs, estimate, camera.to_px(estimate.p_world), notes)
+
+
+def _track_in_3d(video, scene: Scene, detections: Detections, model_name: str, covariances: bool,
+                 seed_model: str | None, source: str) -> TrackResult:
+    """A calibrated perspective camera: the detections are pixel observations of the 3D
+    trajectory, which physics places in depth; the estimate reprojected into the video."""
+    fps = scene.camera.fps or detections.video_fps
+    if not fps or not np.isfinite(fps) or fps <= 0:
+        raise InputError("camera.fps: the video does not say its frame rate; set it", source)
+    t_s = detections.frame / fps
+    found = ~np.isnan(detections.uv_px[:, 0])
+    weight = np.ones(len(t_s))
+    weight[found] = match_weights(detections.score[found], detections.frame[found])
+    obs = Observations(t_s, None, weight, detections.frame.copy(), uv_px=detections.uv_px,
+                       camera=np.zeros(len(t_s), dtype=np.int64))
+    if not obs.observed.any():
+        raise InputError("the ball was not found in any frame", str(video))
+    settings = scene.estimator
+    if settings.ransac_threshold is None:  # in pixels, as the observations are
+        settings = replace(settings, ransac_threshold=RANSAC_THRESHOLD_RADII
+                           * detections.model.radius_px)
+    estimate = smooth(obs, replace(scene, estimator=settings), model_name, covariances,
+                      seed_model)
+    (_, uv_px), = estimate.uv_px
+    # the pixels go first in track's output, not after the flags
+    return TrackResult(None, detections, obs, replace(estimate, uv_px=()), uv_px,
+                       pinhole=pinhole_camera(scene.camera))

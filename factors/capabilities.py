@@ -72,11 +72,14 @@ class Dragged(Protocol):
 
 @runtime_checkable
 class FloorContact(Protocol):
-    """A model with a floor to bounce, rest and roll on: the floor's unit normal `up`, and
-    the height of the ball's centre in contact along it (-inf without a floor)."""
+    """A model with a floor to bounce, rest and roll on: the floor's unit normal `up`, the
+    height of the ball's centre in contact along it (-inf without a floor), and the share
+    of the normal and the tangential velocity a bounce keeps."""
 
     up: np.ndarray
     contact_height: float
+    restitution: float
+    tangential_restitution: float
 
     def rests(self, state: np.ndarray) -> bool:
         """Whether `state` is at rest on the floor."""

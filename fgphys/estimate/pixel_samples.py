@@ -17,6 +17,9 @@ from factors.rollout import propagate
 
 PIXEL_SAMPLE = 3  # pixels fix a state of six numbers
 DRAG_ROUNDS = 3  # linear solves at the damping drag gives the speed found by the last
+BOUNCE_TIMES = 34  # bounce times tried between the first and last sample (32 inside)
+FLOOR_WEIGHT = 10.0  # the bounce on the contact plane, against the rays' misses (m)
+BOUNCE_MISS_M = 0.05  # a bounce guess missing the rays by more is not one
 SHOOT_ITERATIONS = 4
 # Of the inlier threshold: closer than this, the sample is met (a miss of 1% of the
 # threshold changes no inlier decision that matters, as for points)
@@ -30,7 +33,8 @@ def free_flight_through(rays, tau_s: np.ndarray, gravity: np.ndarray,
                         damping: float = 0.0) -> np.ndarray | None:
     """The state at tau = 0 whose positions at `tau_s` lie on the viewing rays (origin, unit
     direction), in free flight with linear damping (p0 + a(tau) v0 + b(tau) g, linear in
-    the state), by least squares; None where the rays do not fix it."""
+    the state), by least squares: (state, the rays' misses in metres), or None where the
+    rays do not fix it."""
     rows, rhs = [], []
     eye = np.eye(3)
     for (origin, direction), tau in zip(rays, tau_s):
@@ -40,24 +44,86 @@ def free_flight_through(rays, tau_s: np.ndarray, gravity: np.ndarray,
         rhs.append(across @ (origin - b * gravity))
     A, rhs = np.vstack(rows), np.concatenate(rhs)
     state, _, rank, _ = np.linalg.lstsq(A, rhs, rcond=None)
-    return state if rank == 6 and np.all(np.isfinite(state)) else None
+    if rank < 6 or not np.all(np.isfinite(state)):
+        return None
+    return state, float(np.linalg.norm(A @ state - rhs))
 
 
-def flight_guess(rays, tau_s, gravity, drag: float) -> np.ndarray | None:
+def flight_guess(rays, tau_s, gravity, drag: float):
     """free_flight_through with quadratic drag taken as linear damping at the speed found
     (drag |v|: exact at the start, the speed changing little over three frames), found
     again at that damping a few times."""
-    state = free_flight_through(rays, tau_s, gravity)
+    found = free_flight_through(rays, tau_s, gravity)
     for _ in range(DRAG_ROUNDS if drag > 0.0 else 0):
-        if state is None:
+        if found is None:
             return None
-        state = free_flight_through(rays, tau_s, gravity, drag * float(np.linalg.norm(state[3:])))
-    return state
+        found = free_flight_through(rays, tau_s, gravity, drag * float(np.linalg.norm(found[0][3:])))
+    return found
 
 
-def pixel_hypothesis(problem, sample, threshold: float) -> np.ndarray | None:
-    """The model's states at every distinct time through the three sampled pixel rows, or
-    None (no solution, or one behind a camera)."""
+def bounce_through(rays, tau_s: np.ndarray, gravity: np.ndarray, floor, tau_b: float):
+    """The state at tau = 0 whose free flight meets the floor at tau_b (its centre on the
+    contact plane: the bounce on a viewing ray's intersection with it, where a sample is
+    near it), bounces there (the floor's `up`, contact height and restitutions) and passes
+    through the rays: still linear in the state for a given tau_b. (state, the rays' misses
+    in metres), or None."""
+    up, height, e, e_t = floor
+    across_floor = np.eye(3) - np.outer(up, up)
+    reflect = e_t * across_floor - e * np.outer(up, up)  # the velocity's map at the bounce
+    eye = np.eye(3)
+    rows, rhs = [], []
+    for (origin, direction), tau in zip(rays, tau_s):
+        across = eye - np.outer(direction, direction)
+        if tau <= tau_b:
+            v_coefficient, constant = tau * eye, 0.5 * tau * tau * gravity
+        else:
+            after = tau - tau_b
+            v_coefficient = tau_b * eye + after * reflect
+            constant = 0.5 * (tau_b ** 2 + after ** 2) * gravity + after * tau_b * (reflect @ gravity)
+        rows.append(np.hstack([across, across @ v_coefficient]))
+        rhs.append(across @ (origin - constant))
+    # the centre on the contact plane at tau_b, weighed as a ray is
+    rows.append(FLOOR_WEIGHT * np.hstack([up, tau_b * up])[None])
+    rhs.append(FLOOR_WEIGHT * np.array([height - 0.5 * tau_b ** 2 * float(up @ gravity)]))
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    state, _, rank, _ = np.linalg.lstsq(A, b, rcond=None)
+    if rank < 6 or not np.all(np.isfinite(state)):
+        return None
+    falling = float(up @ (state[3:] + tau_b * gravity)) < 0.0
+    return (state, float(np.linalg.norm(A @ state - b))) if falling else None
+
+
+def bounce_guesses(rays, tau_s, gravity, floor) -> list[np.ndarray]:
+    """The states whose trajectories bounce between the first and last sample and pass
+    through the rays: of bounces at BOUNCE_TIMES times between them, those where the rays'
+    misses are least among their neighbours' and small (three pixels fix six numbers, and
+    a bounce time makes a seventh: there can be several; RANSAC's other rows decide)."""
+    taus = np.linspace(0.0, float(tau_s[-1]), BOUNCE_TIMES)[1:-1]
+    found = [bounce_through(rays, tau_s, gravity, floor, float(tau_b)) for tau_b in taus]
+    miss = np.array([np.inf if f is None else f[1] for f in found])
+    out = []
+    for i, m in enumerate(miss):
+        neighbours = miss[max(i - 1, 0):i + 2]
+        if np.isfinite(m) and m <= neighbours.min() and m < BOUNCE_MISS_M:
+            out.append(found[i][0])
+    return out
+
+
+def _plausible(state, rays, tau_s, gravity, floor) -> bool:
+    """A free-flight guess neither behind a camera nor sunk in the floor at the samples."""
+    positions = state[:3] + np.outer(tau_s, state[3:]) + 0.5 * np.outer(tau_s ** 2, gravity)
+    ahead = all(float((p - origin) @ direction) > 0.0
+                for p, (origin, direction) in zip(positions, rays))
+    if floor is None:
+        return ahead
+    up, height = floor[0], floor[1]
+    return ahead and bool(np.all(positions @ up > height - FLOOR_TOLERANCE_M))
+
+
+def pixel_hypotheses(problem, sample, threshold: float) -> list[np.ndarray]:
+    """The model's states at every distinct time through the three sampled pixel rows: from
+    a free-flight guess, and for a model with a floor from a guess with a bounce between
+    them (none of either that has no solution, or one behind a camera)."""
     obs, dyn, measure = problem.obs, problem.model.dynamics, problem.measure
     times, row_time = problem.times, problem.row_time
     which = problem.which(sample)
@@ -66,9 +132,24 @@ def pixel_hypothesis(problem, sample, threshold: float) -> np.ndarray | None:
     judge = dyn.surrogate if isinstance(dyn, ForwardSimulator) else dyn
     gravity = judge.gravity if isinstance(judge, Gravitating) else np.zeros(3)
     drag = judge.drag if isinstance(judge, Dragged) else 0.0
-    guess = flight_guess(rays, t_sample - t_sample[0], gravity, drag)
-    if guess is None:
-        return None
+    tau_s = t_sample - t_sample[0]
+    floor = None
+    if isinstance(judge, FloorContact) and np.isfinite(judge.contact_height):
+        floor = (judge.up, judge.contact_height, judge.restitution, judge.tangential_restitution)
+    flight = flight_guess(rays, tau_s, gravity, drag)
+    guesses = [] if flight is None or not _plausible(flight[0], rays, tau_s, gravity, floor) \
+        else [flight[0]]
+    if floor is not None:
+        guesses += bounce_guesses(rays, tau_s, gravity, floor)
+    out = [_hypothesis(problem, sample, guess, threshold, dyn, judge, which) for guess in guesses]
+    return [states for states in out if states is not None]
+
+
+def _hypothesis(problem, sample, guess, threshold, dyn, judge, which) -> np.ndarray | None:
+    """The model's trajectory shot through the sample from `guess` (its state at the
+    first sample's time), at every time; None where it misses, or is behind a camera or
+    through the floor."""
+    measure, times, row_time = problem.measure, problem.times, problem.row_time
     try:
         k0, k_last = int(row_time[sample[0]]), int(row_time[sample[-1]])
         if isinstance(dyn, ForwardSimulator):  # forwards only: from the first time

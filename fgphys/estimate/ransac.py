@@ -6,16 +6,19 @@ Levenberg-Marquardt and its inliers pick the observations the smoother starts fr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from factors.capabilities import FloorContact, ForwardSimulator, Gravitating
+from factors.jacobians import FactorError
 from factors.rollout import propagate
 from fgphys.errors import InputError
 from fgphys.estimate.measurement import Pixels
-from fgphys.estimate.pixel_samples import pixel_hypothesis
-from fgphys.estimate.problem import Problem
+from fgphys.estimate.pixel_samples import pixel_hypotheses
+from fgphys.estimate.noise import Noise
+from fgphys.estimate.problem import Problem, Start
+from fgphys.estimate.solve import solve
 from fgphys.io.observations import Observations, cheapest_per_time
 
 PAPER_THRESHOLD_FRACTION = 0.14  # Table I(a, c): a 140 cm threshold over 1000 cm sequences
@@ -25,6 +28,7 @@ MIN_THRESHOLD_M = 1e-9  # a ball at rest has no extent: its threshold must still
 SHOOT_TOLERANCE = 0.01
 SHOOT_REACH = 10.0
 SHOOT_ITERATIONS = 4
+LEADERS = 5  # pixels: RANSAC's best hypotheses that are refitted (LO-RANSAC) before one is chosen
 
 
 @dataclass(frozen=True)
@@ -68,18 +72,25 @@ def ransac(problem: Problem) -> RansacResult:
     rng = np.random.default_rng(settings.seed)
     weight = obs.score[rows]
     best = None
+    leaders = []  # pixels: the best few, each refitted to its inliers before one is chosen
     for _ in range(settings.ransac_iterations):
         sample = _draw(rng, rows, row_time, size)
         if sample is None:
             continue
         for states in _hypotheses(problem, sample, threshold):
-            sq = weight * np.sum(problem.residuals(states, rows) ** 2, axis=1) / threshold ** 2
-            cost, chosen = _per_time_best(np.minimum(sq, 1.0), row_time[rows], len(times))
-            if best is None or cost < best[0]:
-                best = (cost, states, sample, chosen, sq)
+            scored = _score(problem, states, rows, weight, threshold) + (sample,)
+            if best is None or scored[0] < best[0]:
+                best = scored
+            if obs.pixels:
+                leaders = _kept(leaders, scored)
+    if leaders:
+        best = _locally_optimised(problem, leaders, rows, weight, threshold) or best
     if best is None:
-        raise InputError(f"RANSAC could not solve model '{model.name}' through any sample")
-    _, states, sample, chosen, sq = best
+        hint = ("; no trajectory in front of the camera and above the floor meets three of "
+                "the pixels: check the camera's rvec and tvec (OpenCV's world-to-camera) and "
+                "the floor") if obs.pixels else ""
+        raise InputError(f"RANSAC could not solve model '{model.name}' through any sample{hint}")
+    _, states, chosen, sq, sample = best
     inliers = np.zeros(len(obs.t_s), dtype=bool)
     inlier_local = chosen[chosen >= 0]
     inlier_local = inlier_local[sq[inlier_local] < 1.0]
@@ -91,6 +102,39 @@ def ransac(problem: Problem) -> RansacResult:
                          "and ransac_min_inliers)")
     return RansacResult(states, inliers, tuple(int(s) for s in sample), threshold, min_inliers,
                         settings.ransac_iterations)
+
+
+def _score(problem, states, rows, weight, threshold):
+    """(MSAC cost, states, per time the local row chosen, the rows' truncated squares)."""
+    sq = weight * np.sum(problem.residuals(states, rows) ** 2, axis=1) / threshold ** 2
+    cost, chosen = _per_time_best(np.minimum(sq, 1.0), problem.row_time[rows], len(problem.times))
+    return cost, states, chosen, sq
+
+
+def _kept(leaders: list, scored) -> list:
+    """The LEADERS cheapest hypotheses so far."""
+    return sorted(leaders + [scored], key=lambda s: s[0])[:LEADERS]
+
+
+def _locally_optimised(problem, leaders, rows, weight, threshold):
+    """LO-RANSAC for pixels: three pixels fix a trajectory only roughly where depth is
+    weakly seen (a far camera), and a rough one can sit in another basin (another count of
+    bounces); each of the best few is refitted, as the model's exact (global) trajectory, to
+    the observations within the threshold of it, and scored again. The best refitted one,
+    or None where no refit succeeds."""
+    whole = problem.with_model(replace(problem.model, parametrisation="global"))
+    best = None
+    for cost, states, chosen, sq, sample in leaders:
+        picked = chosen[chosen >= 0]
+        inliers = rows[picked[sq[picked] < 1.0]]
+        try:
+            refit = solve(whole, Start(states, inliers, Noise(threshold / 3.0))).states
+        except (FactorError, RuntimeError):
+            continue
+        scored = _score(problem, refit, rows, weight, threshold) + (sample,)
+        if best is None or scored[0] < best[0]:
+            best = scored
+    return best
 
 
 def _draw(rng, rows, row_time, size):
@@ -113,8 +157,7 @@ def _hypotheses(problem, sample, threshold) -> list:
     the one shot through both, and where both lie on the floor the one rolling from one
     to the other (the model's `rolling_through`); from pixels, the one through three."""
     if isinstance(problem.measure, Pixels):
-        states = pixel_hypothesis(problem, sample, threshold)
-        return [] if states is None else [states]
+        return pixel_hypotheses(problem, sample, threshold)
     model, obs, times, row_time = problem.model, problem.obs, problem.times, problem.row_time
     dyn = model.dynamics
     a = sample[0]

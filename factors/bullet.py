@@ -360,6 +360,10 @@ class BulletDynamics:
         states, jac = self._differentiated(np.asarray(state, dtype=float), [dt])
         return states[0], jac[0]
 
+    def lift(self, state: np.ndarray) -> np.ndarray:
+        """The surrogate's state is this model's already: position and velocity."""
+        return np.asarray(state, dtype=float)
+
     # -- the global parametrisation -------------------------------------------------
     def rollout(self, state: np.ndarray, t_s: np.ndarray, with_jacobians: bool = False):
         """States at every sorted time in `t_s` from `state` at t_s[0], and, if asked,

@@ -101,10 +101,11 @@ class FloorContact(Protocol):
 
 @runtime_checkable
 class ForwardSimulator(Protocol):
-    """A simulator: forwards in time only, whole rollouts from the earliest time with
-    Jacobians from perturbed rollouts, a count of its runs, the central-difference step
-    its map needs, and an analytic `surrogate` of the same world that guesses RANSAC's
-    samples (None where there is none)."""
+    """A model that runs forwards in time only (a simulator; a bounce with friction): whole
+    rollouts from the earliest time with their Jacobians, a count of its runs, the
+    central-difference step its map needs, an analytic `surrogate` of the same world that
+    guesses RANSAC's samples (None where there is none), and `lift` taking a state of the
+    surrogate to one of its own."""
 
     surrogate: DynamicsModel | None
     simulations: int
@@ -112,3 +113,14 @@ class ForwardSimulator(Protocol):
 
     def rollout(self, state: np.ndarray, t_s: np.ndarray, with_jacobians: bool = False
                 ) -> tuple[np.ndarray, np.ndarray | None]: ...
+
+    def lift(self, state: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class ExtraState(Protocol):
+    """A model whose state holds more than position and velocity (the spin of a ball that
+    bounces with friction): the covariance of that part's change over dt in a local
+    dynamics factor."""
+
+    def extra_covariance(self, dt: float) -> np.ndarray: ...

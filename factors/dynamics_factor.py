@@ -15,8 +15,13 @@ from factors.jacobians import checked
 
 
 def dynamics_noise(model: DynamicsModel, k1: float, k2: float) -> gtsam.noiseModel.Base:
-    """Diagonal weights: K1 on each position row, K2 on each velocity row."""
-    weights = [k1] * model.dim + [k2] * (model.state_dim - model.dim)
+    """Diagonal weights: K1 on each position row, K2 on each velocity row (and the model's
+    own, over a second, on any further state: a spin)."""
+    d = model.dim
+    extra = model.state_dim - 2 * d if model.state_dim > d else 0
+    weights = [k1] * d + [k2] * (model.state_dim - d - extra)
+    if extra:
+        weights += list(1.0 / np.diag(model.extra_covariance(1.0)))
     return gtsam.noiseModel.Diagonal.Sigmas(1.0 / np.sqrt(np.asarray(weights, dtype=float)))
 
 
@@ -28,7 +33,14 @@ def white_acceleration_covariance(model: DynamicsModel, dt: float, q: float) -> 
     if model.state_dim == d:
         return q * dt * np.eye(d)
     block = q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
-    return np.kron(block, np.eye(d))
+    covariance = np.kron(block, np.eye(d))
+    if model.state_dim == 2 * d:
+        return covariance
+    extra = model.extra_covariance(dt)  # a spin: its own walk (factors.capabilities.ExtraState)
+    out = np.zeros((model.state_dim, model.state_dim))
+    out[:2 * d, :2 * d] = covariance
+    out[2 * d:, 2 * d:] = extra
+    return out
 
 
 def white_acceleration_noise(model: DynamicsModel, dt: float, q: float) -> gtsam.noiseModel.Base:

@@ -33,11 +33,13 @@ VIEWS = ("side", "oblique", "back")
 FAIL_M = 1.0
 CLOCK_OFFSET_S = 0.013  # the second camera's clock, in the two-camera case
 PIXEL_NOISE = 2.0
-# What a user knows of a table-tennis ball and its table, from physics, not from these
-# flights: the table's top is the floor (z = 0) and the ball's centre bounces at its radius,
-# 20 mm; 2.7 g; drag rho Cd A / (2 m) with Cd 0.5 at these speeds, 0.14 1/m; a bounce keeps
-# about 0.9 of the normal speed (the ITTF's rule: dropped from 30.5 cm, up to 23 cm).
-BALL = dict(radius=0.02, mass=0.0027, restitution=0.9, drag=0.14)
+# What a user knows of a table-tennis ball and its table, not from these flights: the
+# table's top is the floor (z = 0) and the 40 mm, 2.7 g ball's centre bounces at 20 mm; a
+# thin shell (I = 2/3 m r^2); drag, Magnus coefficient, restitution and friction as the peer
+# TT3D's reconstruction takes them (its constants.py: KD/M, KM/M, COR, MU), the spin found
+# with the trajectory.
+BALL = dict(radius=0.02, mass=0.0027, inertia=2.0 / 3.0, drag=3.8e-4 / 0.0027,
+            magnus=4.86e-6 / 0.0027, restitution=0.85, friction=0.3)
 
 
 @dataclass(frozen=True)

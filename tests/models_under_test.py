@@ -8,6 +8,7 @@ import numpy as np
 from factors.bullet import BulletDynamics, BulletSimulator, BulletWorld
 from factors.bounce import Bounce
 from factors.dynamics import ConstantDisplacement, LinearFlight, constant_velocity
+from factors.spin import SpinningBall
 
 G3 = (0.0, 0.0, -9.81)
 G2 = (0.0, -9.81)
@@ -17,6 +18,8 @@ def _cases():
     # (id, model, state, dt): dt chosen for flight only, through bounces, and backwards
     flying3 = np.array([0.3, -0.2, 3.0, 1.5, 0.4, 2.0])
     flying2 = np.array([0.3, 2.0, 1.5, 1.0])
+    # a table-tennis ball with topspin, 28 cm over a table, 1.2 m from its far end
+    spinning3 = np.array([0.0, 1.2, 0.3, 0.2, -5.0, 1.0, 120.0, -180.0, 30.0])
     # 5 cm above the floor of normal (0.08, 1) (contact height 0.2 along it), landing
     normal = np.array([0.08, 1.0]) / np.hypot(0.08, 1.0)
     landing2 = np.r_[0.3 * np.array([normal[1], -normal[0]]) + 0.25 * normal,
@@ -57,10 +60,19 @@ def _cases():
                                             magnus=0.01), flying3, 1.2),
         ("ballistic-magnus-2d", Bounce(G2, None, 0.0, 1.0, spin=(30.0,), magnus=0.01,
                                        name="ballistic"), flying2, -0.6),
+        # a spinning ball bouncing with friction (its spin in the state): in flight with drag
+        # and lift, through a sliding bounce, and through one that ends rolling
+        ("spin-flight-3d", spinning(0.25), spinning3, 0.05),
+        ("spin-sliding-bounce-3d", spinning(0.05), spinning3, 0.31),
+        ("spin-rolling-bounce-3d", spinning(0.9), spinning3, 0.31),
         # the simulator, where its map is smooth: in flight (contacts: tests/factors/test_bullet.py)
         ("bullet-flight-3d", bullet(G3, 0.0, 0.5, 0.8), flying3, 0.05),
         ("bullet-flight-2d", bullet(G2, None, 0.2, 0.8), flying2, 0.3),
     ]
+
+
+def spinning(friction: float) -> SpinningBall:
+    return SpinningBall(G3, 0.0, 0.02, 0.9, friction, drag=0.15, magnus=2e-3, inertia=2.0 / 3.0)
 
 
 def bullet(gravity, floor_height, radius, restitution, **world) -> BulletDynamics:

@@ -180,7 +180,7 @@ class FixedLagSmoother:
 
     def _velocity(self, t, states):
         if self.dyn.state_dim > self.dim:
-            return states[:, self.dim:]
+            return states[:, self.dim:2 * self.dim]
         if len(t) < 2:
             return np.full((len(t), self.dim), np.nan)
         return np.gradient(states[:, :self.dim], t, axis=0)
@@ -228,6 +228,8 @@ class FixedLagSmoother:
             self.q = float(np.clip(self.q, STREAM_Q_FLOOR * q0, STREAM_Q_CAP * q0))
         states = (np.hstack([result.p_world, result.v_world]) if self.dyn.state_dim > self.dim
                   else result.p_world.copy())
+        if result.w_world is not None and self.dyn.state_dim > 2 * self.dim:  # the spin too
+            states = np.hstack([states, result.w_world])
         try:
             self._start(result.t_s, states, obs, result)
         except RuntimeError:  # GTSAM could not factor the seed: wait for more data
@@ -419,7 +421,7 @@ class FixedLagSmoother:
         if obs is not None:  # from a seed: the flags of the batch solve at its last time
             inlier = None if inlier != inlier else bool(inlier == 1.0)
             chosen = None if chosen < 0 else int(chosen - np.flatnonzero(obs.t_s == t_s)[0])
-        v = x[self.dim:] if self.dyn.state_dim > self.dim else self._cd_velocity(t_s)
+        v = x[self.dim:2 * self.dim] if self.dyn.state_dim > self.dim else self._cd_velocity(t_s)
         return StreamEstimate(t_s, x[:self.dim].copy(), v, cov, inlier, chosen, True)
 
     def _cd_velocity(self, t_s):

@@ -18,6 +18,7 @@ from factors.bullet import FD_STEP, BulletDynamics, BulletSimulator, BulletWorld
 from factors.capabilities import DynamicsModel
 from factors.bounce import Bounce
 from factors.dynamics import ConstantDisplacement, LinearFlight, constant_velocity
+from factors.spin import SpinningBall
 from factors.parameters import ParameterSpace
 from fgphys.errors import InputError
 from fgphys.estimate.physical import parameter_space
@@ -125,8 +126,7 @@ def _constant_velocity(scene: Scene, name: str) -> DynamicsModel:
 
 def _flight(scene: Scene, name: str) -> DynamicsModel:
     """Free flight: gravity and linear damping in closed form, integrated where drag or
-    Magnus lift act (no floor, whatever the scene says)."""
-    _refuse_unmodelled(name, scene)
+    Magnus lift act (no floor, whatever the scene says; friction acts only at a contact)."""
     if scene.drag or _lifted(scene):
         return Bounce(scene.gravity, None, scene.radius or 0.0, 1.0, scene.linear_damping,
                       drag=scene.drag, name=name, spin=scene.spin, magnus=scene.magnus)
@@ -134,16 +134,18 @@ def _flight(scene: Scene, name: str) -> DynamicsModel:
 
 
 def _bounce(scene: Scene, name: str) -> DynamicsModel:
-    """Flight and event-exact contact with the floor; free flight where there is none."""
+    """Flight and event-exact contact with the floor; free flight where there is none; with
+    friction at the floor, a ball whose spin is part of its state (factors.spin)."""
     if scene.floor_height is None:
         return _flight(scene, name)
-    _refuse_unmodelled(name, scene)
     if scene.boxes:
         raise InputError(f"model '{name}' knows only the floor; world.box obstacles need a "
                          "bullet model")
     if np.linalg.norm(scene.gravity) == 0.0:
         raise InputError(f"model '{name}' needs non-zero world.gravity")
     radius = ball_radius(scene, f"model '{name}' (its centre bounces at floor_height + radius)")
+    if scene.friction > 0.0:
+        return _spinning(scene, name, radius)
     return Bounce(scene.gravity, scene.floor_height, radius, scene.restitution,
                   scene.linear_damping, name="bounce", drag=scene.drag,
                   floor_normal=floor_normal(scene), spin=scene.spin, magnus=scene.magnus,
@@ -186,18 +188,29 @@ def bullet_dynamics(scene: Scene, name: str = "bullet",
                           drag=world.drag, restitution=world.restitution)
 
 
+def _spinning(scene: Scene, name: str, radius: float) -> SpinningBall:
+    """The bounce with Coulomb friction, which trades the ball's spin and its speed along
+    the floor: the spin (`[ball] spin`, where the state starts) is part of the state."""
+    if scene.dim != 3:
+        raise InputError(f"ball.friction: model '{name}' with friction tracks the ball's spin, "
+                         "a 3D vector; the scene is 2D")
+    if scene.tangential_restitution != 1.0 or "tangential_restitution" in scene.estimator.estimate:
+        raise InputError("ball.tangential_restitution: with ball.friction the bounce's effect "
+                         "along the floor is the friction's; leave tangential_restitution out")
+    return SpinningBall(scene.gravity, scene.floor_height, radius, scene.restitution,
+                        scene.friction, drag=scene.drag, magnus=scene.magnus,
+                        damping=scene.linear_damping, floor_normal=floor_normal(scene),
+                        inertia=scene.inertia, spin=tuple(scene.spin) or (0.0, 0.0, 0.0),
+                        name=name)
+
+
 def _lifted(scene: Scene) -> bool:
     return scene.magnus > 0.0 and (any(scene.spin) or "spin" in scene.estimator.estimate)
 
 
-def _refuse_unmodelled(name: str, scene: Scene) -> None:
-    if scene.friction != 0.0:
-        raise InputError(f"ball.friction: model '{name}' is frictionless; set it to 0")
-
-
 _BOUNCE = ("gravity, linear damping, quadratic air drag, Magnus lift and event-exact contact "
-           "with a (possibly tilted) floor: restitution, rest and rolling; free flight "
-           "without a floor")
+           "with a (possibly tilted) floor: restitution, friction that trades spin and speed, "
+           "rest and rolling; free flight without a floor")
 _BULLET = ("a pybullet world: the floor, static boxes, the ball with its restitution, "
            "friction, linear damping and quadratic air drag; forwards only")
 

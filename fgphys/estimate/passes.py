@@ -14,7 +14,8 @@ from fgphys.estimate.gate import CHI_GATE, covariances, gate, marginals, theta_c
 from fgphys.estimate.noise import variance_components
 from fgphys.estimate.problem import Problem, Start
 from fgphys.estimate.result import SmootherResult
-from fgphys.estimate.seeding import gradient, ransac_start
+from fgphys.estimate.seeding import ransac_start
+from fgphys.estimate.states import gradient
 from fgphys.estimate.solve import multi_start, solve
 
 MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
@@ -78,7 +79,9 @@ def _result(problem, states, chosen, rows, noise, fit, passes, seed, cov) -> Smo
     inlier[row_time[rows]] = 1.0
     d = obs.dim
     positions = states[:, :d]
-    velocities = states[:, d:] if model.dynamics.state_dim > d else gradient(times, positions)
+    velocities = states[:, d:2 * d] if model.dynamics.state_dim > d else gradient(times, positions)
+    # a ball that bounces with friction has its spin in the state, after the velocity
+    spin = states[:, 2 * d:] if model.dynamics.state_dim > 2 * d else None
     return SmootherResult(
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
         chosen_row=np.where(np.isnan(inlier), -1, chosen), obs_sigma=noise.sigma,
@@ -87,4 +90,5 @@ def _result(problem, states, chosen, rows, noise, fit, passes, seed, cov) -> Smo
         simulations_per_linearization=(None if fit.rollout is None
                                        else fit.rollout.simulations_per_linearization),
         breaks=tuple((float(times[k]), float(times[k + 1])) for k in fit.breaks),
+        w_world=spin,
     )

@@ -22,17 +22,20 @@ from fgphys.io.scene import Scene, rotated
 # that the data decide; px_per_m's is relative to its configured value.
 DEFAULT_PRIOR_SIGMA = {"restitution": 0.3, "drag": 0.5, "floor_height": 0.5,
                        "floor_tilt": 0.1, "px_per_m": 0.3, "gravity_direction": 0.1,
-                       "spin": 500.0, "tangential_restitution": 0.2}
+                       "spin": 500.0, "tangential_restitution": 0.2, "friction": 0.3,
+                       "magnus": 0.01}
 UNITS = {"restitution": "", "drag": "1/m", "floor_height": "m", "floor_tilt": "rad",
          "px_per_m": "px/m", "gravity_direction": "rad", "spin": "rad/s",
-         "tangential_restitution": ""}
+         "tangential_restitution": "", "friction": "", "magnus": ""}
 # What scene_at clips theta to (px_per_m in units of its configured value)
+# friction is held above zero: at zero a bounce has no friction and the ball no spin state
 BOUNDS = {"restitution": (0.0, 1.5), "tangential_restitution": (0.0, 1.5), "drag": (0.0, np.inf),
-          "px_per_m": (1e-3, np.inf)}
-_NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt", "tangential_restitution"}
+          "px_per_m": (1e-3, np.inf), "friction": (1e-6, np.inf), "magnus": (0.0, np.inf)}
+_NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt", "tangential_restitution", "friction"}
 # Parameters that only act at a contact: a free-flight step does not depend on them, so it
 # can stay a native linear factor while they are estimated.
-CONTACT_ONLY = frozenset({"restitution", "floor_height", "floor_tilt", "tangential_restitution"})
+CONTACT_ONLY = frozenset({"restitution", "floor_height", "floor_tilt", "tangential_restitution",
+                          "friction"})
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,12 @@ def parameter_space(spec, scene: Scene, dynamics: DynamicsModel,
     if not spec.floor and asked & _NEEDS_FLOOR:
         raise InputError(f"estimator.estimate: model '{spec.name}' has no floor to estimate "
                          f"{sorted(asked & _NEEDS_FLOOR)[0]} of; use a bounce model")
+    if "friction" in asked and scene.friction <= 0.0:
+        raise InputError("estimator.estimate: friction starts from ball.friction; give it a "
+                         "value above 0 (a bounce with friction tracks the ball's spin)")
+    if "spin" in asked and scene.friction > 0.0:
+        raise InputError("estimator.estimate: with ball.friction the spin is part of the "
+                         "ball's state, estimated with its trajectory; leave spin out")
     if "spin" in asked and scene.magnus <= 0.0:
         raise InputError("estimator.estimate: spin acts through Magnus lift; set ball.magnus "
                          "(acceleration = magnus * spin x v)")
@@ -113,6 +122,10 @@ def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, 
         return (0.0,) * (scene.dim - 1)
     if param == "spin":
         return tuple(scene.spin) or (0.0,) * (1 if scene.dim == 2 else 3)
+    if param == "friction":
+        return (scene.friction,)
+    if param == "magnus":
+        return (scene.magnus,)
     return (px_cfg,)
 
 
@@ -135,8 +148,9 @@ def scene_at(scene: Scene, theta: np.ndarray, px_cfg: float | None = None) -> Sc
     if "tangential_restitution" in values:
         changes["tangential_restitution"] = float(np.clip(values["tangential_restitution"][0],
                                                           *BOUNDS["tangential_restitution"]))
-    if "drag" in values:
-        changes["drag"] = max(float(values["drag"][0]), BOUNDS["drag"][0])
+    for name in ("drag", "friction", "magnus"):
+        if name in values:
+            changes[name] = max(float(values[name][0]), BOUNDS[name][0])
     if "floor_height" in values:
         changes["floor_height"] = float(values["floor_height"][0])
     if "floor_tilt" in values:

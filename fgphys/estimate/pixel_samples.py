@@ -3,9 +3,13 @@
 ball in free flight is at p0 + v0 tau + g tau^2 / 2, linear in the anchor state (p0, v0), and
 lying on a pixel's viewing ray is two linear equations (the position's parts across the ray
 vanish), so three pixels give six equations in the six unknowns: one least-squares solve.
-The model's own trajectory (drag, lift, a bounce between the samples) is then shot through
-the three pixels by Gauss-Newton on their reprojection errors, from that guess. A trajectory
-behind a camera is not a hypothesis."""
+With the floor, the guess may also bounce between the samples: for a given bounce time that
+is still linear (the bounce on a viewing ray's intersection with the contact plane where a
+sample is near it), and several bounce times are tried. The model's trajectory (drag,
+lift, a bounce) is then shot through the three pixels by Gauss-Newton on their
+reprojection errors, from each guess; a model that runs forwards only is stood in for by its
+surrogate here (LO-RANSAC fits its own to the best few). A trajectory behind a camera or
+through the floor is not a hypothesis."""
 
 from __future__ import annotations
 
@@ -141,24 +145,20 @@ def pixel_hypotheses(problem, sample, threshold: float) -> list[np.ndarray]:
         else [flight[0]]
     if floor is not None:
         guesses += bounce_guesses(rays, tau_s, gravity, floor)
-    out = [_hypothesis(problem, sample, guess, threshold, dyn, judge, which) for guess in guesses]
+    out = [_hypothesis(problem, sample, guess, threshold, judge, which) for guess in guesses]
     return [states for states in out if states is not None]
 
 
-def _hypothesis(problem, sample, guess, threshold, dyn, judge, which) -> np.ndarray | None:
-    """The model's trajectory shot through the sample from `guess` (its state at the
-    first sample's time), at every time; None where it misses, or is behind a camera or
-    through the floor."""
+def _hypothesis(problem, sample, guess, threshold, judge, which) -> np.ndarray | None:
+    """The trajectory of `judge` (the model, or a forward-only model's surrogate: the
+    model's own exact trajectory is fitted to RANSAC's best few, LO-RANSAC) shot through
+    the sample from `guess` (its state at the first sample's time), at every time; None
+    where it misses, or is behind a camera or through the floor."""
     measure, times, row_time = problem.measure, problem.times, problem.row_time
-    try:
+    try:  # over the sample's span only, from its first time
         k0, k_last = int(row_time[sample[0]]), int(row_time[sample[-1]])
-        if isinstance(dyn, ForwardSimulator):  # forwards only: from the first time
-            start = propagate(judge, guess, times[:k0 + 1], k0)[0][0]
-            state = _shoot(problem, sample, start, times[:k_last + 1], 0, threshold, dyn)
-            states = None if state is None else dyn.rollout(state, times)[0]
-        else:  # over the sample's span only, from its first time
-            state = _shoot(problem, sample, guess, times[k0:k_last + 1], k0, threshold, dyn)
-            states = None if state is None else propagate(dyn, state, times, k0)[0]
+        state = _shoot(problem, sample, guess, times[k0:k_last + 1], k0, threshold, judge)
+        states = None if state is None else propagate(judge, state, times, k0)[0]
     except Exception:  # a wild sample can overflow a model: just a bad hypothesis
         return None
     if states is None or not np.all(np.isfinite(states)):
@@ -179,25 +179,19 @@ def _shoot(problem, sample, state, span, first, threshold, dyn):
     which = problem.which(sample)
     z = obs.uv_px[sample]
     for _ in range(SHOOT_ITERATIONS):
-        states = (dyn.rollout(state, span)[0] if isinstance(dyn, ForwardSimulator)
-                  else propagate(dyn, state, span, 0)[0])
+        states = propagate(dyn, state, span, 0)[0]
         p = states[ks, :3]
         miss = (measure.predict(p, which) - z).ravel()
         if not np.all(np.isfinite(miss)):
             return None
         if np.linalg.norm(miss) <= SHOOT_TOLERANCE * threshold:
             return state
-        if isinstance(dyn, ForwardSimulator):
-            _, jac = dyn.rollout(state, span, True)
-        else:
-            _, jac = propagate(dyn, state, span, 0, True)
+        _, jac = propagate(dyn, state, span, 0, True)
         J = np.einsum("kij,kjl->kil", measure.jacobians(p, which),
                       jac[ks, :3, :]).reshape(-1, state.size)
         step = np.linalg.lstsq(J, -miss, rcond=None)[0]
         if not np.all(np.isfinite(step)):
             return None
         state = state + step
-    states = (dyn.rollout(state, span)[0] if isinstance(dyn, ForwardSimulator)
-              else propagate(dyn, state, span, 0)[0])
-    miss = measure.predict(states[ks, :3], which) - z
+    miss = measure.predict(propagate(dyn, state, span, 0)[0][ks, :3], which) - z
     return state if np.linalg.norm(miss) <= threshold else None

@@ -20,7 +20,7 @@ from fgphys.estimate.passes import refine
 from fgphys.estimate.problem import Problem
 from fgphys.estimate.result import SmootherResult
 from fgphys.estimate.sanity import check_against_scene
-from fgphys.estimate.seeding import gradient
+from fgphys.estimate.states import gradient
 from fgphys.estimate.selection import with_detected
 from fgphys.io.observations import Observations, cheapest_per_time
 from fgphys.io.scene import Scene

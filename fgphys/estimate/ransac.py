@@ -19,6 +19,7 @@ from fgphys.estimate.pixel_samples import pixel_hypotheses
 from fgphys.estimate.noise import Noise
 from fgphys.estimate.problem import Problem, Start
 from fgphys.estimate.solve import solve
+from fgphys.estimate.states import states_for
 from fgphys.io.observations import Observations, cheapest_per_time
 
 PAPER_THRESHOLD_FRACTION = 0.14  # Table I(a, c): a 140 cm threshold over 1000 cm sequences
@@ -29,6 +30,8 @@ SHOOT_TOLERANCE = 0.01
 SHOOT_REACH = 10.0
 SHOOT_ITERATIONS = 4
 LEADERS = 5  # pixels: RANSAC's best hypotheses that are refitted (LO-RANSAC) before one is chosen
+CONFIDENCE = 0.999  # pixels: RANSAC stops once an all-inlier sample was this likely drawn
+MIN_PIXEL_ITERATIONS = 20
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,10 @@ def ransac(problem: Problem) -> RansacResult:
     weight = obs.score[rows]
     best = None
     leaders = []  # pixels: the best few, each refitted to its inliers before one is chosen
-    for _ in range(settings.ransac_iterations):
+    needed = settings.ransac_iterations
+    for iteration in range(settings.ransac_iterations):
+        if iteration >= needed:
+            break
         sample = _draw(rng, rows, row_time, size)
         if sample is None:
             continue
@@ -81,6 +87,9 @@ def ransac(problem: Problem) -> RansacResult:
             scored = _score(problem, states, rows, weight, threshold) + (sample,)
             if best is None or scored[0] < best[0]:
                 best = scored
+                if obs.pixels:
+                    needed = _adaptive_iterations(scored, size, len(observed_times),
+                                                  settings.ransac_iterations)
             if obs.pixels:
                 leaders = _kept(leaders, scored)
     if leaders:
@@ -91,6 +100,7 @@ def ransac(problem: Problem) -> RansacResult:
                 "the floor") if obs.pixels else ""
         raise InputError(f"RANSAC could not solve model '{model.name}' through any sample{hint}")
     _, states, chosen, sq, sample = best
+    states = states_for(model, states, times, obs.dim)  # a surrogate's: as the model's
     inliers = np.zeros(len(obs.t_s), dtype=bool)
     inlier_local = chosen[chosen >= 0]
     inlier_local = inlier_local[sq[inlier_local] < 1.0]
@@ -111,6 +121,22 @@ def _score(problem, states, rows, weight, threshold):
     return cost, states, chosen, sq
 
 
+def _adaptive_iterations(scored, size: int, n_times: int, most: int) -> int:
+    """Pixels: how many samples make it CONFIDENCE likely that one was all inliers, at the
+    best hypothesis's share of inlier times (adaptive RANSAC; LO-RANSAC then refits the best
+    few), at least MIN_PIXEL_ITERATIONS and at most the setting's."""
+    _, _, chosen, sq, _ = scored
+    picked = chosen[chosen >= 0]
+    share = float(np.sum(sq[picked] < 1.0)) / max(n_times, 1)
+    clean = share ** size
+    if clean >= 1.0:
+        return MIN_PIXEL_ITERATIONS
+    if clean <= 0.0:
+        return most
+    wanted = int(np.ceil(np.log(1.0 - CONFIDENCE) / np.log(1.0 - clean)))
+    return int(np.clip(wanted, MIN_PIXEL_ITERATIONS, most))
+
+
 def _kept(leaders: list, scored) -> list:
     """The LEADERS cheapest hypotheses so far."""
     return sorted(leaders + [scored], key=lambda s: s[0])[:LEADERS]
@@ -127,6 +153,7 @@ def _locally_optimised(problem, leaders, rows, weight, threshold):
     for cost, states, chosen, sq, sample in leaders:
         picked = chosen[chosen >= 0]
         inliers = rows[picked[sq[picked] < 1.0]]
+        states = states_for(whole.model, states, problem.times, problem.dim)
         try:
             refit = solve(whole, Start(states, inliers, Noise(threshold / 3.0))).states
         except (FactorError, RuntimeError):
@@ -199,7 +226,7 @@ def _forward_hypothesis(dyn, obs, times, row_time, sample, threshold):
     if guess is None:
         return None
     try:
-        state = propagate(dyn.surrogate, guess, times[:ka + 1], ka)[0][0]
+        state = dyn.lift(propagate(dyn.surrogate, guess, times[:ka + 1], ka)[0][0])
         head = times[:kb + 1]
         for _ in range(SHOOT_ITERATIONS):
             states, _ = dyn.rollout(state, head)

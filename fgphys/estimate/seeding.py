@@ -19,6 +19,7 @@ from fgphys.estimate.noise import Noise, initial_noise
 from fgphys.estimate.problem import Problem, Start
 from fgphys.estimate.ransac import RansacResult, ransac
 from fgphys.estimate.solve import MULTI_START, multi_start, solve
+from fgphys.estimate.states import gradient, states_for
 from fgphys.io.observations import Observations
 
 SEED_WINDOW_TIMES = 100  # beyond twice this many times, a local model is seeded by windows
@@ -173,20 +174,3 @@ def _best_seed(problem: Problem, seed: Seed, theta: np.ndarray) -> tuple[Seed, n
             if int(other.result.inlier_rows.sum()) > best[0]:
                 best = (int(other.result.inlier_rows.sum()), other, start)
     return best[1], best[2]
-
-
-def states_for(model, states: np.ndarray, times, dim: int) -> np.ndarray:
-    """A seed trajectory as `model`'s states: positions only, or positions and velocities
-    (from the seed's own, or differentiated where the seed had none)."""
-    n = model.dynamics.state_dim
-    if states.shape[1] == n:
-        return states
-    if n == dim:
-        return states[:, :dim]
-    return np.hstack([states[:, :dim], gradient(times, states[:, :dim])])
-
-
-def gradient(times, positions):
-    if len(times) < 2:
-        return np.zeros_like(positions)
-    return np.gradient(positions, times, axis=0)

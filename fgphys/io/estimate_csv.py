@@ -17,14 +17,17 @@ from fgphys.io.observations import AXES, QUAT, csv_text, format_number
 SPIN = ("wx", "wy", "wz")
 
 
-def estimate_header(dim: int, orientation: bool = False) -> list[str]:
-    pose = [*QUAT, *SPIN] if orientation else []
+def estimate_header(dim: int, orientation: bool = False, spin: bool = False) -> list[str]:
+    """The columns: `qw,qx,qy,qz` where orientation was observed, the spin `wx,wy,wz` with
+    it or where the model tracks the spin (a bounce with friction)."""
+    pose = [*QUAT, *SPIN] if orientation else [*SPIN] if spin else []
     return ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), *pose, "inlier"]
 
 
 def estimate_row(t_s, p_world, v_world, inlier: bool | None, q_world=None,
                  w_world=None) -> list[str]:
-    pose = [] if q_world is None else [format_number(c) for c in (*q_world, *w_world)]
+    pose = [format_number(c) for c in (*(() if q_world is None else q_world),
+                                        *(() if w_world is None else w_world))]
     return [format_number(t_s), *(format_number(x) for x in p_world),
             *(format_number(v) for v in v_world), *pose,
             "" if inlier is None else str(int(inlier))]
@@ -32,14 +35,12 @@ def estimate_row(t_s, p_world, v_world, inlier: bool | None, q_world=None,
 
 def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
     flags = [None if math.isnan(f) else bool(f) for f in result.inlier]
-    q_world = result.q_world
-    if q_world is None:
-        rows = [estimate_row(t, p, v, f)
-                for t, p, v, f in zip(result.t_s, result.p_world, result.v_world, flags)]
-    else:
-        rows = [estimate_row(t, p, v, f, q, w) for t, p, v, f, q, w in
-                zip(result.t_s, result.p_world, result.v_world, flags, q_world, result.w_world)]
-    header = estimate_header(result.p_world.shape[1], q_world is not None)
+    q_world, w_world = result.q_world, result.w_world
+    rows = [estimate_row(t, p, v, f, None if q_world is None else q_world[k],
+                         None if w_world is None else w_world[k])
+            for k, (t, p, v, f) in enumerate(zip(result.t_s, result.p_world, result.v_world,
+                                                  flags))]
+    header = estimate_header(result.p_world.shape[1], q_world is not None, w_world is not None)
     if result.uv_px:  # from pixels: the estimate seen by each camera, after the flags
         header += pixel_columns([name for name, _ in result.uv_px])
         pixels = np.hstack([uv for _, uv in result.uv_px])

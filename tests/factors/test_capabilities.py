@@ -4,10 +4,11 @@ nothing it lacks: the layers above choose their path by them."""
 import pytest
 
 from factors.capabilities import (AffineSteps, ClosedFormRollout, Dragged, DynamicsModel,
-                                  FloorContact, ForwardSimulator, Gravitating)
+                                  ExtraState, FloorContact, ForwardSimulator, Gravitating)
 from factors.bullet import BulletDynamics
 from factors.bounce import Bounce
 from factors.dynamics import ConstantDisplacement, LinearFlight
+from factors.spin import SpinningBall
 from tests.models_under_test import MODEL_CASES, MODEL_IDS
 
 ABILITIES = {
@@ -15,6 +16,7 @@ ABILITIES = {
     LinearFlight: {AffineSteps, Gravitating},
     Bounce: {AffineSteps, ClosedFormRollout, Gravitating, FloorContact, Dragged},
     BulletDynamics: {Gravitating, ForwardSimulator, Dragged},
+    SpinningBall: {Gravitating, ForwardSimulator, Dragged, ExtraState},
 }
 
 
@@ -23,5 +25,5 @@ def test_each_model_has_exactly_its_abilities(case):
     _, model, _, _ = case
     assert isinstance(model, DynamicsModel)
     have = {p for p in (AffineSteps, ClosedFormRollout, Gravitating, FloorContact,
-                        ForwardSimulator, Dragged) if isinstance(model, p)}
+                        ForwardSimulator, Dragged, ExtraState) if isinstance(model, p)}
     assert have == ABILITIES[type(model)]

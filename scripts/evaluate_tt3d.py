@@ -154,6 +154,9 @@ def main(argv=None) -> int:
     parser.add_argument("--flights", default="1-69")
     parser.add_argument("--model", default="bounce-local")
     parser.add_argument("--estimate", default="", help="parameters to estimate, e.g. drag,spin")
+    parser.add_argument("--detect", default="drag,floor_tilt",
+                        help="what the global model may find the scene has wrong ('' for nothing)")
+    parser.add_argument("--ball", default="", help="ball constants to change, e.g. restitution=0.9")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--two-cameras", action="store_true")
     parser.add_argument("--out", help="folder for per-flight CSVs")
@@ -162,7 +165,11 @@ def main(argv=None) -> int:
         print(f"evaluate_tt3d: {DATA} is not here", file=sys.stderr)
         return 2
     flights = _flights(args.flights)
-    settings = EstimatorSettings(estimate=tuple(p for p in args.estimate.split(",") if p))
+    for item in filter(None, args.ball.split(",")):
+        key, _, value = item.partition("=")
+        BALL[key] = float(value)
+    settings = EstimatorSettings(estimate=tuple(p for p in args.estimate.split(",") if p),
+                                 detect=tuple(p for p in args.detect.split(",") if p))
     out = Path(args.out) if args.out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)

@@ -87,7 +87,8 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
         else:
             dynamics_of = partial(spec.build, name=name)
         space = parameter_space(spec, scene, choice.dynamics, dynamics_of)
-        choice = replace(choice, parameters=space)
+        if space.names:  # none where `spin` alone was asked of a ball whose state holds it
+            choice = replace(choice, parameters=space)
     detectable = tuple(p for p in scene.estimator.detect if p not in scene.estimator.estimate)
     if spec.simulator:
         detectable = tuple(p for p in detectable if p in BULLET_DETECTABLE)

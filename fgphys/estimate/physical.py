@@ -52,10 +52,14 @@ class ParameterEstimate:
 
 
 def parameter_layout(scene: Scene) -> list[tuple[str, int]]:
-    """(name, size) of each parameter asked for, in theta's order."""
+    """(name, size) of each parameter asked for, in theta's order. A ball that bounces with
+    friction has its spin in its state (factors.spin), estimated with the trajectory: no
+    parameter of its own."""
     sizes = {"floor_tilt": scene.dim - 1, "gravity_direction": scene.dim - 1,
              "spin": 1 if scene.dim == 2 else 3}
-    return [(name, sizes.get(name, 1)) for name in scene.estimator.estimate]
+    spin_in_state = scene.friction > 0.0
+    return [(name, sizes.get(name, 1)) for name in scene.estimator.estimate
+            if not (name == "spin" and spin_in_state)]
 
 
 def parameter_space(spec, scene: Scene, dynamics: DynamicsModel,
@@ -77,10 +81,7 @@ def parameter_space(spec, scene: Scene, dynamics: DynamicsModel,
     if "friction" in asked and scene.friction <= 0.0:
         raise InputError("estimator.estimate: friction starts from ball.friction; give it a "
                          "value above 0 (a bounce with friction tracks the ball's spin)")
-    if "spin" in asked and scene.friction > 0.0:
-        raise InputError("estimator.estimate: with ball.friction the spin is part of the "
-                         "ball's state, estimated with its trajectory; leave spin out")
-    if "spin" in asked and scene.magnus <= 0.0:
+    if "spin" in scene.estimator.estimate and scene.magnus <= 0.0:
         raise InputError("estimator.estimate: spin acts through Magnus lift; set ball.magnus "
                          "(acceleration = magnus * spin x v)")
     px_cfg = _camera_scale(scene) if "px_per_m" in asked else None

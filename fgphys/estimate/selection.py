@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from factors.jacobians import FactorError
+from fgphys.estimate.measurement import Pixels
 from fgphys.estimate.models import ModelChoice, extended_scene
 from fgphys.estimate.passes import Fit, refine
 from fgphys.estimate.problem import Problem, Start
@@ -35,6 +36,13 @@ class Detected:
     fit: Fit
 
 
+def _one_camera(problem: Problem) -> bool:
+    """Pixels from one camera: drag is not tested there, for a ball slowed by drag and one
+    farther off that is not draw nearly the same pixels (depth comes from the physics); the
+    scene's drag stands, or `estimate` frees it with its prior."""
+    return isinstance(problem.measure, Pixels) and len(problem.measure.cameras) == 1
+
+
 @dataclass(frozen=True)
 class _Test:
     significant: bool
@@ -50,6 +58,8 @@ def with_detected(problem: Problem, scene: Scene, seeder: Problem, want_covarian
     model = base = problem.model
     base_scene, found = scene, []
     for param in base.detectable:
+        if param == "drag" and _one_camera(problem):
+            continue
         if param not in model.detectable:  # estimated since (a model extended on the way)
             continue
         freed, tested = DETECTABLE[param]

@@ -57,6 +57,10 @@ EYES = {2: np.eye(2), 3: np.eye(3)}
 def rk4_step(p, v, h, gravity, damping, air, with_jacobian):
     """One classical RK4 step of p' = v, v' = g - damping v - drag |v| v + lift v; with the
     exact derivative of this discrete map if asked (the field does not depend on p)."""
+    if not with_jacobian and v.size == 3:
+        lift = None if air.lift is None else air.lift.ravel().tolist()
+        p1, v1 = rk4_floats(p.tolist(), v.tolist(), h, gravity.tolist(), damping, air.drag, lift)
+        return np.array(p1), np.array(v1), None
     k1 = drag_acceleration(v, gravity, damping, air)
     v2 = v + 0.5 * h * k1
     k2 = drag_acceleration(v2, gravity, damping, air)
@@ -79,6 +83,33 @@ def rk4_step(p, v, h, gravity, damping, air, with_jacobian):
     m[:d, d:] = h * eye + (h * h / 6.0) * (j1 + j2 + j3)
     m[d:, d:] = eye + (h / 6.0) * (j1 + 2.0 * j2 + 2.0 * j3 + j4)
     return p1, v1, m
+
+
+def _acceleration_floats(v, g, damping, drag, lift):
+    vx, vy, vz = v
+    s = damping + drag * math.sqrt(vx * vx + vy * vy + vz * vz)
+    ax, ay, az = g[0] - s * vx, g[1] - s * vy, g[2] - s * vz
+    if lift is not None:
+        ax += lift[0] * vx + lift[1] * vy + lift[2] * vz
+        ay += lift[3] * vx + lift[4] * vy + lift[5] * vz
+        az += lift[6] * vx + lift[7] * vy + lift[8] * vz
+    return ax, ay, az
+
+
+def rk4_floats(p, v, h, g, damping, drag, lift):
+    """rk4_step in 3D without the Jacobian, on plain floats (lists of 3; `lift` the 9
+    numbers of its matrix, row by row, or None): the same arithmetic, free of numpy's
+    per-call cost, for the many steps that shooting and root finding take."""
+    k1 = _acceleration_floats(v, g, damping, drag, lift)
+    v2 = [v[i] + 0.5 * h * k1[i] for i in range(3)]
+    k2 = _acceleration_floats(v2, g, damping, drag, lift)
+    v3 = [v[i] + 0.5 * h * k2[i] for i in range(3)]
+    k3 = _acceleration_floats(v3, g, damping, drag, lift)
+    v4 = [v[i] + h * k3[i] for i in range(3)]
+    k4 = _acceleration_floats(v4, g, damping, drag, lift)
+    p1 = [p[i] + (h / 6.0) * (v[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i]) for i in range(3)]
+    v1 = [v[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(3)]
+    return p1, v1
 
 
 def contact_within(p, v, h, gravity, damping, air, up, floor):

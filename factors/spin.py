@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from factors.air import (Air, contact_within, cross_matrix, drag_acceleration,
-                         drag_acceleration_jacobian)
+                         drag_acceleration_jacobian, rk4_floats)
 from factors.bounce import Bounce
 from factors.jacobians import DEFAULT_STEP, FactorError
 
@@ -40,8 +40,13 @@ SPIN_WALK = 10.0
 
 class SpinningBall:
     MAX_EVENTS = 1_000
-    MAX_SUBSTEP_S = 0.01
-    DRAG_SUBSTEP_CHANGE = 0.02
+    # RK4's substeps: at most MAX_SUBSTEP_S, and short enough that drag and lift change the
+    # velocity by at most DRAG_SUBSTEP_CHANGE of itself; its error per substep goes as that
+    # change to the fifth, under a micrometre over a table-tennis flight (tests/factors/
+    # test_spin.py holds it to solve_ivp at 1e-6 m), and a rollout costs half the 0.01/0.02
+    # the frictionless bounce keeps
+    MAX_SUBSTEP_S = 0.02
+    DRAG_SUBSTEP_CHANGE = 0.05
     fd_step = DEFAULT_STEP  # its map is analytic: parameters' slopes at a small step
 
     def __init__(self, gravity, floor_height: float | None, radius: float, restitution: float,
@@ -154,6 +159,10 @@ class SpinningBall:
         """One RK4 step of (p, v, w) with w constant, and its 9 x 9 derivative if asked."""
         p, v, w = x[:3], x[3:6], x[6:]
         air, g, d = self._air(w), self.gravity, self.damping
+        if not with_jacobian:
+            lift = None if air.lift is None else air.lift.ravel().tolist()
+            p1, v1 = rk4_floats(p.tolist(), v.tolist(), h, g.tolist(), d, air.drag, lift)
+            return np.array(p1 + v1 + w.tolist()), None
         k1 = drag_acceleration(v, g, d, air)
         v2 = v + 0.5 * h * k1
         k2 = drag_acceleration(v2, g, d, air)
@@ -163,25 +172,24 @@ class SpinningBall:
         k4 = drag_acceleration(v4, g, d, air)
         out = np.concatenate([p + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4),
                               v + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), w])
-        if not with_jacobian:
-            return out, None
         eye = np.eye(3)
-        # each stage's d velocity / d (v, w), and its d acceleration / d (v, w) (the lift
-        # magnus w x v = -magnus [v]x w makes the second block)
-        stage = lambda u: np.hstack([drag_acceleration_jacobian(u, d, air, eye),
-                                     -self.magnus * cross_matrix(u, 3)])
-        dv1 = np.hstack([eye, np.zeros((3, 3))])
-        dk1 = stage(v) @ np.vstack([dv1, np.hstack([np.zeros((3, 3)), eye])])
-        base = np.vstack([np.zeros((3, 6)), np.hstack([np.zeros((3, 3)), eye])])
-        dv2 = dv1 + 0.5 * h * dk1
-        dk2 = stage(v2) @ (np.vstack([dv2, base[3:]]))
-        dv3 = dv1 + 0.5 * h * dk2
-        dk3 = stage(v3) @ (np.vstack([dv3, base[3:]]))
-        dv4 = dv1 + h * dk3
-        dk4 = stage(v4) @ (np.vstack([dv4, base[3:]]))
+        # Each stage's velocity u and acceleration k = a(u, w) as 3 x 3 blocks of their
+        # derivatives by v and by w: dk/dv = J(u) du/dv, dk/dw = J(u) du/dw + L(u), the lift
+        # magnus w x v = -magnus [v]x w making L.
+        def stage(u, du_dv, du_dw):
+            jac = drag_acceleration_jacobian(u, d, air, eye)
+            return jac @ du_dv, jac @ du_dw - self.magnus * cross_matrix(u, 3)
+        zero = np.zeros((3, 3))
+        a1, b1 = stage(v, eye, zero)
+        a2, b2 = stage(v2, eye + 0.5 * h * a1, 0.5 * h * b1)
+        a3, b3 = stage(v3, eye + 0.5 * h * a2, 0.5 * h * b2)
+        a4, b4 = stage(v4, eye + h * a3, h * b3)
         m = np.eye(9)
-        m[:3, 3:] = (h / 6.0) * (dv1 + 2.0 * dv2 + 2.0 * dv3 + dv4)
-        m[3:6, 3:] = dv1 + (h / 6.0) * (dk1 + 2.0 * dk2 + 2.0 * dk3 + dk4)
+        # the position's stage velocities: u1 = v, u2 = v + h/2 k1, u3 = v + h/2 k2, u4 = v + h k3
+        m[:3, 3:6] = h * eye + (h * h / 6.0) * (a1 + a2 + a3)
+        m[:3, 6:] = (h * h / 6.0) * (b1 + b2 + b3)
+        m[3:6, 3:6] = eye + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        m[3:6, 6:] = (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
         return out, m
 
     def rebound(self, v: np.ndarray, w: np.ndarray, with_jacobian: bool = False):

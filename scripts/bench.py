@@ -16,6 +16,10 @@ Keys (also printed as a table):
   simulations, over the estimator's time (bullet-global and bullet-local, whole smooth).
 - stream_step_ms_p50, stream_step_ms_p95: a fixed-lag step, bounce-local, 30 Hz, 0.5 s lag.
 - global_sims_per_linearization: bullet-global's simulations per linearisation.
+- monocular_flight_over_points: one table-tennis flight (15 frames at 25 fps, a bounce, a
+  spinning ball with drag estimated) smoothed from the pixels of one calibrated camera
+  (2 px noise), over the same flight smoothed from 3D points (5 mm), bounce-global, the
+  fastest of several runs of each.
 - detect_fps_640x480: colour-histogram detection on one core, frames per second, beside a
   plain cvtColor + calcBackProject loop over the same frames.
 """
@@ -44,6 +48,10 @@ from fgphys.estimate.ransac import ransac
 from fgphys.estimate.seeding import refined_seed
 from fgphys.estimate.smoother import smooth
 from fgphys.estimate.solve import solve
+from fgphys.io.observations import Observations
+from fgphys.io.scene import CameraSettings, Scene
+from fgphys.io.settings import EstimatorSettings
+from fgphys.estimate.measurement import pinhole_camera
 from fgphys.study.metrics import rms
 from fgphys.study.synthetic import observe, paper_3d_scene, paper_3d_start, simulate
 
@@ -287,6 +295,37 @@ def stream_steps(steps: int):
             "stream_causal_rms_m": rms(p[ok], truth.p_world[ok])}
 
 
+def monocular_flight(repeats: int):
+    # TT3D's side camera and a table-tennis ball (scripts/evaluate_tt3d.py)
+    camera = CameraSettings("pinhole", image_size=(1280, 720), fx_px=1283.447, fy_px=1283.447,
+                            principal_px=(640.0, 360.0), rvec=(1.3574336, -1.3784685, 1.1363020),
+                            tvec=(-0.0296657, 0.3765063, 4.4970121))
+    scene = Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, radius=0.02, mass=0.0027,
+                  inertia=2.0 / 3.0, drag=0.1407, magnus=0.0018, restitution=0.85,
+                  friction=0.3, camera=camera, estimator=EstimatorSettings(estimate=("drag",)))
+    ball = make_model("bounce-global", scene).dynamics
+    t_s = np.arange(15) * 0.04
+    states = [np.array([0.0, 1.4, 0.3, 0.2, -6.0, 0.8, 150.0, 0.0, 0.0])]  # topspin
+    for dt in np.diff(t_s):
+        states.append(ball.step(states[-1], float(dt)))
+    p_true = np.array(states)[:, :3]
+    rng = np.random.default_rng(0)
+    uv = pinhole_camera(camera).project(p_true) + rng.normal(0.0, 2.0, (15, 2))
+    pixels = Observations(t_s, None, np.ones(15), uv_px=uv, camera=np.zeros(15, dtype=np.int64))
+    points = Observations(t_s, p_true + rng.normal(0.0, 0.005, (15, 3)), np.ones(15))
+    runs = {"pixels": [], "points": []}
+    errors = {}
+    for _ in range(repeats):
+        for name, obs in (("pixels", pixels), ("points", points)):
+            started = time.perf_counter()
+            result = smooth(obs, scene, "bounce-global")
+            runs[name].append(time.perf_counter() - started)
+            errors[name] = rms(result.p_world, p_true)
+    return {"monocular_flight_over_points": min(runs["pixels"]) / min(runs["points"]),
+            "monocular_flight_s": min(runs["pixels"]), "points_flight_s": min(runs["points"]),
+            "monocular_flight_rms_m": errors["pixels"], "points_flight_rms_m": errors["points"]}
+
+
 def detection(repeats: int):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_detect import measure  # the front end's own benchmark
@@ -305,6 +344,7 @@ def main(argv=None) -> int:
                       ("batch scaling", batch_scaling),
                       ("bullet in the estimator", lambda: bullet_efficiency(2 if args.quick else 6)),
                       ("stream", lambda: stream_steps(600 if args.quick else 3000)),
+                      ("monocular flight", lambda: monocular_flight(2 if args.quick else 5)),
                       ("detection", lambda: detection(2 if args.quick else 5))):
         print(f"... {what}", file=sys.stderr, flush=True)
         results.update(run())

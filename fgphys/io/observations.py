@@ -194,17 +194,19 @@ def _columns(header: list[str], dim: int, source: str, pixels: bool = False) -> 
 
 def _pixel_columns(header: list[str], source: str) -> dict[str, int]:
     known = {"t", *PIXEL_AXES, "score", "frame", "camera"}
+    # the columns missing first: positions given to a scene with a pinhole camera are the
+    # likelier mistake than a stray column
+    missing = [n for n in ("t", *PIXEL_AXES) if n not in header]
+    if missing:
+        raise InputError(f"missing column{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(repr(m) for m in missing)}: the scene's camera is a "
+                         "pinhole camera, so rows are pixels t,u,v", source, 1)
     for name in header:
         if name not in known:
             raise InputError(f"unknown column '{name}' for pixel observations (known: "
                              f"{', '.join(sorted(known))})", source, 1)
     if len(set(header)) != len(header):
         raise InputError("a column name appears twice in the header", source, 1)
-    missing = [n for n in ("t", *PIXEL_AXES) if n not in header]
-    if missing:
-        raise InputError(f"missing column{'s' if len(missing) > 1 else ''} "
-                         f"{', '.join(repr(m) for m in missing)}: the scene's camera is a "
-                         "pinhole camera, so rows are pixels t,u,v", source, 1)
     return {name: i for i, name in enumerate(header)}
 
 

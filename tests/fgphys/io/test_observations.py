@@ -75,3 +75,34 @@ def test_bad_quaternions_name_file_line_and_column(text, message):
 def test_orientation_needs_a_3d_scene():
     with pytest.raises(InputError, match="3D scene"):
         parse_observations("t,x,y,qw,qx,qy,qz\n0,1,2,1,0,0,0\n", 2, "obs.csv")
+
+
+def test_pixel_rows_with_their_cameras():
+    text = "t,u,v,camera,score\n0.0,100,200,side,1\n0.013,300.5,400,back,0.5\n0.04,,,,\n"
+    obs = parse_observations(text, 3, "obs.csv", ("side", "back"))
+    assert obs.pixels and obs.p_world is None
+    np.testing.assert_allclose(obs.uv_px[:2], [[100, 200], [300.5, 400]])
+    assert np.isnan(obs.uv_px[2]).all()
+    np.testing.assert_array_equal(obs.camera[:2], [0, 1])
+    np.testing.assert_allclose(obs.score, [1.0, 0.5, 1.0])
+    one = parse_observations("t,u,v\n0,1,2\n0.04,3,4\n", 3, "obs.csv", (None,))
+    np.testing.assert_array_equal(one.camera, [0, 0])
+
+
+@pytest.mark.parametrize("text, cameras, message", [
+    ("t,x,y,z\n0,1,2,3\n", (None,), "missing columns 'u', 'v'"),
+    ("t,u\n0,1\n", (None,), "missing column 'v'"),
+    ("t,u,v,w\n0,1,2,3\n", (None,), "unknown column 'w' for pixel observations"),
+    ("t,u,v,camera\n0,1,2,top\n", ("side", "back"), "obs.csv:2: column 'camera': 'top' is not"),
+    ("t,u,v\n0,1,2\n", ("side", "back"), "obs.csv:2: column 'camera' is empty"),
+    ("t,u,v\n0,1,nan\n", (None,), "obs.csv:2: column 'v': 'nan' is not a finite number"),
+    ("t,u,v\n0,1,\n", (None,), "column 'v' is empty"),
+])
+def test_bad_pixel_observations_name_the_line(text, cameras, message):
+    with pytest.raises(InputError, match=message):
+        parse_observations(text, 3, "obs.csv", cameras)
+
+
+def test_pixels_need_a_pinhole_camera():
+    with pytest.raises(InputError, match="columns u,v are pixels"):
+        parse_observations("t,u,v\n0,1,2\n", 3, "obs.csv")

@@ -38,6 +38,12 @@ PIXEL_NOISE = 2.0
 # thin shell (I = 2/3 m r^2); drag, Magnus coefficient, restitution and friction as the peer
 # TT3D's reconstruction takes them (its constants.py: KD/M, KM/M, COR, MU), the spin found
 # with the trajectory.
+# Per flight, the restitution of this table and the Magnus coefficient of this ball (both vary
+# from flight to flight), with priors a user would give: the restitution within 0.1 of the
+# configured value, Magnus within a third. Drag is held: from one camera a ball slowed by
+# drag and one farther off that is not draw nearly the same pixels.
+ESTIMATE = ("restitution", "magnus")
+PRIOR_SIGMA = (("restitution", 0.1), ("magnus", 0.0006))
 BALL = dict(radius=0.02, mass=0.0027, inertia=2.0 / 3.0, drag=3.8e-4 / 0.0027,
             magnus=4.86e-6 / 0.0027, restitution=0.85, friction=0.3)
 
@@ -153,9 +159,12 @@ def main(argv=None) -> int:
     parser.add_argument("--no-noise", action="store_true", help="the *_no_noise pixels")
     parser.add_argument("--flights", default="1-69")
     parser.add_argument("--model", default="bounce-local")
-    parser.add_argument("--estimate", default="", help="parameters to estimate, e.g. drag,spin")
+    parser.add_argument("--estimate", default=",".join(ESTIMATE),
+                        help="parameters to estimate per flight ('' for none)")
     parser.add_argument("--detect", default="drag,floor_tilt",
                         help="what the global model may find the scene has wrong ('' for nothing)")
+    parser.add_argument("--prior", default=",".join(f"{k}={v}" for k, v in PRIOR_SIGMA),
+                        help="prior sigmas, e.g. drag=0.02,restitution=0.1")
     parser.add_argument("--ball", default="", help="ball constants to change, e.g. restitution=0.9")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--two-cameras", action="store_true")
@@ -169,7 +178,9 @@ def main(argv=None) -> int:
         key, _, value = item.partition("=")
         BALL[key] = float(value)
     settings = EstimatorSettings(estimate=tuple(p for p in args.estimate.split(",") if p),
-                                 detect=tuple(p for p in args.detect.split(",") if p))
+                                 detect=tuple(p for p in args.detect.split(",") if p),
+                                 prior_sigma=tuple((k, float(v)) for k, _, v in
+                                                   (i.partition("=") for i in args.prior.split(",") if i)))
     out = Path(args.out) if args.out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)

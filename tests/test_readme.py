@@ -104,7 +104,7 @@ def _check_worked_example(tmp_path, sed: str, argv: list[str], summary: str,
 
 
 def test_worked_smooth_example_output_is_real(tmp_path):
-    _check_worked_example(tmp_path, "1,2p;11,15p",
+    _check_worked_example(tmp_path, "1,2p;13,14p",
                           ["smooth", "examples/throw3d.csv", "--config", "examples/throw3d.toml",
                            "--model", "bounce-global"], "bounce-global: 30 times")
 
@@ -112,7 +112,7 @@ def test_worked_smooth_example_output_is_real(tmp_path):
 def test_worked_track_example_output_is_real(tmp_path):
     _check_worked_example(tmp_path, "1,2p;40,43p",
                           ["track", "examples/bounce2d.mp4", "--config", "examples/bounce2d.toml",
-                           "--model", "bounce-local"], "bounce-local: 60 frames")
+                           "--model", "bounce-local"], "bounce-local: 60 frames", "docs/usage.md")
 
 
 def test_worked_bullet_example_summary_is_real(tmp_path):

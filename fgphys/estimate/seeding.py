@@ -161,6 +161,8 @@ def _best_seed(problem: Problem, seed: Seed, theta: np.ndarray) -> tuple[Seed, n
     model = problem.model
     space = model.parameters
     best = (int(seed.result.inlier_rows.sum()), seed, theta)
+    if best[0] >= len(np.unique(problem.row_time[problem.obs.observed])):
+        return seed, theta  # every observed time an inlier: another can only tie, and lose
     for j, name in enumerate(space.names):
         if name != "restitution":
             continue

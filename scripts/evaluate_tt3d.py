@@ -6,7 +6,13 @@ TT3D's: the mean Euclidean 3D error over a flight (at the views' sample times), 
 over flights; a flight fails where that error exceeds 1 m or nothing comes out.
 
     PYTHONPATH=. python scripts/evaluate_tt3d.py --views side,oblique,back [--no-noise]
-        [--flights 1-69] [--model bounce-local] [--jobs 2] [--two-cameras] [--out DIR]
+        [--flights 1-69] [--model bounce-global] [--jobs 2] [--two-cameras] [--out DIR]
+        [--peer PATH/run_tt3d.py --peer-python PYTHON]
+
+With --peer, TT3D's own reconstruction runs beside, on the same flights and pixels: its
+published code (cogsys-tuebingen/tt3d, casadi) in its own environment, through a runner
+that writes `flight,mean_error_m,failed,seconds` per flight (OUTDIR/VIEW.csv); its
+summary is printed under ours, with the ratio of the two per flight.
 """
 
 from __future__ import annotations
@@ -14,7 +20,9 @@ from __future__ import annotations
 import argparse
 import csv
 import multiprocessing
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -148,6 +156,17 @@ def summary(errors: dict[str, float]) -> str:
             f"{100 * np.max(ok):.1f} cm, failures {failures} of {len(e)}")
 
 
+def run_peer(runner: Path, python: str, view: str, noise: bool, flights: str) -> dict[str, float]:
+    """TT3D on one view: {flight: mean error, inf where it failed}."""
+    outdir = Path(tempfile.mkdtemp(prefix="tt3d-"))
+    command = [python, str(runner), "--view", view, "--flights", flights, "--outdir", str(outdir),
+               "--no-gt-times"] + ([] if noise else ["--no-noise"])
+    subprocess.run(command, check=True, capture_output=True)
+    rows = csv.DictReader(open(outdir / f"{view}{'' if noise else '_no_noise'}.csv"))
+    return {r["flight"]: (float("inf") if r["failed"] == "1" or not r["mean_error_m"]
+                          else float(r["mean_error_m"])) for r in rows}
+
+
 def _flights(text: str) -> list[str]:
     first, _, last = text.partition("-")
     return [f"{k:03d}" for k in range(int(first), int(last or first) + 1)]
@@ -169,6 +188,8 @@ def main(argv=None) -> int:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--two-cameras", action="store_true")
     parser.add_argument("--out", help="folder for per-flight CSVs")
+    parser.add_argument("--peer", type=Path, help="TT3D's runner (run_tt3d.py), run beside")
+    parser.add_argument("--peer-python", default=sys.executable, help="the runner's Python")
     args = parser.parse_args(argv)
     if not DATA.is_dir():
         print(f"evaluate_tt3d: {DATA} is not here", file=sys.stderr)
@@ -210,6 +231,12 @@ def main(argv=None) -> int:
         else:
             print(f"{label:8s} {'no noise' if args.no_noise else 'noisy'} {args.model}: "
                   f"{summary(errors)}  ({seconds / len(results):.1f} s a flight)")
+            if args.peer:
+                peer = run_peer(args.peer, args.peer_python, label, not args.no_noise, args.flights)
+                both = [n for n in flights if np.isfinite(peer[n]) and np.isfinite(errors[n])]
+                ratio = np.median([errors[n] / peer[n] for n in both])
+                print(f"{label:8s} {'no noise' if args.no_noise else 'noisy'} TT3D: "
+                      f"{summary(peer)}  (fgphys / TT3D per flight: median {ratio:.2f})")
         if out:
             with open(out / f"{label.replace(' ', '_')}.csv", "w") as handle:
                 handle.write("flight,mean_error_m,seconds\n")

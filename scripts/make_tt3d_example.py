@@ -9,13 +9,14 @@ against.
 from __future__ import annotations
 
 import csv
+import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "real" / "tt3d"
 sys.path.insert(0, str(ROOT / "scripts"))
-from evaluate_tt3d import BALL  # noqa: E402  the constants the benchmark runs with
+from evaluate_tt3d import BALL, ESTIMATE, PRIOR_SIGMA  # noqa: E402  as the benchmark runs
 
 
 def main() -> int:
@@ -44,6 +45,10 @@ f_px = {camera['f']}
 rvec = {camera['rvec']}
 tvec = {camera['tvec']}
 fps = 25.0
+
+[estimator]                   # per flight: this table's restitution, this ball's Magnus lift
+estimate = {json.dumps(list(("spin",) + ESTIMATE))}
+prior_sigma = {{ {", ".join(f"{k} = {v}" for k, v in PRIOR_SIGMA)} }}
 """)
     (ROOT / "examples" / "tt3d-LICENSE").write_text(
         "examples/tt3d-*: flight 001 of TT3D's evaluation data (cogsys-tuebingen/tt3d,\n"

@@ -127,3 +127,19 @@ def test_worked_pose_example_output_is_real(tmp_path):
     _check_worked_example(tmp_path, "1,2p;14,16p",
                           ["smooth", "examples/spin3d.csv", "--config", "examples/throw3d.toml",
                            "--model", "bounce-global"], "bounce-global: 60 times", "docs/usage.md")
+
+
+def test_worked_camera_example_output_is_real(tmp_path):
+    """The monocular example: what smooth prints (the estimated parameters and its summary)
+    and the score against the rig's measurement."""
+    block = re.search(r"(\$ \.venv/bin/fgphys smooth examples/tt3d-side-001\.csv.*?)```",
+                      _readme(), re.S).group(1)
+    shown_smooth = block.split("--out est.csv\n", 1)[1].split("$ ", 1)[0]
+    shown_score = block.split("truth.csv\n", 1)[1]
+    done = _run("smooth", "examples/tt3d-side-001.csv", "--config", "examples/tt3d-side.toml",
+                "--model", "bounce-global", "--out", str(tmp_path / "est.csv"))
+    assert done.returncode == 0, done.stderr
+    assert_same_numbers(shown_smooth, done.stderr.replace(str(tmp_path / "est.csv"), "est.csv"))
+    scored = _run("score", str(tmp_path / "est.csv"), "examples/tt3d-side-001.truth.csv")
+    assert scored.returncode == 0, scored.stderr
+    assert_same_numbers(shown_score, scored.stdout.replace(str(tmp_path / "est.csv"), "est.csv"))

@@ -1,0 +1,78 @@
+"""`fgphys track` with a calibrated pinhole camera: a rendered clip of a ball thrown over a
+floor and bouncing, seen in perspective (its apparent size changing with depth); the 3D
+trajectory comes out of monocular video, the estimate reprojected first in each row."""
+
+import csv
+
+import cv2
+import numpy as np
+
+from factors.projection import PinholeCamera
+from fgphys.estimate.measurement import Pixels
+from fgphys.estimate.models import make_model
+from fgphys.io.scene import Scene
+from fgphys.study.metrics import global_crb_mse
+from fgphys.study.synthetic import simulate
+from tests.fgphys.helpers import run
+
+RVEC, TVEC, F_PX = (1.3574336, -1.3784685, 1.1363020), (-0.03, 0.38, 4.5), 900.0
+RADIUS_M = 0.04
+# A rendered centre is the anti-aliased disc's drawn at a whole pixel: off by up to half a
+# pixel each way, a standard deviation of 1/sqrt(12) px, which the bound takes as the noise
+ROUNDING_PX = 1.0 / np.sqrt(12.0)
+
+
+def _render(tmp_path):
+    camera = PinholeCamera(F_PX, F_PX, 320.0, 240.0, RVEC, TVEC, (), (640, 480))
+    scene = Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, radius=RADIUS_M, restitution=0.8)
+    t_s = np.arange(45) / 30.0
+    truth = simulate(scene, [0.0, 1.2, 0.6], [0.2, -2.5, 2.0], t_s)
+    uv = camera.project(truth.p_world)
+    video = cv2.VideoWriter(str(tmp_path / "clip.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0,
+                            (640, 480))
+    for k, (u, v) in enumerate(uv):
+        frame = np.full((480, 640, 3), 200, np.uint8)
+        r_px = max(3, int(round(F_PX * RADIUS_M / camera.depth(truth.p_world[k]))))
+        cv2.circle(frame, (int(round(u)), int(round(v))), r_px, (40, 200, 40), -1, cv2.LINE_AA)
+        video.write(frame)
+    video.release()
+    u0, v0 = uv[0]
+    (tmp_path / "scene.toml").write_text(f"""[world]
+gravity = [0.0, 0.0, -9.81]
+floor_height = 0.0
+[ball]
+radius = {RADIUS_M}
+restitution = 0.8
+[camera]
+kind = "pinhole"
+image_size = [640, 480]
+f_px = {F_PX}
+rvec = {list(RVEC)}
+tvec = {list(TVEC)}
+fps = 30.0
+[track]
+first_bbox = [{int(u0) - 15}, {int(v0) - 15}, 30, 30]
+""")
+    return scene, truth, camera
+
+
+def test_monocular_video_gives_the_3d_trajectory(tmp_path):
+    scene, truth, camera = _render(tmp_path)
+    done = run("track", tmp_path / "clip.mp4", "--config", tmp_path / "scene.toml", "--model",
+               "bounce-global", "--out", tmp_path / "est.csv")
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(tmp_path / "est.csv")))
+    assert list(rows[0])[:4] == ["frame", "t", "u", "v"] and "z" in rows[0]
+    assert len(rows) == len(truth.t_s)
+    p = np.array([[float(r[a]) for a in "xyz"] for r in rows])
+    uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
+    np.testing.assert_allclose(uv, camera.project(p), atol=1e-6)  # u,v is the 3D estimate's
+    anchor = np.r_[truth.p_world[0], truth.v_world[0]]
+    exact = make_model("bounce-global", scene).dynamics
+    bound = np.sqrt(global_crb_mse(exact, anchor, truth.t_s, np.ones(len(truth.t_s), bool),
+                                   ROUNDING_PX, measure=Pixels((camera,)),
+                                   which=np.zeros(len(truth.t_s), dtype=int)))
+    error = np.sqrt(np.mean(np.sum((p - truth.p_world) ** 2, axis=1)))
+    # within 1.5x the bound, as for pixels given (the detector adds the codec's blur and
+    # its colour model to the rounding; measured: 1.77 mm against a bound of 1.80 mm)
+    assert error < 1.5 * bound, (error, bound)

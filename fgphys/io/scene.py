@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from fgphys.errors import InputError, read_input_file
+from fgphys.io.cameras import CameraSettings, read_camera, read_cameras
+from fgphys.io.toml_values import is_number, names, no_unknown, number, table, vector
 from fgphys.io.settings import (DETECTABLE, DYNAMICS_NOISE, KERNELS, PARAMETERS, POSE_COSTS, EstimatorSettings,
                              settings_keys)
 
@@ -21,32 +23,6 @@ class Box:
     center: tuple[float, ...]
     half_extents: tuple[float, ...]
     restitution: float | None = None
-
-
-@dataclass(frozen=True)
-class CameraSettings:
-    """`[camera]` (or one of `[[cameras]]`), checked. A planar camera maps the world's x-y
-    plane to pixels (`px_per_m`, `origin_px`; `px_per_m` found from the ball's size or
-    gravity where missing); a pinhole camera is a calibrated perspective camera in OpenCV's
-    conventions (world-to-camera `rvec`, `tvec`; focal lengths and principal point in
-    pixels; OpenCV's distortion coefficients)."""
-
-    kind: str = "planar"
-    px_per_m: float | None = None
-    origin_px: tuple[float, float] | None = None  # (u, v) pixel of the world origin
-    fps: float | None = None
-    name: str | None = None  # required with several cameras: the `camera` column's values
-    image_size: tuple[int, int] | None = None  # pinhole: (width, height) px
-    fx_px: float | None = None
-    fy_px: float | None = None
-    principal_px: tuple[float, float] | None = None  # the image centre where not given
-    rvec: tuple[float, float, float] | None = None
-    tvec: tuple[float, float, float] | None = None
-    distortion: tuple[float, ...] = ()  # OpenCV's k1, k2, p1, p2[, k3]
-
-    @property
-    def pinhole(self) -> bool:
-        return self.kind == "pinhole"
 
 
 @dataclass(frozen=True)
@@ -110,10 +86,6 @@ _WORLD_KEYS = {"gravity", "floor_height", "floor_tilt", "box"}
 _BALL_KEYS = {"radius", "mass", "restitution", "tangential_restitution", "linear_damping",
               "friction", "drag", "magnus", "spin", "inertia"}
 _BOX_KEYS = {"center", "half_extents", "restitution"}
-_CAMERA_KEYS = {"planar": {"kind", "px_per_m", "origin_px", "fps", "name"},
-                "pinhole": {"kind", "image_size", "f_px", "fx_px", "fy_px", "principal_px",
-                            "rvec", "tvec", "distortion", "fps", "name"}}
-_CAMERA_KINDS = tuple(_CAMERA_KEYS)
 _TRACK_KEYS = {"first_bbox", "bbox_frame"}
 _TOP_KEYS = {"world", "ball", "camera", "cameras", "track", "estimator"}
 
@@ -136,30 +108,30 @@ def decode_scene(raw: bytes, source: str = "scene") -> Scene:
 
 
 def parse_scene(data: dict, source: str = "scene") -> Scene:
-    _no_unknown(data, _TOP_KEYS, "", source)
-    world = _table(data, "world", source)
-    _no_unknown(world, _WORLD_KEYS, "world.", source)
+    no_unknown(data, _TOP_KEYS, "", source)
+    world = table(data, "world", source)
+    no_unknown(world, _WORLD_KEYS, "world.", source)
     gravity, floor, tilt = _world(world, source)
     return Scene(gravity=gravity, floor_height=floor, floor_tilt=tilt,
                  boxes=_boxes(world, len(gravity), source),
-                 **_ball(_table(data, "ball", source), len(gravity), source),
-                 camera=_camera(data, len(gravity), source),
-                 cameras=_cameras(data, len(gravity), source),
-                 track=_track(_table(data, "track", source), source),
-                 estimator=_estimator(_table(data, "estimator", source), source))
+                 **_ball(table(data, "ball", source), len(gravity), source),
+                 camera=read_camera(data, len(gravity), source),
+                 cameras=read_cameras(data, len(gravity), source),
+                 track=_track(table(data, "track", source), source),
+                 estimator=_estimator(table(data, "estimator", source), source))
 
 
 def _world(world: dict, source: str):
     """(gravity, floor_height, floor_tilt) of `[world]`."""
-    gravity = _vector(world.get("gravity", list(Scene.gravity)), "world.gravity", source)
+    gravity = vector(world.get("gravity", list(Scene.gravity)), "world.gravity", source)
     if len(gravity) not in (2, 3):
         raise InputError(f"world.gravity: {len(gravity)} numbers; give 2 (2D) or 3 (3D)", source)
     floor = world.get("floor_height")
-    floor = None if floor is None else _number(floor, "world.floor_height", source)
+    floor = None if floor is None else number(floor, "world.floor_height", source)
     tilt = world.get("floor_tilt")
     if tilt is None:
         return gravity, floor, ()
-    tilt = _vector(tilt, "world.floor_tilt", source)
+    tilt = vector(tilt, "world.floor_tilt", source)
     if len(tilt) != len(gravity) - 1:
         raise InputError(f"world.floor_tilt: {len(tilt)} numbers; give {len(gravity) - 1} "
                          f"angle{'s' if len(gravity) == 3 else ''} (radians) in "
@@ -175,32 +147,32 @@ def _world(world: dict, source: str):
 
 def _ball(ball: dict, dim: int, source: str) -> dict:
     """`[ball]` as Scene's keyword arguments."""
-    _no_unknown(ball, _BALL_KEYS, "ball.", source)
+    no_unknown(ball, _BALL_KEYS, "ball.", source)
     defaults = Scene()
-    number = lambda key, default: _number(ball.get(key, default), f"ball.{key}", source)
-    radius = None if "radius" not in ball else number("radius", None)
+    key_value = lambda key, default: number(ball.get(key, default), f"ball.{key}", source)
+    radius = None if "radius" not in ball else key_value("radius", None)
     if radius is not None and radius < 0:
         raise InputError(f"ball.radius: {radius} is negative", source)
-    mass = number("mass", defaults.mass)
+    mass = key_value("mass", defaults.mass)
     if mass <= 0:
         raise InputError(f"ball.mass: {mass} must be positive", source)
     values = {"radius": radius, "mass": mass}
     for key, default in (("restitution", defaults.restitution), ("tangential_restitution", 1.0)):
-        values[key] = number(key, default)
+        values[key] = key_value(key, default)
         if not 0.0 <= values[key] <= 1.0:
             raise InputError(f"ball.{key}: {values[key]} is outside [0, 1]", source)
-    values["inertia"] = number("inertia", defaults.inertia)
+    values["inertia"] = key_value("inertia", defaults.inertia)
     if not 0.0 <= values["inertia"] <= 1.0:
         raise InputError(f"ball.inertia: {values['inertia']} is outside [0, 1] (I / (m r^2): "
                          "0.4 a solid ball, 2/3 a hollow one)", source)
     for key in ("linear_damping", "friction", "drag", "magnus"):
-        values[key] = number(key, 0.0)
+        values[key] = key_value(key, 0.0)
         if values[key] < 0:
             raise InputError(f"ball.{key}: {values[key]} is negative", source)
     spin = ball.get("spin")
     spin_size = 1 if dim == 2 else 3
     if spin is not None:
-        spin = _vector(spin, "ball.spin", source)
+        spin = vector(spin, "ball.spin", source)
         if len(spin) != spin_size:
             raise InputError(f"ball.spin: {len(spin)} numbers; give {spin_size} (rad/s) in "
                              f"{dim}D", source)
@@ -217,121 +189,30 @@ def _boxes(world: dict, dim: int, source: str) -> tuple[Box, ...]:
         key = f"world.box[{i}]"
         if not isinstance(raw, dict):
             raise InputError(f"{key}: expected a table", source)
-        _no_unknown(raw, _BOX_KEYS, key + ".", source)
+        no_unknown(raw, _BOX_KEYS, key + ".", source)
         for needed in ("center", "half_extents"):
             if needed not in raw:
                 raise InputError(f"{key}: missing '{needed}'", source)
-        center = _vector(raw["center"], key + ".center", source)
-        half = _vector(raw["half_extents"], key + ".half_extents", source)
+        center = vector(raw["center"], key + ".center", source)
+        half = vector(raw["half_extents"], key + ".half_extents", source)
         if len(center) != dim or len(half) != dim:
             raise InputError(f"{key}: center and half_extents need {dim} numbers", source)
         if min(half) <= 0:
             raise InputError(f"{key}.half_extents: must be positive", source)
         box_e = raw.get("restitution")
-        box_e = None if box_e is None else _number(box_e, key + ".restitution", source)
+        box_e = None if box_e is None else number(box_e, key + ".restitution", source)
         if box_e is not None and not 0.0 <= box_e <= 1.0:
             raise InputError(f"{key}.restitution: {box_e} is outside [0, 1]", source)
         boxes.append(Box(center, half, box_e))
     return tuple(boxes)
 
 
-def _camera(data: dict, dim: int, source: str) -> CameraSettings | None:
-    if "camera" not in data:
-        return None
-    camera = _camera_table(_table(data, "camera", source), dim, "camera", source)
-    if camera.pinhole and "cameras" in data:
-        raise InputError("camera: give one pinhole [camera] or several [[cameras]], not both",
-                         source)
-    return camera
-
-
-def _cameras(data: dict, dim: int, source: str) -> tuple[CameraSettings, ...]:
-    raw = data.get("cameras", [])
-    if not isinstance(raw, list) or not all(isinstance(c, dict) for c in raw):
-        raise InputError("cameras: expected [[cameras]] tables", source)
-    cameras = tuple(_camera_table(table, dim, f"cameras[{i}]", source)
-                    for i, table in enumerate(raw))
-    for i, camera in enumerate(cameras):
-        if not camera.pinhole:
-            raise InputError(f"cameras[{i}].kind: [[cameras]] are pinhole cameras", source)
-        if camera.name is None:
-            raise InputError(f"cameras[{i}]: missing 'name' (the camera column's value)", source)
-    names = [c.name for c in cameras]
-    if len(set(names)) != len(names):
-        raise InputError("cameras: two cameras share a name", source)
-    return cameras
-
-
-def _camera_table(table: dict, dim: int, key: str, source: str) -> CameraSettings:
-    kind = table.get("kind", "planar")
-    if kind not in _CAMERA_KINDS:
-        raise InputError(f"{key}.kind: {kind!r} is not supported (one of: "
-                         f"{', '.join(_CAMERA_KINDS)})", source)
-    _no_unknown(table, _CAMERA_KEYS[kind], f"{key}.", source)
-    name = table.get("name")
-    if name is not None and (not isinstance(name, str) or not name.strip()):
-        raise InputError(f"{key}.name: expected a name, got {name!r}", source)
-    fps = _positive(table, "fps", key, source)
-    if kind == "planar":
-        origin = table.get("origin_px")
-        origin = None if origin is None else _pair(origin, f"{key}.origin_px", source)
-        return CameraSettings(kind, _positive(table, "px_per_m", key, source), origin, fps, name)
-    return _pinhole(table, dim, key, name, fps, source)
-
-
-def _pinhole(table: dict, dim: int, key: str, name, fps, source: str) -> CameraSettings:
-    if dim != 3:
-        raise InputError(f"{key}.kind: a pinhole camera sees a 3D world; world.gravity needs "
-                         "3 numbers", source)
-    for needed in ("image_size", "rvec", "tvec"):
-        if needed not in table:
-            raise InputError(f"{key}: missing '{needed}'", source)
-    size = table["image_size"]
-    if (not isinstance(size, list) or len(size) != 2
-            or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in size)):
-        raise InputError(f"{key}.image_size: expected [width, height] in whole pixels, got "
-                         f"{size!r}", source)
-    if "f_px" in table and ("fx_px" in table or "fy_px" in table):
-        raise InputError(f"{key}: give f_px or fx_px and fy_px, not both", source)
-    if "f_px" in table:
-        fx = fy = _positive(table, "f_px", key, source)
-    elif "fx_px" in table and "fy_px" in table:
-        fx, fy = _positive(table, "fx_px", key, source), _positive(table, "fy_px", key, source)
-    else:
-        raise InputError(f"{key}: missing 'f_px' (or 'fx_px' and 'fy_px'), the focal length "
-                         "in pixels", source)
-    principal = table.get("principal_px")
-    principal = ((size[0] / 2.0, size[1] / 2.0) if principal is None
-                 else _pair(principal, f"{key}.principal_px", source))
-    rvec = _vector(table["rvec"], f"{key}.rvec", source)
-    tvec = _vector(table["tvec"], f"{key}.tvec", source)
-    for field_name, vector in (("rvec", rvec), ("tvec", tvec)):
-        if len(vector) != 3:
-            raise InputError(f"{key}.{field_name}: {len(vector)} numbers; give 3 (OpenCV's "
-                             "world-to-camera " + ("Rodrigues rotation)" if field_name == "rvec"
-                                                   else "translation, m)"), source)
-    distortion = _vector(table.get("distortion", []), f"{key}.distortion", source)
-    if len(distortion) not in (0, 4, 5):
-        raise InputError(f"{key}.distortion: {len(distortion)} numbers; give none, or OpenCV's "
-                         "k1, k2, p1, p2[, k3]", source)
-    return CameraSettings("pinhole", fps=fps, name=name, image_size=(size[0], size[1]),
-                          fx_px=fx, fy_px=fy, principal_px=principal, rvec=rvec, tvec=tvec,
-                          distortion=distortion)
-
-
-def _pair(value, name: str, source: str) -> tuple[float, float]:
-    if (not isinstance(value, list) or len(value) != 2
-            or not all(_is_number(x) and math.isfinite(x) for x in value)):
-        raise InputError(f"{name}: expected two numbers, got {value!r}", source)
-    return float(value[0]), float(value[1])
-
-
 def _track(table: dict, source: str) -> TrackSettings:
-    _no_unknown(table, _TRACK_KEYS, "track.", source)
+    no_unknown(table, _TRACK_KEYS, "track.", source)
     bbox = table.get("first_bbox")
     if bbox is not None:
         if (not isinstance(bbox, list) or len(bbox) != 4
-                or not all(_is_number(v) and math.isfinite(v) for v in bbox)):
+                or not all(is_number(v) and math.isfinite(v) for v in bbox)):
             raise InputError(f"track.first_bbox: expected [x, y, w, h] in pixels, got {bbox!r}",
                              source)
         bbox = tuple(float(v) for v in bbox)
@@ -349,7 +230,7 @@ _POSITIVE_SETTINGS = {"obs_sigma", "k1", "k2", "process_noise", "kernel_scale", 
 
 
 def _estimator(table: dict, source: str) -> EstimatorSettings:
-    _no_unknown(table, settings_keys(), "estimator.", source)
+    no_unknown(table, settings_keys(), "estimator.", source)
     values = {}
     for key, raw in table.items():
         name = f"estimator.{key}"
@@ -366,20 +247,20 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
                 raise InputError(f"{name}: {raw!r} is not one of {', '.join(POSE_COSTS)}", source)
             values[key] = raw
         elif key == "estimate":
-            _names(raw, PARAMETERS, "unknown parameter", name, source)
+            names(raw, PARAMETERS, "unknown parameter", name, source)
             if len(set(raw)) != len(raw):
                 raise InputError(f"{name}: a parameter is named twice", source)
             values[key] = tuple(raw)
         elif key == "prior_sigma":
             if not isinstance(raw, dict):
                 raise InputError(f"{name}: expected a table, e.g. {{drag = 0.1}}", source)
-            _names(list(raw), PARAMETERS, "unknown parameter", name, source)
+            names(list(raw), PARAMETERS, "unknown parameter", name, source)
             for param, sigma in raw.items():
-                if _number(sigma, f"{name}.{param}", source) <= 0:
+                if number(sigma, f"{name}.{param}", source) <= 0:
                     raise InputError(f"{name}.{param}: {sigma} must be positive", source)
             values[key] = tuple((param, float(sigma)) for param, sigma in raw.items())
         elif key == "detect":
-            _names(raw, DETECTABLE, "cannot detect", name, source)
+            names(raw, DETECTABLE, "cannot detect", name, source)
             values[key] = tuple(dict.fromkeys(raw))
         elif key == "detect_impulses":
             if not isinstance(raw, bool):
@@ -390,7 +271,7 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
                 raise InputError(f"{name}: expected a whole number, got {raw!r}", source)
             values[key] = raw
         else:
-            values[key] = _number(raw, name, source)
+            values[key] = number(raw, name, source)
         if key in _POSITIVE_SETTINGS and values[key] <= 0:
             raise InputError(f"{name}: {values[key]} must be positive", source)
     paper_only = [k for k in ("k1", "k2") if k in values]
@@ -425,53 +306,3 @@ def floor_normal(scene: Scene) -> np.ndarray | None:
     if norm == 0.0:
         return None
     return rotated(-g / norm, scene.floor_tilt)
-
-
-def _names(raw, known, unknown: str, name: str, source: str) -> None:
-    """Checks that `raw` is a list of names, each of `known`."""
-    if not isinstance(raw, list) or not all(isinstance(x, str) for x in raw):
-        raise InputError(f"{name}: expected a list of parameter names", source)
-    for param in raw:
-        if param not in known:
-            raise InputError(f"{name}: {unknown} '{param}' (one of: {', '.join(known)})", source)
-
-
-def _table(data: dict, key: str, source: str) -> dict:
-    value = data.get(key, {})
-    if not isinstance(value, dict):
-        raise InputError(f"'{key}' must be a table ([{key}])", source)
-    return value
-
-
-def _no_unknown(table: dict, known: set[str], prefix: str, source: str) -> None:
-    for key in table:
-        if key not in known:
-            raise InputError(f"unknown key '{prefix}{key}' (known: {', '.join(sorted(known))})", source)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def _positive(table: dict, key: str, prefix: str, source: str) -> float | None:
-    if key not in table:
-        return None
-    value = table[key]
-    if not _is_number(value) or not math.isfinite(value) or value <= 0:
-        raise InputError(f"{prefix}.{key}: expected a positive number, got {value!r}", source)
-    return float(value)
-
-
-def _number(value, name: str, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{name}: expected a number, got {value!r}", source)
-    value = float(value)
-    if not math.isfinite(value):
-        raise InputError(f"{name}: {value} is not finite", source)
-    return value
-
-
-def _vector(value, name: str, source: str) -> tuple[float, ...]:
-    if not isinstance(value, list):
-        raise InputError(f"{name}: expected a list of numbers, got {value!r}", source)
-    return tuple(_number(x, name, source) for x in value)

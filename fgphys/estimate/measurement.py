@@ -16,7 +16,7 @@ from factors.rollout import rollout_point_factor
 from fgphys.errors import InputError
 from fgphys.estimate.pixel_samples import PIXEL_SAMPLE
 from fgphys.io.observations import Observations
-from fgphys.io.scene import CameraSettings, Scene
+from fgphys.io.scene import CameraSettings, Scene, floor_normal
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,9 @@ class Pixels:
     """Observed pixels, each row in its own camera (`which`: the camera's index)."""
 
     cameras: tuple[PinholeCamera, ...]
+    # the scene's floor as (up, the ball centre's lowest height along it), or None: no ball
+    # is seen below it, whatever its model knows of floors
+    floor: tuple[np.ndarray, float] | None = None
 
     size = 2
     linear = False
@@ -121,4 +124,8 @@ def measurement_of(obs: Observations, scene: Scene):
     if scene.dim != 3:
         raise InputError("pixel observations: a pinhole camera sees a 3D world; world.gravity "
                          "needs 3 numbers")
-    return Pixels(tuple(pinhole_camera(c) for c in cameras))
+    up = floor_normal(scene)
+    floor = None
+    if scene.floor_height is not None and up is not None:
+        floor = (up, scene.floor_height + (scene.radius or 0.0))
+    return Pixels(tuple(pinhole_camera(c) for c in cameras), floor)

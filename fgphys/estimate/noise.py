@@ -22,6 +22,12 @@ from fgphys.estimate import graph as graphs
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4)
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
 Q_FLOOR = 1e-6  # lowest dynamics intensity, relative to the initial (paper-like) one
+# Pixels: the local model starts this much tighter than the paper-like rule. Its seed is a
+# physical trajectory through the pixels already (RANSAC's, refitted), and from one camera
+# the loose start let the first pass slide the states along their rays (depth is seen only
+# through the physics), which later passes did not undo: 4.7 m off a free flight seeded at
+# 1.2 cm. Variance components raise q from here where the data ask.
+PIXEL_Q_START = 0.01
 MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as it is
 
 
@@ -99,7 +105,10 @@ def initial_noise(problem, rows, threshold, states=None) -> Noise:
         sigma_m = sigma * problem.measure.metres_per_unit(
             states[problem.row_time[rows], :obs.dim], problem.which(rows))
     q0 = 3.0 * sigma_m ** 2 / dt ** 3 if model.dynamics.state_dim > obs.dim else sigma_m ** 2 / dt
-    return Noise(sigma, q0, q_floor=Q_FLOOR * q0, sigma_floor=floor)
+    floor_q = Q_FLOOR * q0
+    if obs.pixels:
+        q0 *= PIXEL_Q_START
+    return Noise(sigma, q0, q_floor=floor_q, sigma_floor=floor)
 
 
 def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarray | None) -> Noise:

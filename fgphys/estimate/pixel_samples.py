@@ -168,6 +168,9 @@ def _hypothesis(problem, sample, guess, threshold, judge, which) -> np.ndarray |
     if isinstance(judge, FloorContact) and np.any(
             states[:, :3] @ judge.up < judge.contact_height - FLOOR_TOLERANCE_M):
         return None  # through the floor: a ray meets the floor's far side too
+    if measure.floor is not None and np.any(
+            states[row_time[sample], :3] @ measure.floor[0] < measure.floor[1] - FLOOR_TOLERANCE_M):
+        return None  # seen under the scene's floor (a model that knows no floor)
     return states
 
 

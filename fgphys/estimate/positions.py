@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from factors.capabilities import Gravitating
 from factors.jacobians import FactorError
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate import physical
@@ -19,7 +20,7 @@ from fgphys.estimate.models import ModelChoice, make_model
 from fgphys.estimate.passes import refine
 from fgphys.estimate.problem import Problem
 from fgphys.estimate.result import SmootherResult
-from fgphys.estimate.sanity import check_against_scene
+from fgphys.estimate.sanity import check_against_scene, check_in_view
 from fgphys.estimate.states import gradient
 from fgphys.estimate.selection import with_detected
 from fgphys.io.observations import Observations, cheapest_per_time
@@ -54,12 +55,18 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
     if obs.pixels and model.dynamics.state_dim == obs.dim:
         raise InputError(f"model '{model.name}' cannot place pixels in 3D (a ball that does not "
                          "move is the same pixel at any depth): give a model with velocity")
+    if obs.pixels and not (isinstance(model.dynamics, Gravitating)
+                           and np.any(np.asarray(model.dynamics.gravity) != 0.0)):
+        raise InputError(f"model '{model.name}' cannot place pixels in 3D (a straight flight "
+                         "twice as far and twice as fast is the same pixels; gravity fixes the "
+                         "depth): give a model with gravity (ballistic, bounce, bullet)")
     check_against_scene(obs, scene, model)
     problem = Problem.of(obs, model, scene.estimator, measure)
     result = _estimated(problem, scene, seeder, covariances)
     if model.spec.floor and scene.floor_height is None:
         result = replace(result, notes=result.notes + (NO_FLOOR,))
     if obs.pixels:
+        check_in_view(measure, problem, result)
         result = replace(result, uv_px=reprojected(measure, scene, result.p_world))
     return result
 

@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from fgphys.errors import InputError
+from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.ransac import default_threshold
 from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene, floor_normal
 
 IMPOSSIBLE_SHARE = 0.5  # more than this share of the observations: the scene is wrong
+# An estimate from pixels deeper than this under the floor's contact plane at an inlier
+# time, or behind its camera, is not the ball: a model the pixels do not fit, whose depth
+# ran off along the rays
+UNDER_FLOOR_M = 0.05
 
 
 def check_against_scene(obs: Observations, scene: Scene, model) -> None:
@@ -39,3 +43,20 @@ def check_against_scene(obs: Observations, scene: Scene, model) -> None:
         if inside > IMPOSSIBLE_SHARE * len(p):
             raise InputError(f"world.box[{i}]: {inside} of {len(p)} observations lie more than "
                              f"{margin:.3g} m inside the box: is its center or size wrong?")
+
+
+def check_in_view(measure, problem, result) -> None:
+    """EstimationError where an estimate from pixels (a fgphys.estimate.measurement.Pixels)
+    has the ball behind the camera that saw it, or under the scene's floor, at a time it was
+    seen: the model does not fit what the cameras saw, and the depth is nonsense."""
+    rows = np.flatnonzero(result.inlier[problem.row_time] == 1.0)
+    rows = rows[problem.obs.observed[rows]]
+    p = result.p_world[problem.row_time[rows]]
+    behind = int(np.sum(measure.depths(p, problem.which(rows)) <= 0.0))
+    under = 0 if measure.floor is None else int(np.sum(p @ measure.floor[0]
+                                                       < measure.floor[1] - UNDER_FLOOR_M))
+    if behind or under:
+        where = "behind the camera" if behind else "under the floor"
+        raise EstimationError(f"model '{result.model}': the estimate has the ball {where} at "
+                              f"{behind or under} of its {len(rows)} inlier times: the model "
+                              "does not fit the pixels (a bounce, a hit? try a bounce model)")

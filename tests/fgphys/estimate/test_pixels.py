@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from factors.bounce import Bounce
-from fgphys.errors import InputError
+from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.measurement import Pixels, measurement_of
 from fgphys.estimate.models import make_model
 from fgphys.estimate.pixel_samples import free_flight_through, pixel_hypotheses
@@ -125,3 +125,31 @@ def test_each_camera_sees_the_estimate():
     assert [name for name, _ in result.uv_px] == ["cam0", "cam1"]
     for (_, uv), camera in zip(result.uv_px, cameras):
         np.testing.assert_allclose(uv, camera.project(result.p_world))
+
+
+def test_constant_velocity_cannot_place_pixels_in_3d():
+    scene, _, obs, _, _, _ = pixel_case(8)
+    with pytest.raises(InputError, match="give a model with gravity"):
+        smooth(obs, scene, "cv")
+
+
+def test_a_model_that_runs_the_ball_under_the_floor_says_so():
+    """Ballistic through a bounce it does not model: its depth runs off along the rays (the
+    seed is refused under the scene's floor, and the estimate there would be nonsense)."""
+    scene, _, obs, _, _, _ = pixel_case(41)
+    with pytest.raises(EstimationError, match="under the floor.*try a bounce model"):
+        smooth(obs, scene, "ballistic")
+
+
+@pytest.mark.parametrize("model", ["ballistic", "bounce-local", "bullet-local", "bullet-global"])
+def test_every_model_with_gravity_follows_a_free_flight_from_pixels(model):
+    """No floor in the scene: every model with gravity is the same free flight, within 1.5x
+    the Cramer-Rao bound (RMS over two seeds against the bound's RMS), local ones too (their
+    process noise settles at its floor where the flight is exactly ballistic)."""
+    errors, bounds = [], []
+    for seed in (42, 43):
+        scene, truth, obs, outlier, anchor, pinholes = pixel_case(seed, floor=False)
+        errors.append(rms(smooth(obs, scene, model).p_world, truth.p_world))
+        bounds.append(_crb(scene, anchor, truth, outlier, pinholes, obs, 2.0))
+    assert np.sqrt(np.mean(np.square(errors))) < 1.5 * np.sqrt(np.mean(np.square(bounds))), \
+        (errors, bounds)

@@ -322,7 +322,7 @@ px_per_m = 200.0
     (TRACK_SCENE.split("[camera]")[0] + "[track]\nfirst_bbox = [10, 10, 40, 40]\n", (),
      "needs a [camera] table"),
     (TRACK_SCENE.replace('"planar"', '"pinhole"') + "[track]\nfirst_bbox = [1, 1, 9, 9]\n", (),
-     "camera.kind"),
+     "unknown key 'camera.origin_px'"),  # a planar camera's keys on a pinhole one
     (TRACK_SCENE.replace("[0.0, -9.81]", "[0.0, 0.0, -9.81]"), (), "world.gravity needs 2"),
     (None, ("--model", "kalman"), "unknown model 'kalman'"),
     (None, ("--params-out", "p.json"), "--params-out"),

@@ -58,8 +58,12 @@ def refine(problem: Problem, seeder: Problem, want_covariances: bool,
         # nothing more: a long sequence has a few observations on its threshold.
         cycling = passes >= CYCLE_PASSES and earlier is not None and np.array_equal(new_rows, earlier)
         settled = (np.array_equal(new_rows, rows) or cycling) and updated.settled(noise)
+        if len(new_rows) <= problem.min_sample:
+            # the updated noise would leave too few inliers to fix a trajectory (a few
+            # noiseless pixels fitted all but exactly): the last pass's stands
+            break
         noise = updated
-        if len(new_rows) <= problem.min_sample or settled:
+        if settled:
             break
         earlier, rows = rows, new_rows
     chosen, rows = gate(problem, start.states, cov, noise.sigma, threshold, rows)

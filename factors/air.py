@@ -54,13 +54,8 @@ def drag_acceleration_jacobian(v, damping, air, eye):
 EYES = {2: np.eye(2), 3: np.eye(3)}
 
 
-def rk4_step(p, v, h, gravity, damping, air, with_jacobian):
-    """One classical RK4 step of p' = v, v' = g - damping v - drag |v| v + lift v; with the
-    exact derivative of this discrete map if asked (the field does not depend on p)."""
-    if not with_jacobian and v.size == 3:
-        lift = None if air.lift is None else air.lift.ravel().tolist()
-        p1, v1 = rk4_floats(p.tolist(), v.tolist(), h, gravity.tolist(), damping, air.drag, lift)
-        return np.array(p1), np.array(v1), None
+def rk4_stages(v, h, gravity, damping, air):
+    """RK4's stage velocities after the first, (v2, v3, v4), and its four accelerations."""
     k1 = drag_acceleration(v, gravity, damping, air)
     v2 = v + 0.5 * h * k1
     k2 = drag_acceleration(v2, gravity, damping, air)
@@ -68,6 +63,17 @@ def rk4_step(p, v, h, gravity, damping, air, with_jacobian):
     k3 = drag_acceleration(v3, gravity, damping, air)
     v4 = v + h * k3
     k4 = drag_acceleration(v4, gravity, damping, air)
+    return (v2, v3, v4), (k1, k2, k3, k4)
+
+
+def rk4_step(p, v, h, gravity, damping, air, with_jacobian):
+    """One classical RK4 step of p' = v, v' = g - damping v - drag |v| v + lift v; with the
+    exact derivative of this discrete map if asked (the field does not depend on p)."""
+    if not with_jacobian and v.size == 3:
+        lift = None if air.lift is None else air.lift.ravel().tolist()
+        p1, v1 = rk4_floats(p.tolist(), v.tolist(), h, gravity.tolist(), damping, air.drag, lift)
+        return np.array(p1), np.array(v1), None
+    (v2, v3, v4), (k1, k2, k3, k4) = rk4_stages(v, h, gravity, damping, air)
     p1 = p + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
     v1 = v + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     if not with_jacobian:

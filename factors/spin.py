@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from factors.air import (Air, contact_within, cross_matrix, drag_acceleration,
-                         drag_acceleration_jacobian, rk4_floats)
+                         drag_acceleration_jacobian, rk4_floats, rk4_stages)
 from factors.bounce import Bounce
 from factors.jacobians import DEFAULT_STEP, FactorError
 
@@ -163,13 +163,7 @@ class SpinningBall:
             lift = None if air.lift is None else air.lift.ravel().tolist()
             p1, v1 = rk4_floats(p.tolist(), v.tolist(), h, g.tolist(), d, air.drag, lift)
             return np.array(p1 + v1 + w.tolist()), None
-        k1 = drag_acceleration(v, g, d, air)
-        v2 = v + 0.5 * h * k1
-        k2 = drag_acceleration(v2, g, d, air)
-        v3 = v + 0.5 * h * k2
-        k3 = drag_acceleration(v3, g, d, air)
-        v4 = v + h * k3
-        k4 = drag_acceleration(v4, g, d, air)
+        (v2, v3, v4), (k1, k2, k3, k4) = rk4_stages(v, h, g, d, air)
         out = np.concatenate([p + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4),
                               v + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), w])
         eye = np.eye(3)

@@ -36,7 +36,7 @@ def refine(problem: Problem, seeder: Problem, want_covariances: bool,
     another model's: the paper's Fig. 5) where there is none."""
     if start is None:
         start = ransac_start(problem, seeder)
-    obs, model, times, row_time = problem.obs, problem.model, problem.times, problem.row_time
+    model, row_time = problem.model, problem.row_time
     threshold = problem.settings.gate_sigmas or CHI_GATE[problem.measure.size]
     space = model.parameters
     rows, noise = start.rows, start.noise

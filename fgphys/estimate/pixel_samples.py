@@ -34,7 +34,7 @@ FLOOR_TOLERANCE_M = 0.01
 
 
 def free_flight_through(rays, tau_s: np.ndarray, gravity: np.ndarray,
-                        damping: float = 0.0) -> np.ndarray | None:
+                        damping: float = 0.0) -> tuple[np.ndarray, float] | None:
     """The state at tau = 0 whose positions at `tau_s` lie on the viewing rays (origin, unit
     direction), in free flight with linear damping (p0 + a(tau) v0 + b(tau) g, linear in
     the state), by least squares: (state, the rays' misses in metres), or None where the
@@ -129,7 +129,6 @@ def pixel_hypotheses(problem, sample, threshold: float) -> list[np.ndarray]:
     a free-flight guess, and for a model with a floor from a guess with a bounce between
     them (none of either that has no solution, or one behind a camera)."""
     obs, dyn, measure = problem.obs, problem.model.dynamics, problem.measure
-    times, row_time = problem.times, problem.row_time
     which = problem.which(sample)
     rays = [measure.cameras[c].ray(obs.uv_px[r]) for r, c in zip(sample, which)]
     t_sample = obs.t_s[sample]

@@ -66,7 +66,7 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
     if model.spec.floor and scene.floor_height is None:
         result = replace(result, notes=result.notes + (NO_FLOOR,))
     if obs.pixels:
-        check_in_view(measure, problem, result)
+        check_in_view(problem, result)
         result = replace(result, uv_px=reprojected(measure, scene, result.p_world))
     return result
 

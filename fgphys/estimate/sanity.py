@@ -45,10 +45,11 @@ def check_against_scene(obs: Observations, scene: Scene, model) -> None:
                              f"{margin:.3g} m inside the box: is its center or size wrong?")
 
 
-def check_in_view(measure, problem, result) -> None:
-    """EstimationError where an estimate from pixels (a fgphys.estimate.measurement.Pixels)
-    has the ball behind the camera that saw it, or under the scene's floor, at a time it was
+def check_in_view(problem, result) -> None:
+    """EstimationError where an estimate from pixels (`problem.measure`, a
+    fgphys.estimate.measurement.Pixels) has the ball behind the camera that saw it, or under the scene's floor, at a time it was
     seen: the model does not fit what the cameras saw, and the depth is nonsense."""
+    measure = problem.measure
     rows = np.flatnonzero(result.inlier[problem.row_time] == 1.0)
     rows = rows[problem.obs.observed[rows]]
     p = result.p_world[problem.row_time[rows]]

@@ -19,7 +19,7 @@ from fgphys.estimate.noise import Noise, initial_noise
 from fgphys.estimate.problem import Problem, Start
 from fgphys.estimate.ransac import RansacResult, ransac
 from fgphys.estimate.solve import MULTI_START, multi_start, solve
-from fgphys.estimate.states import gradient, states_for
+from fgphys.estimate.states import states_for
 from fgphys.io.observations import Observations
 
 SEED_WINDOW_TIMES = 100  # beyond twice this many times, a local model is seeded by windows

@@ -187,13 +187,12 @@ def check_track_scene(scene: Scene, source: str = "scene") -> tuple[tuple, int]:
     if scene.camera is None:
         raise InputError("a video needs a [camera] table (kind = \"planar\", origin_px, "
                          "and px_per_m or a ball radius; or kind = \"pinhole\")", source)
-    if scene.camera.pinhole:
-        pass  # a 3D world (the scene's parser holds it)
-    elif scene.dim != 2:
-        raise InputError("fgphys track with a planar camera estimates in the image plane: "
-                         "world.gravity needs 2 numbers (gravity along -y)", source)
-    elif scene.camera.origin_px is None:
-        raise InputError("camera.origin_px: missing (the pixel of the world origin)", source)
+    if not scene.camera.pinhole:  # a pinhole camera's 3D world the scene's parser holds
+        if scene.dim != 2:
+            raise InputError("fgphys track with a planar camera estimates in the image plane: "
+                             "world.gravity needs 2 numbers (gravity along -y)", source)
+        if scene.camera.origin_px is None:
+            raise InputError("camera.origin_px: missing (the pixel of the world origin)", source)
     if scene.track.first_bbox is None:
         raise InputError("track.first_bbox: missing (the ball's box [x, y, w, h] in pixels)",
                          source)

@@ -10,7 +10,7 @@ Memory is bounded by the lag and that buffer, whatever the length of the stream.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import gtsam
@@ -24,6 +24,7 @@ from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
 from fgphys.estimate.smoother import smooth
+from fgphys.estimate.ransac import PAPER_THRESHOLD_FRACTION
 from fgphys.estimate.stream_buffer import SEED_WINDOW, ObservationBuffer
 from fgphys.estimate.solve import AFFINE_MARGIN_SIGMAS
 from fgphys.io.scene import Scene, load_scene
@@ -40,6 +41,14 @@ LOST_AFTER = 3  # consecutive observed times rejected before the track counts as
 # observations cannot tell a loose dynamics from outliers, and the physics is the better bet.
 STREAM_Q_FLOOR = 1e-4
 STREAM_Q_CAP = 0.1
+# A seed that failed is tried again once the buffer has this many more observed times,
+# doubling with each failure in a row: a step that seeds costs a batch solve, and retrying
+# at every step after a loss made the stream's tail (measured: 25 seeds, 8 in a row at
+# 300-400 ms each, in 3,000 steps)
+RESEED_BACKOFF = 1
+# the seed's RANSAC threshold at least this many noise sigmas (the buffer's robust scale):
+# the 99% radius of a 3D Gaussian is 3.4 sigma
+SEED_THRESHOLD_SIGMAS = 3.4
 
 
 @dataclass(frozen=True)
@@ -48,9 +57,13 @@ class StreamEstimate:
     p_world: np.ndarray  # NaN before anything was observed
     v_world: np.ndarray  # NaN until the track is seeded
     covariance: np.ndarray | None  # state covariance, once seeded
-    inlier: bool | None  # None: nothing observed at t_s
-    chosen: int | None  # index of the candidate used at t_s
+    # None: nothing observed at t_s, or not yet seeded (nothing has tested the candidates)
+    inlier: bool | None
+    chosen: int | None  # index of the candidate used (or, before a seed, guessed) at t_s
     seeded: bool
+    # standard deviations of p_world: the marginal's once seeded; before, the radius within
+    # which the buffered observations agree with the guess (NaN with no guess)
+    sd_world: np.ndarray | None = None
 
 
 class FixedLagSmoother:
@@ -84,6 +97,13 @@ class FixedLagSmoother:
         self._smoother = None
         self._seed_min = SEED_MIN_TIMES  # observed times a seed needs (more after a loss)
         self._next_seed = SEED_MIN_TIMES  # observed times at which to refresh the seed
+        self._failed_seeds = 0  # in a row: each doubles the wait before the next try
+        self._observed = 0  # observed times so far (the buffer's count stops at its window)
+        self._retry_at = 0  # the observed count at which to try a failed seed again
+        # the seed's batch solve: the stream's model and parameters are as configured, so
+        # it looks for no impulses and detects nothing (the stream itself handles a loss)
+        self._seed_scene = replace(scene, estimator=replace(scene.estimator, detect=(),
+                                                            detect_impulses=False))
         self._rejected_run = 0
         self._run_start_t = -math.inf
         self._key = -1
@@ -104,19 +124,23 @@ class FixedLagSmoother:
             raise InputError(f"time {t_s!r} does not come after {self._t_last!r}")
         z, w = self._candidates(p_candidates, scores)
         self._buffer.append(t_s, z, w)
-        if self._smoother is None or (self._buffer.observed >= self._next_seed
-                                      and self._next_seed <= SEED_WINDOW):
-            estimate = self._seed(t_s)
+        self._observed += bool(len(z))
+        if self._smoother is None:
+            estimate = self._seed(t_s) if self._observed >= self._retry_at else None
+            self._t_last = t_s
+            return estimate if estimate is not None else self._unseeded(t_s, z, w)
+        if self._buffer.observed >= self._next_seed and self._next_seed <= SEED_WINDOW:
+            estimate = self._seed(t_s, refresh=True)
             if estimate is not None:
                 self._t_last = t_s
                 return estimate
-            self._t_last = t_s
-            return self._unseeded(t_s, z, w)
+            self._next_seed *= 2  # the running smoother goes on; refresh later
         try:
             estimate = self._step(t_s, z, w)
         except RuntimeError:
-            # GTSAM could not factor the window (or a factor failed): start again from the
-            # buffer rather than let one bad step end the stream
+            # GTSAM could not factor the window (or a step failed its check, the window
+            # solved again too): start again from the buffer rather than let one bad step
+            # end the stream
             self._smoother = None
             self._key += 1
             estimate = self._seed(t_s) or self._unseeded(t_s, z, w)
@@ -186,39 +210,38 @@ class FixedLagSmoother:
         return np.gradient(states[:, :self.dim], t, axis=0)
 
     def _unseeded(self, t_s, z, w):
-        """Before a seed: RANSAC in miniature over the buffer. Every pair of buffered
-        observations gives the model's trajectory through it; the one most observations
-        agree with (within the paper's threshold, 14% of the buffered extent) wins, ties
-        to the slowest (an outlier in a pair implies a wild speed). The estimate is the
-        candidate at t that agrees with it, else its prediction; with under three
-        observations, the best-scored candidate as it is."""
+        """Before a seed: RANSAC in miniature over the buffer. Every pair of the recent
+        buffered observations gives the model's trajectory through it; the one most
+        observations agree with (within the paper's threshold, 14% of the buffered extent)
+        wins, ties to the slowest (an outlier in a pair implies a wild speed). The guess is
+        the candidate at t that agrees with it, else its prediction, with that threshold as
+        its spread; with under three observed times nothing can tell the ball from an
+        outlier, and there is no guess. No candidate is called an inlier before a seed."""
         nan = np.full(self.dim, np.nan)
         best = self._buffer.hypothesis(self._judge)
         if best is None:
-            if not len(z):
-                return StreamEstimate(t_s, nan, nan, None, None, None, False)
-            chosen = int(np.argmax(w))
-            return StreamEstimate(t_s, z[chosen].copy(), nan, None, True, chosen, False)
+            return StreamEstimate(t_s, nan, nan, None, None, None, False, nan)
         state, t_a, threshold = best
         predicted = self._judge.step(state, t_s - t_a)[:self.dim]
+        sd = np.full(self.dim, threshold)
         if not len(z):
-            return StreamEstimate(t_s, predicted, nan, None, None, None, False)
+            return StreamEstimate(t_s, predicted, nan, None, None, None, False, sd)
         distance = np.linalg.norm(z - predicted, axis=1)
         chosen = int(np.argmin(distance))
-        if distance[chosen] <= threshold:
-            return StreamEstimate(t_s, z[chosen].copy(), nan, None, True, chosen, False)
-        return StreamEstimate(t_s, predicted, nan, None, False, chosen, False)
+        guess = z[chosen].copy() if distance[chosen] <= threshold else predicted
+        return StreamEstimate(t_s, guess, nan, None, None, chosen, False, sd)
 
-    def _seed(self, t_s):
-        """Batch-solve the buffer and start a new fixed-lag smoother from its solution."""
+    def _seed(self, t_s, refresh: bool = False):
+        """Batch-solve the buffer and start a new fixed-lag smoother from its solution;
+        None where it cannot (a refresh that cannot leaves the running smoother as it is)."""
         obs = self._buffer.observations()
         observed = int(np.unique(obs.t_s[obs.observed]).size)
         if observed < self._seed_min:
             return None
         try:
-            result = smooth(obs, self.scene, self.model.name)
+            result = smooth(obs, self._seed_scene_now(obs), self.model.name)
         except (InputError, EstimationError):
-            return None  # try again at the next time
+            return None if refresh else self._seed_failed()
         previous = (self.sigma, self.q)
         self.sigma = result.obs_sigma
         self.q = result.process_noise
@@ -234,13 +257,36 @@ class FixedLagSmoother:
             self._start(result.t_s, states, obs, result)
         except RuntimeError:  # GTSAM could not factor the seed: wait for more data
             self.sigma, self.q = previous
-            return None
+            return None if refresh else self._seed_failed()
+        self._failed_seeds = self._retry_at = 0
         self._seed_min = SEED_MIN_TIMES
         self._next_seed = 2 * observed
         self._rejected_run = 0
         return self._estimate(t_s, result.inlier[-1], result.chosen_row[-1], obs)
 
-    def _start(self, times, states, obs, result):
+    def _seed_scene_now(self, obs):
+        """The seed's scene: RANSAC's threshold, where the scene leaves it to the paper's
+        rule (14% of the observations' extent), no tighter than SEED_THRESHOLD_SIGMAS of
+        the buffer's noise: a short buffer spans little more than its noise, and a
+        threshold inside the noise keeps a few points that agree by chance, a noise
+        estimate from them far too small and a stream that then rejects the ball."""
+        settings = self._seed_scene.estimator
+        scale = settings.obs_sigma or self._buffer.noise_scale()
+        if settings.ransac_threshold is None and scale is not None:
+            z = obs.p_world[obs.observed]
+            paper = PAPER_THRESHOLD_FRACTION * float(np.linalg.norm(np.ptp(z, axis=0)))
+            settings = replace(settings, ransac_threshold=max(paper, SEED_THRESHOLD_SIGMAS * scale))
+        return replace(self._seed_scene, estimator=settings)
+
+    def _seed_failed(self):
+        """Wait RESEED_BACKOFF x 2^(failures in a row - 1) more observed times (at most
+        RESEED_MIN_TIMES: the stream must not stay unseeded for long) before trying again."""
+        self._failed_seeds += 1
+        wait = min(RESEED_BACKOFF * 2 ** (self._failed_seeds - 1), RESEED_MIN_TIMES)
+        self._retry_at = self._observed + wait
+        return None
+
+    def _new_smoother(self):
         if self.backend == "isam2":
             params = gtsam.ISAM2Params()
             # Gauss-Newton (iSAM2's Dogleg was seen to return wild steps after a contact);
@@ -252,11 +298,13 @@ class FixedLagSmoother:
             # by a slot per step for ever (measured: 89,912 slots after 30,000 steps)
             params.findUnusedFactorSlots = True
             params.relinearizeSkip = 1
-            smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
-        else:
-            smoother = gtsam.BatchFixedLagSmoother(self.lag_s)
+            return gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
+        return gtsam.BatchFixedLagSmoother(self.lag_s)
+
+    def _start(self, times, states, obs, result):
+        smoother = self._new_smoother()
         base = self._key + 1
-        self._linear_steps = {}
+        running, self._linear_steps = self._linear_steps, {}
         factors = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         stamps = {}
@@ -271,7 +319,11 @@ class FixedLagSmoother:
         _, row_time = obs.times()
         for r in rows:
             factors.add(self._observation_factor(base + int(row_time[r]), obs.p_world[r], obs.score[r]))
-        smoother.update(factors, values, stamps)
+        try:
+            smoother.update(factors, values, stamps)
+        except RuntimeError:
+            self._linear_steps = running  # the running smoother's, if any, goes on
+            raise
         self._smoother = smoother
         self._key = base + len(times) - 1
         self._x_last = states[-1]
@@ -313,19 +365,19 @@ class FixedLagSmoother:
 
     def _restore_contacts(self):
         """The linear steps of the window whose estimate no longer flies free get the
-        model's factor back (a bounce the prediction did not see coming)."""
+        model's factor back (a bounce the prediction did not see coming); whether any did."""
         stamps = self._smoother.timestamps()
         live = [(i, j, dt) for j, (i, dt) in self._linear_steps.items()
                 if graphs.state_key(i) in stamps]
         self._linear_steps = {j: (i, dt) for i, j, dt in live}
         if not live:
-            return
+            return False
         states = np.array([self._smoother.calculateEstimateVector(graphs.state_key(i))
                            for i, _, _ in live])
         free = graphs.free_steps(self.dyn, states, [dt for _, _, dt in live], 0.0)
         contact = [step for step, ok in zip(live, free) if not ok]
         if not contact:
-            return
+            return False
         pairs = {(graphs.state_key(i), graphs.state_key(j)) for i, j, _ in contact}
         window = self._smoother.getFactors()
         slots = [k for k in range(window.size())
@@ -336,6 +388,7 @@ class FixedLagSmoother:
                                         self._dynamics_noise().noise_model(dt)))
             del self._linear_steps[j]
         self._smoother.update(factors, gtsam.Values(), {}, slots)
+        return True
 
     def _observation_factor(self, k, z, w):
         settings = self.scene.estimator
@@ -377,12 +430,42 @@ class FixedLagSmoother:
             self._rejected_run = 0 if inlier else self._rejected_run + 1
         values = gtsam.Values()
         values.insert(key, x_pred)
+        before = self._smoother.calculateEstimate()  # (about 2% of a step)
         self._smoother.update(factors, values, {key: t_s})
-        self._restore_contacts()
+        if self._restore_contacts() and affine is not None:
+            # the bounce the free-flight prediction missed: check against the model's own
+            x_prior = self._smoother.calculateEstimateVector(graphs.state_key(self._key - 1))
+            x_pred, jac = self.dyn.step_and_jacobian(x_prior, dt)
+            cov_pred = jac @ cov_prev @ jac.T + self._dynamics_noise().covariance(dt)
         estimate = self._estimate(t_s, inlier, chosen, None)
         used = (z[chosen], w[chosen]) if inlier else None
-        self._check_update(x_pred, cov_pred, used)
+        try:
+            self._check_update(x_pred, cov_pred, used)
+        except RuntimeError:
+            estimate = self._resolve_window(before, key, x_pred, t_s, inlier, chosen)
+            self._check_update(x_pred, cov_pred, used)
         return estimate
+
+    def _resolve_window(self, before, key, x_pred, t_s, inlier, chosen):
+        """A contact step whose Gauss-Newton update failed its check (it landed on the
+        other branch of the bounce): the window's graph solved by Levenberg-Marquardt from
+        the estimate before the step (the new state at its prediction), and the smoother
+        started again from that, its factors and marginal prior kept: a solve the size of
+        the window, where a new seed (a batch solve of the buffer, often failing the same
+        way at its first step) costs ten times more."""
+        graph = self._window_graph()
+        stamps = self._smoother.timestamps()
+        initial = gtsam.Values()
+        for k in stamps.keys():
+            initial.insert(k, before.atVector(k) if before.exists(k) else x_pred)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.scene.estimator.max_iterations)
+        params.setRelativeErrorTol(self.scene.estimator.relative_tolerance)
+        values = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
+        smoother = self._new_smoother()
+        smoother.update(graph, values, {k: stamps[k] for k in stamps.keys()})
+        self._smoother = smoother
+        return self._estimate(t_s, inlier, chosen, None)
 
     def _check_update(self, x_pred, cov_pred, used):
         """One Gauss-Newton step on a bounce can land on another branch of the contact. A
@@ -422,7 +505,8 @@ class FixedLagSmoother:
             inlier = None if inlier != inlier else bool(inlier == 1.0)
             chosen = None if chosen < 0 else int(chosen - np.flatnonzero(obs.t_s == t_s)[0])
         v = x[self.dim:2 * self.dim] if self.dyn.state_dim > self.dim else self._cd_velocity(t_s)
-        return StreamEstimate(t_s, x[:self.dim].copy(), v, cov, inlier, chosen, True)
+        sd = np.sqrt(np.clip(np.diag(cov)[:self.dim], 0.0, None))
+        return StreamEstimate(t_s, x[:self.dim].copy(), v, cov, inlier, chosen, True, sd)
 
     def _cd_velocity(self, t_s):
         if self._key < 1:

@@ -14,6 +14,10 @@ from fgphys.estimate.ransac import PAPER_THRESHOLD_FRACTION, solve_two_points
 from fgphys.io.observations import Observations
 
 SEED_WINDOW = 40  # observed times kept for seeding and noise estimation (bounded memory)
+# observed times the guess before a seed looks at: its pairs cost O(n^3) model steps, and
+# before the first seed (or after a loss, when seeds fail) it runs at every step
+HYPOTHESIS_TIMES = 12
+MIN_SECOND_DIFFERENCES = 4  # per axis, for a noise scale from the buffer
 
 
 class ObservationBuffer:
@@ -53,13 +57,34 @@ class ObservationBuffer:
         return Observations(np.array(rows_t), np.array(rows_p).reshape(-1, self.dim),
                             np.array(rows_w))
 
+    def noise_scale(self) -> float | None:
+        """A robust scale of the observation noise (m) from the buffer's second differences
+        (each time's best-scored candidate; at a steady rate a second difference is the
+        acceleration's share plus noise of variance 6 sigma^2, the share small next to it
+        at a tracker's rate): the MAD of all axes' differences, None with under
+        MIN_SECOND_DIFFERENCES of them (each outlier spoils three)."""
+        best = [(t, z[int(np.argmax(w))]) for t, z, w in self._entries if len(z)]
+        if len(best) < 3:
+            return None
+        t = np.array([b[0] for b in best])
+        p = np.array([b[1] for b in best])
+        dt = np.diff(t)
+        steady = np.abs(dt[1:] - dt[:-1]) <= 0.25 * np.minimum(dt[1:], dt[:-1])
+        second = (p[2:] - 2.0 * p[1:-1] + p[:-2])[steady]
+        if len(second) < MIN_SECOND_DIFFERENCES:
+            return None
+        # about each axis's median (gravity's share is along one axis)
+        mad = float(np.median(np.abs(second - np.median(second, axis=0))))
+        return 1.4826 * mad / np.sqrt(6.0)
+
     def hypothesis(self, dyn):
-        """(state, its time, the threshold): the trajectory of `dyn` through a pair of
-        buffered observations that most of them agree with (within the paper's threshold,
+        """(state, its time, the threshold): the trajectory of `dyn` through a pair of the
+        last HYPOTHESIS_TIMES buffered observed times that most of them agree with (within the paper's threshold,
         14% of the buffered extent), ties to the slowest (an outlier in a pair implies a
         wild speed); None with under three observed times or a model without velocity."""
-        rows = [(t, p) for t, zz, _ in self._entries for p in zz]
-        if len({t for t, _ in rows}) < 3 or dyn.state_dim == self.dim:
+        recent = [entry for entry in self._entries if len(entry[1])][-HYPOTHESIS_TIMES:]
+        rows = [(t, p) for t, zz, _ in recent for p in zz]
+        if len(recent) < 3 or dyn.state_dim == self.dim:
             return None
         t_rows = np.array([t for t, _ in rows])
         p_rows = np.array([p for _, p in rows])

@@ -75,3 +75,53 @@ def tuned_cv_rts(t_s, z_world, sigma, score_fn, causal: bool = False):
             if best is None or score < best[0]:
                 best = (score, positions, q, gate)
     return best[1], best[2], best[3]
+
+
+def filterpy_cv_filter(t_s, z_world, sigma: float, q: float,
+                       gate: float | None = None) -> np.ndarray:
+    """filterpy's KalmanFilter, constant velocity per axis (continuous white-noise
+    acceleration of spectral density q), started at the first observation with the
+    covariance cv_rts starts with; an observation whose innovation exceeds `gate` sigmas
+    (chi-square style: gate^2 d) is skipped. Returns the causal positions (T, d)."""
+    from filterpy.common import Q_continuous_white_noise
+    from filterpy.kalman import KalmanFilter
+
+    t_s = np.asarray(t_s, float)
+    n, d = z_world.shape
+    observed = np.flatnonzero(~np.isnan(z_world[:, 0]))
+    kf = KalmanFilter(dim_x=2 * d, dim_z=d)
+    kf.x = np.zeros(2 * d)
+    kf.x[0::2] = z_world[observed[0]]
+    spread = np.nanmax(z_world, axis=0) - np.nanmin(z_world, axis=0)
+    big = (10.0 * float(np.max(spread)) + 10.0 * sigma) ** 2
+    kf.P = np.diag(np.tile([big, big / max(t_s[-1] - t_s[0], 1e-9) ** 2], d))
+    kf.H = np.zeros((d, 2 * d))
+    kf.H[np.arange(d), 2 * np.arange(d)] = 1.0
+    kf.R = sigma ** 2 * np.eye(d)
+    out = np.empty((n, d))
+    for k in range(n):
+        dt = t_s[k] - t_s[k - 1] if k else 0.0
+        if dt > 0:
+            kf.F = np.kron(np.eye(d), np.array([[1.0, dt], [0.0, 1.0]]))
+            kf.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=d)
+            kf.predict()
+        if not np.isnan(z_world[k, 0]):
+            y = z_world[k] - kf.H @ kf.x
+            S = kf.H @ kf.P @ kf.H.T + kf.R
+            if gate is None or float(y @ np.linalg.solve(S, y)) <= gate ** 2 * d:
+                kf.update(z_world[k])
+        out[k] = kf.x[0::2]
+    return out
+
+
+def tuned_filterpy_filter(t_s, z_world, sigma, score_fn):
+    """filterpy_cv_filter with the (q, gate) that minimises `score_fn(positions)`: the
+    causal baseline tuned to its best by an oracle. Returns (positions, q, gate)."""
+    best = None
+    for gate in GATES:
+        for q in Q_GRID:
+            positions = filterpy_cv_filter(t_s, z_world, sigma, q, gate)
+            score = score_fn(positions)
+            if best is None or score < best[0]:
+                best = (score, positions, q, gate)
+    return best[1], best[2], best[3]

@@ -120,3 +120,40 @@ def table_tennis_flight(rng: np.random.Generator, variant: str = "exact"):
         truth = simulate_with_hits(truth_scene, p0, v0, t_s, (hit,), drag=drag)
     obs, outlier = observe(truth, rng, 0.004, 0.05, outlier_margin=0.3)
     return truth, obs, outlier, drag, spin
+
+
+# The streaming cases (`scripts/evaluate_stream.py`): what a live user meets, each 30 Hz
+STREAM_CASES = ("throws-10", "outliers-25-inelastic", "heavy-tails", "gap-over-bounce", "drag",
+                "many-bounces-300", "no-floor")
+STREAM_RATE_HZ = 30.0
+
+
+def stream_case(name: str, rng: np.random.Generator) -> Case:
+    """A paper-like 3 s throw at 30 Hz (0.1 m noise) with one difficulty: 10% outliers;
+    25% with inelastic bounces (e = 0.7); Student-t noise (3 dof); no observations for
+    0.2 s either side of a bounce; unmodelled drag (0.05 1/m); 300 steps of an elastic ball
+    bouncing on; free flight in a scene without a floor."""
+    if name not in STREAM_CASES:
+        raise ValueError(f"unknown case {name!r}")
+    rate, dof, drag, e, steps, gaps = 0.10, None, 0.0, 1.0, 90, ()
+    if name == "outliers-25-inelastic":
+        rate, e = 0.25, 0.7
+    elif name == "heavy-tails":
+        rate, dof = 0.0, 3.0
+    elif name == "drag":
+        drag = 0.05
+    elif name == "many-bounces-300":
+        steps, rate = 300, 0.05
+    scene = paper_3d_scene(restitution=e)
+    if name == "no-floor":
+        scene = replace(scene, floor_height=None)
+    t_s = np.arange(steps) / STREAM_RATE_HZ
+    p0, v0 = paper_3d_start(rng)
+    if name == "many-bounces-300":
+        p0, v0 = np.array([-4.0, 0.0, 3.0]), np.array([0.3, 0.1, 4.0])
+    truth = simulate(scene, p0, v0, t_s, drag=drag)
+    if name == "gap-over-bounce":
+        low = 6 + int(np.argmin(truth.p_world[6:-6, 2]))
+        gaps = ((t_s[low] - 0.2, t_s[low] + 0.2),)
+    obs, outlier = observe(truth, rng, SIGMA_M, rate, gaps=gaps, heavy_tail_dof=dof)
+    return Case(scene, truth, obs, outlier, np.r_[p0, v0], drag == 0.0 and dof is None)

@@ -132,11 +132,15 @@ def test_causal_estimate_beats_tuned_forward_kalman_filter(name):
         case = synthetic_case(name, np.random.default_rng(seed))
         estimates = _stream(FixedLagSmoother(case.scene, "bounce-local", 0.5), case.obs)
         p = np.array([e.p_world for e in estimates])
-        p = np.where(np.isnan(p), 0.0, p)  # an unseeded gap counts as a miss, not a skip
-        ours.append(rms(p, case.truth.p_world))
+        # no position only where nothing can tell the ball from an outlier: the first two
+        # observed times; both are scored over the rows the stream answered
+        has = ~np.isnan(p[:, 0])
+        assert np.sum(~has) <= 2 + np.sum(np.isnan(case.obs.p_world[:3, 0]))
+        ours.append(rms(p[has], case.truth.p_world[has]))
         times, z = first_candidate(case.obs.t_s, case.obs.p_world)
-        kf, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda q: rms(q, case.truth.p_world), causal=True)
-        reference.append(rms(kf, case.truth.p_world))
+        kf, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda q: rms(q[has], case.truth.p_world[has]),
+                                causal=True)
+        reference.append(rms(kf[has], case.truth.p_world[has]))
     ours, reference = np.array(ours), np.array(reference)
     assert np.sqrt(np.mean(ours ** 2)) < np.sqrt(np.mean(reference ** 2)), (ours, reference)
     assert np.mean(ours < reference) >= 5 / 6, (ours, reference)

@@ -46,13 +46,17 @@ def build_parser() -> argparse.ArgumentParser:
     smooth.set_defaults(run=_smooth)
 
     stream = sub.add_parser("stream", help="the fixed-lag smoother over one observations CSV")
-    stream.add_argument("observations", help="OBS.csv")
+    stream.add_argument("observations", help="OBS.csv, or - for rows read live from standard "
+                        "input (one row per time, each estimated as it arrives)")
     stream.add_argument("--config", required=True, help="SCENE.toml")
     stream.add_argument("--model", required=True, help=LOCAL_MODELS_HELP)
     stream.add_argument("--lag", required=True, type=float, help="smoother lag (seconds)")
-    stream.add_argument("--out", required=True, help="EST.csv to write: the causal estimates")
+    stream.add_argument("--out", required=True, help="EST.csv to write: the causal estimates "
+                        "(- for standard output, each row flushed as it is made)")
     stream.add_argument("--backend", default="isam2", help="isam2 (default) or batch")
     stream.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
+    stream.add_argument("--connect", metavar="ADDRESS", help="a running rerun viewer or server "
+                        "to log to as estimates are made (e.g. rerun+http://127.0.0.1:9876/proxy)")
     stream.set_defaults(run=_stream)
 
     track = sub.add_parser("track", help="estimate the ball's trajectory in a video")
@@ -171,17 +175,23 @@ def _stream(args) -> int:
     from fgphys.io.observations import read_observations
     from fgphys.io.scene import load_scene
     from fgphys.rerun_log import optional_log
-    from fgphys.stream import stream_to_csv
+    from fgphys.stream import stream_live, stream_to_csv
 
     scene = load_scene(args.config)
-    check_output_path(args.out)
+    target = sys.stdout if args.out == "-" else args.out
+    if target is not sys.stdout:
+        check_output_path(args.out)
     rrd = _rrd_path(args)
-    obs = read_observations(args.observations, scene)
-    with optional_log(rrd, scene.dim) as log:
-        count, inliers = stream_to_csv(obs, scene, args.model, args.lag, args.out,
-                                       args.backend, log)
-        if log:
-            log.log_observations(obs)
+    obs = None if args.observations == "-" else read_observations(args.observations, scene)
+    with optional_log(rrd, scene.dim, connect=args.connect) as log:
+        if obs is None:
+            count, inliers = stream_live(sys.stdin, scene, args.model, args.lag, target,
+                                         args.backend, log)
+        else:
+            count, inliers = stream_to_csv(obs, scene, args.model, args.lag, target,
+                                           args.backend, log)
+            if log:
+                log.log_observations(obs)
     print(f"{args.model}: {count} times streamed with a {args.lag:g} s lag, {inliers} inliers "
           f"-> {args.out}", file=sys.stderr)
     _print_log(rrd)
@@ -241,7 +251,8 @@ def _rrd_path(args) -> str | None:
         return None
     if args.rrd == "":
         Path("logs").mkdir(exist_ok=True)
-        return str(Path("logs") / (Path(args.out).stem + ".rrd"))
+        stem = "stream" if args.out == "-" else Path(args.out).stem
+        return str(Path("logs") / (stem + ".rrd"))
     check_output_path(args.rrd)
     return args.rrd
 

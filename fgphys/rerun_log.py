@@ -91,9 +91,13 @@ def blueprint(dim: int, models: list[str], focus: list[str], costs: list[str],
 
 
 class RunLog:
-    def __init__(self, path: str | Path, dim: int, focus: tuple[str, ...] = (),
-                 application_id: str = "fgphys"):
-        self.path = Path(path)
+    """The run's rerun recording: to an .rrd file at `path` (written whole when the run
+    succeeds), and/or live to a running viewer or server at `connect` (a gRPC URL such as
+    rerun+http://127.0.0.1:9876/proxy)."""
+
+    def __init__(self, path: str | Path | None, dim: int, focus: tuple[str, ...] = (),
+                 application_id: str = "fgphys", connect: str | None = None):
+        self.path = None if path is None else Path(path)
         self.dim = dim
         self.focus = list(focus)
         self.models: list[str] = []
@@ -102,9 +106,12 @@ class RunLog:
         self.video = False
         self.cameras: tuple[str, ...] = ()  # entity names of the cameras pixels were seen by
         self._causal: dict[str, list] = {}  # stream: the estimates as they were
-        self._tmp = temporary_beside(self.path)
+        self._tmp = None if self.path is None else temporary_beside(self.path)
         self.rec = rr.RecordingStream(application_id, recording_id="fgphys-run")
-        self.rec.save(self._tmp)
+        sinks = ([rr.GrpcSink(connect)] if connect else []) + \
+            ([rr.FileSink(self._tmp)] if self._tmp else [])
+        self.rec.set_sinks(*sinks)
+        self._live = bool(connect)  # a viewer watches as it goes: its layout up front
 
     # -- archetypes in the run's dimension --------------------------------------------
     def _points(self, p_world, **kwargs):
@@ -229,6 +236,8 @@ class RunLog:
                          static=True)
 
     def log_stream_step(self, model: str, k: int, estimate, candidates, step_ms: float) -> None:
+        if self._live and not self.stream:
+            self.rec.send_blueprint(blueprint(self.dim, [model], [model], [], True, False, ()))
         self._seen(model)
         self.stream = True
         if np.all(np.isfinite(estimate.p_world)):
@@ -243,9 +252,12 @@ class RunLog:
         taken = np.zeros(len(candidates), dtype=bool)
         if estimate.inlier and estimate.chosen is not None:
             taken[estimate.chosen] = True
+        # before a seed nothing was tested: those candidates are neither used nor rejected
+        untested = candidates if not estimate.seeded else candidates[:0]
+        rejected = candidates[~taken] if estimate.seeded else candidates[:0]
         self.rec.log(f"{base}/candidates/inlier", self._points(candidates[taken], colors=INLIER_COLOR))
-        self.rec.log(f"{base}/candidates/rejected",
-                     self._points(candidates[~taken], colors=OUTLIER_COLOR))
+        self.rec.log(f"{base}/candidates/rejected", self._points(rejected, colors=OUTLIER_COLOR))
+        self.rec.log(f"{base}/candidates/untested", self._points(untested, colors=OBS_COLOR))
         self.rec.log(f"plots/{model}/step_ms", rr.Scalars(float(step_ms)))
 
     def log_track(self, video_path, result) -> None:
@@ -317,11 +329,13 @@ class RunLog:
                                           self.costs, self.stream, self.video, self.cameras))
         self.rec.flush()
         self.rec.disconnect()
-        commit(self._tmp, self.path)
+        if self._tmp:
+            commit(self._tmp, self.path)
 
     def abandon(self) -> None:
         self.rec.disconnect()
-        discard(self._tmp)
+        if self._tmp:
+            discard(self._tmp)
 
     def __enter__(self) -> "RunLog":
         return self
@@ -335,12 +349,13 @@ class RunLog:
 
 
 @contextlib.contextmanager
-def optional_log(path, dim: int, focus: tuple[str, ...] = ()):
-    """A RunLog for `path` (closed on success, abandoned on failure), or None if no path."""
-    if not path:
+def optional_log(path, dim: int, focus: tuple[str, ...] = (), connect: str | None = None):
+    """A RunLog for `path` and/or `connect` (closed on success, abandoned on failure), or
+    None for neither."""
+    if not path and not connect:
         yield None
         return
-    with RunLog(path, dim, focus) as log:
+    with RunLog(path or None, dim, focus, connect=connect) as log:
         yield log
 
 

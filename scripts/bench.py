@@ -14,7 +14,10 @@ Keys (also printed as a table):
 - bullet_efficiency: the time raw pybullet (reset + the same substeps + read in a tight loop
   on the same client, measured right after each run) would take for the estimator's frame
   simulations, over the estimator's time (bullet-global and bullet-local, whole smooth).
-- stream_step_ms_p50, stream_step_ms_p95: a fixed-lag step, bounce-local, 30 Hz, 0.5 s lag.
+- stream_step_ms_p50, _p95, _p99, _max: every fixed-lag step (seeds, bounces, re-solves
+  included), bounce-local, 30 Hz, 0.5 s lag; stream_wall_ms_per_step: a whole `fgphys
+  stream` run of the same observations minus `fgphys smooth --model none` of them (the same
+  file read and written), per step, to set beside the p50.
 - global_sims_per_linearization: bullet-global's simulations per linearisation.
 - monocular_flight_over_points: one table-tennis flight (15 frames at 25 fps, a bounce, a
   spinning ball with drag estimated) smoothed from the pixels of one calibrated camera
@@ -27,9 +30,12 @@ Keys (also printed as a table):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -280,6 +286,9 @@ def bullet_efficiency(seeds: int):
 
 
 def stream_steps(steps: int):
+    """Every step of a stream (the seeds, bounces and re-solves included), and the whole
+    `fgphys stream` run of the same observations against `smooth --model none` of them
+    (reading and writing the same file), per step."""
     scene, truth, obs = bouncing_case(steps, seed=1)
     smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
     step_ms, estimates = [], []
@@ -287,12 +296,37 @@ def stream_steps(steps: int):
         began = time.perf_counter()
         estimates.append(smoother.add(t, z[None]).p_world)
         step_ms.append(1000.0 * (time.perf_counter() - began))
-    steady = np.array(step_ms[60:])  # after the seeds at 4, 8, 16 and 32 observed times
+    step_ms = np.array(step_ms)
     p = np.array(estimates)
     ok = ~np.isnan(p[:, 0])
-    return {"stream_step_ms_p50": float(np.median(steady)),
-            "stream_step_ms_p95": float(np.percentile(steady, 95)),
+    return {"stream_step_ms_p50": float(np.median(step_ms)),
+            "stream_step_ms_p95": float(np.percentile(step_ms, 95)),
+            "stream_step_ms_p99": float(np.percentile(step_ms, 99)),
+            "stream_step_ms_max": float(np.max(step_ms)),
+            "stream_wall_ms_per_step": _stream_wall_ms_per_step(scene, obs),
             "stream_causal_rms_m": rms(p[ok], truth.p_world[ok])}
+
+
+def _stream_wall_ms_per_step(scene: Scene, obs: Observations) -> float:
+    from fgphys.cli import main as cli
+    from fgphys.io.observations import write_observations
+
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        write_observations(folder / "obs.csv", obs)
+        (folder / "scene.toml").write_text(
+            f"[world]\ngravity = {list(scene.gravity)}\nfloor_height = {scene.floor_height}\n"
+            f"[ball]\nradius = {scene.radius}\nrestitution = {scene.restitution}\n")
+        common = [str(folder / "obs.csv"), "--config", str(folder / "scene.toml")]
+        seconds = {}
+        for name, args in (("none", ["smooth", *common, "--model", "none"]),
+                           ("stream", ["stream", *common, "--model", "bounce-local",
+                                       "--lag", "0.5"])):
+            began = time.perf_counter()
+            with contextlib.redirect_stderr(io.StringIO()):
+                cli([*args, "--out", str(folder / f"{name}.csv")])
+            seconds[name] = time.perf_counter() - began
+    return 1000.0 * (seconds["stream"] - seconds["none"]) / len(np.unique(obs.t_s))
 
 
 def monocular_flight(repeats: int):

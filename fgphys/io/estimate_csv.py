@@ -1,13 +1,16 @@
 """The estimate CSV (`EST.csv`): one row per distinct input time, `t`, position, velocity,
 orientation `qw,qx,qy,qz` and spin `wx,wy,wz` (world frame, rad/s) when orientation was
 observed, and `inlier` (1 used, 0 rejected, empty where nothing was observed), written
-atomically: whole from a batch result, or row by row (EstimateRowWriter) from a stream."""
+atomically: whole from a batch result, or row by row (EstimateRowWriter) from a stream, whose
+rows also carry the positions' standard deviations; from live input, each row flushed as it
+is made (LiveRowWriter)."""
 
 from __future__ import annotations
 
 import csv
 import math
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -73,20 +76,32 @@ def write_track_estimate(path: str | Path, frame: np.ndarray, uv_px: np.ndarray,
                                       for p, row in zip(pixels, rows)]))
 
 
+def stream_header(dim: int) -> list[str]:
+    """`stream`'s columns: the positions' standard deviations `sd_x,sd_y[,sd_z]` after them."""
+    header = estimate_header(dim)
+    return header[:1 + dim] + [f"sd_{a}" for a in AXES[:dim]] + header[1 + dim:]
+
+
+def stream_row(t_s, p_world, sd_world, v_world, inlier: bool | None) -> list[str]:
+    row = estimate_row(t_s, p_world, v_world, inlier)
+    dim = len(p_world)
+    return row[:1 + dim] + [format_number(s) for s in sd_world] + row[1 + dim:]
+
+
 class EstimateRowWriter:
-    """EST.csv written a row at a time into a temporary file beside `path`, renamed into
-    place by `commit()` (so memory stays constant, and a failed run leaves no file):
-    a context manager that discards the file unless committed."""
+    """`stream`'s EST.csv written a row at a time into a temporary file beside `path`,
+    renamed into place by `commit()` (so memory stays constant, and a failed run leaves no
+    file): a context manager that discards the file unless committed."""
 
     def __init__(self, path: str | Path, dim: int):
         self.path = path
         self._tmp = temporary_beside(path)
         self._handle = open(self._tmp, "w", newline="")
         self._writer = csv.writer(self._handle, lineterminator="\n")
-        self._writer.writerow(estimate_header(dim))
+        self._writer.writerow(stream_header(dim))
 
-    def write(self, t_s, p_world, v_world, inlier: bool | None) -> None:
-        self._writer.writerow(estimate_row(t_s, p_world, v_world, inlier))
+    def write(self, t_s, p_world, sd_world, v_world, inlier: bool | None) -> None:
+        self._writer.writerow(stream_row(t_s, p_world, sd_world, v_world, inlier))
 
     def commit(self) -> None:
         self._handle.close()
@@ -99,4 +114,32 @@ class EstimateRowWriter:
         if not self._handle.closed:
             self._handle.close()
         discard(self._tmp)  # nothing left once committed
+        return False
+
+
+class LiveRowWriter:
+    """`stream`'s EST.csv for live input: each row written and flushed as it is made, to an
+    open text stream (standard output) or a file opened in place; what was written stays,
+    also when a later input row is bad (a live consumer has read it already)."""
+
+    def __init__(self, target: str | Path | TextIO, dim: int):
+        self._owned = not hasattr(target, "write")
+        self._handle = open(target, "w", newline="") if self._owned else target
+        self._writer = csv.writer(self._handle, lineterminator="\n")
+        self._writer.writerow(stream_header(dim))
+        self._handle.flush()
+
+    def write(self, t_s, p_world, sd_world, v_world, inlier: bool | None) -> None:
+        self._writer.writerow(stream_row(t_s, p_world, sd_world, v_world, inlier))
+        self._handle.flush()
+
+    def commit(self) -> None:
+        self._handle.flush()
+
+    def __enter__(self) -> "LiveRowWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if self._owned:
+            self._handle.close()
         return False

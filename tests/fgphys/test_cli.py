@@ -158,10 +158,13 @@ def test_stream_round_trip(files):
                "bounce-local", "--lag", "0.5", "--out", out)
     assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader(open(out)))
-    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "inlier"]
+    assert list(rows[0]) == ["t", "x", "y", "z", "sd_x", "sd_y", "sd_z", "vx", "vy", "vz",
+                             "inlier"]
     assert len(rows) == 31 and rows[-1]["inlier"] == ""
     estimate = np.array([[float(r[a]) for a in "xyz"] for r in rows[10:30]])
     assert np.sqrt(np.mean(np.sum((estimate - truth.p_world[10:]) ** 2, 1))) < 0.2
+    sd = np.array([[float(r[f"sd_{a}"]) for a in "xyz"] for r in rows[10:30]])
+    assert np.all(sd > 0) and np.all(sd < 0.2)  # the noise is 0.1 m; smoothing shrinks it
     flags = np.array([r["inlier"] for r in rows[10:30]])
     assert np.all(flags[outlier[10:]] == "0")
 

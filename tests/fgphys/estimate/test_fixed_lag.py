@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fgphys.study.baselines import first_candidate, tuned_cv_rts
-from fgphys.study.cases import SIGMA_M, synthetic_case
+from fgphys.study.cases import SIGMA_M, stream_case, synthetic_case
 from fgphys.errors import InputError
 from fgphys.estimate.fixed_lag import FixedLagSmoother
 from fgphys.study.metrics import rms
@@ -189,3 +189,40 @@ def test_a_linear_step_that_moves_into_contact_gets_the_models_factor_back():
     seen = ~np.isnan(model[:, 0])
     assert rms(eager[seen], model[seen]) < 0.05 * 0.02
     assert rms(kept[seen], model[seen]) > 0.25 * 0.02
+
+
+@pytest.mark.parametrize("first_outlier", [0, 1])
+def test_no_row_claims_what_was_not_tested(first_outlier):
+    """An outlier 8 m off among the first rows (seen in use: the second row was the raw
+    outlier, flagged an inlier): with under three observed times there is no position;
+    until the seed no row is called an inlier; the outlier is never the estimate."""
+    case = stream_case("throws-10", np.random.default_rng(12))
+    assert not case.outlier[:8].any()  # the one outlier among the first rows is this one
+    z = case.obs.p_world.copy()
+    z[first_outlier] += np.array([8.0, 0.0, 0.0])
+    estimates = _stream(FixedLagSmoother(case.scene, "bounce-local", 0.5),
+                        dataclasses.replace(case.obs, p_world=z))
+    assert all(np.isnan(e.p_world).all() and np.isnan(e.sd_world).all() for e in estimates[:2])
+    seeded = np.array([e.seeded for e in estimates])
+    assert not seeded[0] and seeded[-1]
+    assert all(e.inlier is None for e, s in zip(estimates, seeded) if not s)
+    p = np.array([e.p_world for e in estimates[2:]])
+    error = np.linalg.norm(p - case.truth.p_world[2:], axis=1)
+    assert np.max(error) < 6 * SIGMA_M
+    assert estimates[np.flatnonzero(seeded)[0] + 5].inlier is not None
+
+
+@pytest.mark.parametrize("name", ["throws-10", "heavy-tails", "no-floor"])
+def test_seeded_standard_deviations_cover_the_error(name):
+    """The marginal's standard deviations, once seeded: each coordinate's error within
+    3 sd on at least 95% of the rows (99.7% for an exact Gaussian; the dynamics noise is
+    estimated and the model is the truth's only in free flight)."""
+    covered = []
+    for seed in range(3):
+        case = stream_case(name, np.random.default_rng(300 + seed))
+        estimates = _stream(FixedLagSmoother(case.scene, "bounce-local", 0.5), case.obs)
+        seeded = np.array([e.seeded for e in estimates])
+        p = np.array([e.p_world for e in estimates])[seeded]
+        sd = np.array([e.sd_world for e in estimates])[seeded]
+        covered.append(np.abs(p - case.truth.p_world[seeded]) < 3.0 * sd)
+    assert np.mean(np.concatenate(covered)) >= 0.95

@@ -1,7 +1,7 @@
 import numpy as np
 from filterpy.kalman import KalmanFilter, rts_smoother
 
-from fgphys.study.baselines import cv_rts
+from fgphys.study.baselines import cv_rts, filterpy_cv_filter
 
 
 def test_cv_rts_matches_filterpy():
@@ -33,3 +33,18 @@ def test_cv_rts_matches_filterpy():
         smoothed, _, _, _ = rts_smoother(np.array(xs), np.array(Ps), Fs[1:] + [np.eye(2)],
                                          Qs[1:] + [np.zeros((2, 2))])
         np.testing.assert_allclose(ours[:, axis], smoothed[:, 0, 0], rtol=1e-9, atol=1e-9)
+
+
+def test_filterpy_filter_is_the_causal_cv_filter_with_its_gate():
+    """The streaming peer (filterpy's KalmanFilter, 3D, gated) against cv_rts's forward
+    pass: the same filter, so the same numbers; the gate drops the outliers."""
+    rng = np.random.default_rng(1)
+    t = np.arange(60) / 30.0
+    z = np.column_stack([t, np.cos(t), 2.0 - 4.9 * t ** 2]) + rng.normal(0, 0.05, (60, 3))
+    z[[7, 30]] += 3.0  # outliers the gate must skip
+    z[40:44] = np.nan
+    for gate in (None, 3.0):
+        ours, _ = cv_rts(t, z, 0.05, 50.0, gate, causal=True)
+        peer = filterpy_cv_filter(t, z, 0.05, 50.0, gate)
+        np.testing.assert_allclose(peer, ours, rtol=1e-9, atol=1e-9)
+    assert np.linalg.norm(peer[30] - (z[30] - 3.0)) < 0.5  # the outlier was not followed

@@ -67,11 +67,14 @@ def main(argv=None) -> int:
             smoother = FixedLagSmoother(case.scene, "bounce-local", 0.5)
             p = np.array([smoother.add(t, None if np.isnan(z[0]) else z[None]).p_world
                           for t, z in zip(case.obs.t_s, case.obs.p_world)])
-            ours.append(rms(np.where(np.isnan(p), 0.0, p), case.truth.p_world))
+            # both over the rows the stream answered (it gives no position with under
+            # three observed times, where nothing tells the ball from an outlier)
+            has = ~np.isnan(p[:, 0])
+            truth = case.truth.p_world[has]
+            ours.append(rms(p[has], truth))
             times, z = first_candidate(case.obs.t_s, case.obs.p_world)
-            kf, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda q: rms(q, case.truth.p_world),
-                                    causal=True)
-            reference.append(rms(kf, case.truth.p_world))
+            kf, _, _ = tuned_cv_rts(times, z, SIGMA_M, lambda q: rms(q[has], truth), causal=True)
+            reference.append(rms(kf[has], truth))
         o, r = np.array(ours), np.array(reference)
         print(f"{name:<20} {np.sqrt(np.mean(o ** 2)):>23.4f} {np.sqrt(np.mean(r ** 2)):>23.4f}"
               f" {np.sum(o < r):>3}/{args.seeds}")

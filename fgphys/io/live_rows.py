@@ -14,17 +14,19 @@ from typing import TextIO
 import numpy as np
 
 from fgphys.errors import InputError
-from fgphys.io.observations import AXES, MAX_TIME_S, QUAT, _columns, _coordinates, _finite, _score
+from fgphys.io.observations import (AXES, MAX_TIME_S, QUAT, finite_field, header_columns,
+                                    row_coordinates, row_score)
 
 
-def live_rows(stream: TextIO, dim: int, source: str = "<stdin>") -> Iterator[tuple[float, np.ndarray, np.ndarray]]:
+def live_rows(stream: TextIO, dim: int,
+              source: str = "<stdin>") -> Iterator[tuple[float, np.ndarray, np.ndarray]]:
     """(t_s, candidates (0 or 1, dim), scores) per data row of `stream`, as each line is
     read; InputError (with the line number) at the first bad one."""
     header_line = stream.readline()
     if not header_line.strip():
         raise InputError("empty input: expected a header line", source)
     header = [h.strip() for h in _fields(header_line, source, 1)]
-    col = _columns(header, dim, source)
+    col = header_columns(header, dim, source)
     if QUAT[0] in col:
         raise InputError("orientation columns qw,qx,qy,qz: the fixed-lag smoother estimates "
                          "positions only; use `fgphys smooth` for poses", source, 1)
@@ -41,7 +43,7 @@ def live_rows(stream: TextIO, dim: int, source: str = "<stdin>") -> Iterator[tup
             continue  # blank line
         if len(fields) != len(col):
             raise InputError(f"{len(fields)} fields, the header has {len(col)}", source, line)
-        t = _finite(fields[col["t"]], "t", source, line, MAX_TIME_S)
+        t = finite_field(fields[col["t"]], "t", source, line, MAX_TIME_S)
         if t == last_t:
             raise InputError(f"column 't': {t!r} repeats the previous time: live input takes "
                              "one row per time (each is estimated as it arrives); give "
@@ -50,8 +52,8 @@ def live_rows(stream: TextIO, dim: int, source: str = "<stdin>") -> Iterator[tup
             raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
                              "(time must not go backwards)", source, line)
         last_t = t
-        p = _coordinates(fields, col, axes, source, line)
-        score = _score(fields, col, source, line)
+        p = row_coordinates(fields, col, axes, source, line)
+        score = row_score(fields, col, source, line)
         if math.isnan(p[0]):
             yield t, np.empty((0, dim)), np.empty(0)
         else:

@@ -118,7 +118,7 @@ def parse_observations(text: str, dim: int, source: str = "observations",
         raise InputError("empty file: expected a header line", source) from None
     except csv.Error as exc:
         raise InputError(f"malformed CSV: {exc}", source, 1) from None
-    col = _columns([h.strip() for h in header], dim, source, bool(cameras))
+    col = header_columns([h.strip() for h in header], dim, source, bool(cameras))
     axes = PIXEL_AXES if cameras else AXES[:dim]
     has_quat = QUAT[0] in col
     t_rows, p_rows, s_rows, f_rows, q_rows, c_rows = [], [], [], [], [], []
@@ -131,18 +131,18 @@ def parse_observations(text: str, dim: int, source: str = "observations",
                 continue  # blank line
             if len(fields) != len(col):
                 raise InputError(f"{len(fields)} fields, the header has {len(col)}", source, line)
-            t = _finite(fields[col["t"]], "t", source, line, MAX_TIME_S)
+            t = finite_field(fields[col["t"]], "t", source, line, MAX_TIME_S)
             if t < last_t:
                 raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
                                  "(time must not go backwards)", source, line)
             last_t = t
-            p = _coordinates(fields, col, axes, source, line)
+            p = row_coordinates(fields, col, axes, source, line)
             if cameras:
                 c_rows.append(_camera(fields, col, cameras, not math.isnan(p[0]), source, line))
             if has_quat:
                 q_rows.append(_quaternion([fields[col[q]].strip() for q in QUAT],
                                           not math.isnan(p[0]), source, line))
-            s_rows.append(_score(fields, col, source, line))
+            s_rows.append(row_score(fields, col, source, line))
             if "frame" in col:
                 f_rows.append(_integer(fields[col["frame"]], source, line))
             t_rows.append(t)
@@ -162,7 +162,7 @@ def parse_observations(text: str, dim: int, source: str = "observations",
     return Observations(np.array(t_rows), z, np.array(s_rows), frame, q_world)
 
 
-def _columns(header: list[str], dim: int, source: str, pixels: bool = False) -> dict[str, int]:
+def header_columns(header: list[str], dim: int, source: str, pixels: bool = False) -> dict[str, int]:
     """The header checked: each column's index by name."""
     if pixels:
         return _pixel_columns(header, source)
@@ -226,7 +226,7 @@ def _camera(fields, col, cameras: tuple, observed: bool, source: str, line: int)
     return cameras.index(name)
 
 
-def _coordinates(fields, col, axes, source: str, line: int) -> list[float]:
+def row_coordinates(fields, col, axes, source: str, line: int) -> list[float]:
     """A row's coordinates: all empty (NaN: a time with no observation) or all numbers."""
     coords = [fields[col[a]].strip() for a in axes]
     if all(not c for c in coords):
@@ -235,13 +235,13 @@ def _coordinates(fields, col, axes, source: str, line: int) -> list[float]:
         empty = [a for a, c in zip(axes, coords) if not c]
         raise InputError(f"column '{empty[0]}' is empty but other coordinates are not",
                          source, line)
-    return [_finite(c, a, source, line, MAX_COORDINATE_M) for a, c in zip(axes, coords)]
+    return [finite_field(c, a, source, line, MAX_COORDINATE_M) for a, c in zip(axes, coords)]
 
 
-def _score(fields, col, source: str, line: int) -> float:
+def row_score(fields, col, source: str, line: int) -> float:
     if "score" not in col or not fields[col["score"]].strip():
         return 1.0
-    score = _finite(fields[col["score"]], "score", source, line)
+    score = finite_field(fields[col["score"]], "score", source, line)
     if not 0.0 < score <= 1.0:
         raise InputError(f"column 'score': {score!r} is outside (0, 1]", source, line)
     return score
@@ -257,14 +257,14 @@ def _quaternion(texts: list[str], observed: bool, source: str, line: int) -> lis
     if empty:
         raise InputError(f"column '{empty[0]}' is empty: an observed pose needs all of "
                          "qw,qx,qy,qz", source, line)
-    q = [_finite(text, name, source, line) for name, text in zip(QUAT, texts)]
+    q = [finite_field(text, name, source, line) for name, text in zip(QUAT, texts)]
     norm = math.hypot(*q)  # no overflow for huge components
     if norm < MIN_QUAT_NORM:
         raise InputError("quaternion qw,qx,qy,qz has zero norm: no rotation", source, line)
     return [c / norm for c in q]
 
 
-def _finite(text: str, name: str, source: str, line: int, limit: float = math.inf) -> float:
+def finite_field(text: str, name: str, source: str, line: int, limit: float = math.inf) -> float:
     text = text.strip()
     try:
         value = float(text)

@@ -130,3 +130,20 @@ def test_connect_streams_the_log_to_a_rerun_server(tmp_path):
         steps[chunk.entity_path] = steps.get(chunk.entity_path, 0) + len(chunk.to_record_batch())
     assert steps.get("/plots/bounce-local/step_ms") == len(case.obs.t_s)
     assert steps.get("/world/bounce-local/position") == len(case.obs.t_s)
+
+
+def test_a_scene_without_a_floor_streams_free_flight(tmp_path):
+    """No floor: free flight, as the batch models do (it used to exit 2, "needs a floor")."""
+    case = stream_case("no-floor", np.random.default_rng(2))
+    write_observations(tmp_path / "obs.csv", case.obs)
+    (tmp_path / "scene.toml").write_text("[world]\ngravity = [0.0, 0.0, -9.81]\n"
+                                         "[ball]\nradius = 0.5\n")
+    done = run("stream", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml", "--model",
+               "bounce-local", "--lag", "0.5", "--out", tmp_path / "s.csv")
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(tmp_path / "s.csv")))
+    p = np.array([[float(r[a] or "nan") for a in "xyz"] for r in rows])
+    seen = ~np.isnan(p[:, 0])
+    assert seen.sum() == len(rows) - 2
+    error = np.linalg.norm(p[seen] - case.truth.p_world[seen], axis=1)
+    assert np.sqrt(np.mean(error ** 2)) < 0.15  # 0.1 m of noise, 10% outliers

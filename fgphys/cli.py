@@ -25,6 +25,22 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(message if message.startswith(self.prog) else f"{self.prog}: {message}")
 
 
+def _add_stream_parser(sub) -> None:
+    stream = sub.add_parser("stream", help="the fixed-lag smoother over one observations CSV")
+    stream.add_argument("observations", help="OBS.csv, or - for rows read live from standard "
+                        "input (one row per time, each estimated as it arrives)")
+    stream.add_argument("--config", required=True, help="SCENE.toml")
+    stream.add_argument("--model", required=True, help=LOCAL_MODELS_HELP)
+    stream.add_argument("--lag", required=True, type=float, help="smoother lag (seconds)")
+    stream.add_argument("--out", required=True, help="EST.csv to write: the causal estimates "
+                        "(- for standard output, each row flushed as it is made)")
+    stream.add_argument("--backend", default="isam2", help="isam2 (default) or batch")
+    stream.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
+    stream.add_argument("--connect", metavar="ADDRESS", help="a running rerun viewer or server "
+                        "to log to as estimates are made (e.g. rerun+http://127.0.0.1:9876/proxy)")
+    stream.set_defaults(run=_stream)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fgphys", description="Physics-aware trajectory estimation: the "
                      "whole trajectory of a thrown, bouncing ball from noisy observations.")
@@ -45,19 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     smooth.add_argument("--params-out", help="estimated physical parameters (JSON)")
     smooth.set_defaults(run=_smooth)
 
-    stream = sub.add_parser("stream", help="the fixed-lag smoother over one observations CSV")
-    stream.add_argument("observations", help="OBS.csv, or - for rows read live from standard "
-                        "input (one row per time, each estimated as it arrives)")
-    stream.add_argument("--config", required=True, help="SCENE.toml")
-    stream.add_argument("--model", required=True, help=LOCAL_MODELS_HELP)
-    stream.add_argument("--lag", required=True, type=float, help="smoother lag (seconds)")
-    stream.add_argument("--out", required=True, help="EST.csv to write: the causal estimates "
-                        "(- for standard output, each row flushed as it is made)")
-    stream.add_argument("--backend", default="isam2", help="isam2 (default) or batch")
-    stream.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
-    stream.add_argument("--connect", metavar="ADDRESS", help="a running rerun viewer or server "
-                        "to log to as estimates are made (e.g. rerun+http://127.0.0.1:9876/proxy)")
-    stream.set_defaults(run=_stream)
+    _add_stream_parser(sub)
 
     track = sub.add_parser("track", help="estimate the ball's trajectory in a video")
     track.add_argument("video", help="VIDEO (any format OpenCV decodes)")

@@ -24,15 +24,14 @@ from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
 from fgphys.estimate.smoother import smooth
-from fgphys.estimate.ransac import PAPER_THRESHOLD_FRACTION
-from fgphys.estimate.stream_buffer import SEED_WINDOW, ObservationBuffer
+from fgphys.estimate.stream_buffer import SEED_WINDOW, ObservationBuffer, checked_candidates
+from fgphys.estimate.stream_window import check_update, new_smoother, solve_window, window_graph
 from fgphys.estimate.solve import AFFINE_MARGIN_SIGMAS
 from fgphys.io.scene import Scene, load_scene
 
 BACKENDS = ("isam2", "batch")
 SEED_MIN_TIMES = 4  # observed times before the first seed
 RESEED_MIN_TIMES = 8  # after a loss: enough for gravity to tell a throw from a distractor
-RELINEARIZE_SIGMAS = 0.1  # iSAM2's relinearisation threshold, in observation sigmas
 STEP_CACHE = 16  # step lengths (and scores) whose maps and noises are kept
 LOST_AFTER = 3  # consecutive observed times rejected before the track counts as lost
 # The stream's dynamics intensity, relative to the batch's paper-like start (3 sigma^2/dt^3),
@@ -46,9 +45,6 @@ STREAM_Q_CAP = 0.1
 # at every step after a loss made the stream's tail (measured: 25 seeds, 8 in a row at
 # 300-400 ms each, in 3,000 steps)
 RESEED_BACKOFF = 1
-# the seed's RANSAC threshold at least this many noise sigmas (the buffer's robust scale):
-# the 99% radius of a 3D Gaussian is 3.4 sigma
-SEED_THRESHOLD_SIGMAS = 3.4
 
 
 @dataclass(frozen=True)
@@ -122,7 +118,7 @@ class FixedLagSmoother:
         t_s = float(t_s)
         if not t_s > self._t_last:
             raise InputError(f"time {t_s!r} does not come after {self._t_last!r}")
-        z, w = self._candidates(p_candidates, scores)
+        z, w = checked_candidates(p_candidates, scores, self.dim)
         self._buffer.append(t_s, z, w)
         self._observed += bool(len(z))
         if self._smoother is None:
@@ -157,7 +153,10 @@ class FixedLagSmoother:
         """(t_s, p_world, v_world) of the states inside the window, oldest first."""
         if self._smoother is None:
             return np.empty(0), np.empty((0, self.dim)), np.empty((0, self.dim))
-        values = self._converged()
+        # converged by Levenberg-Marquardt from the smoother's estimate; the smoother itself
+        # is untouched (iSAM2 takes one step per update, relinearising what moved enough)
+        values = solve_window(window_graph(self._smoother), self._smoother.calculateEstimate(),
+                              self.scene.estimator)
         stamps = self._smoother.timestamps()
         keys = sorted(stamps.keys(), key=lambda k: stamps[k])
         states = np.array([values.atVector(k) for k in keys])
@@ -165,43 +164,6 @@ class FixedLagSmoother:
         return t, states[:, :self.dim], self._velocity(t, states)
 
     # -- inside ----------------------------------------------------------------------
-    def _converged(self):
-        """The window's graph (its marginal prior included) solved to convergence by
-        Levenberg-Marquardt from the smoother's estimate; the smoother itself is untouched
-        (iSAM2 takes one step per update and relinearises only what moved enough)."""
-        graph = self._window_graph()
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(self.scene.estimator.max_iterations)
-        params.setRelativeErrorTol(self.scene.estimator.relative_tolerance)
-        params.setAbsoluteErrorTol(0.0)
-        return gtsam.LevenbergMarquardtOptimizer(graph, self._smoother.calculateEstimate(),
-                                                 params).optimize()
-
-    def _window_graph(self):
-        graph = gtsam.NonlinearFactorGraph()
-        factors = self._smoother.getFactors()
-        for i in range(factors.size()):
-            if factors.at(i) is not None:  # slots of removed factors are empty
-                graph.add(factors.at(i))
-        return graph
-
-    def _candidates(self, p_candidates, scores):
-        if p_candidates is None:
-            return np.empty((0, self.dim)), np.empty(0)
-        z = np.atleast_2d(np.asarray(p_candidates, dtype=float))
-        if z.size == 0:
-            return np.empty((0, self.dim)), np.empty(0)
-        if z.ndim != 2 or z.shape[1] != self.dim:
-            raise InputError(f"candidates have {z.shape[1]} coordinates; the scene is {self.dim}D")
-        if not np.isfinite(z).all():
-            raise InputError("candidate coordinates must be finite")
-        if scores is None:
-            return z, np.ones(len(z))
-        w = np.asarray(scores, dtype=float).reshape(-1)
-        if len(w) != len(z) or not ((w > 0).all() and (w <= 1).all()):
-            raise InputError("scores: one per candidate, each in (0, 1]")
-        return z, w
-
     def _velocity(self, t, states):
         if self.dyn.state_dim > self.dim:
             return states[:, self.dim:2 * self.dim]
@@ -239,7 +201,8 @@ class FixedLagSmoother:
         if observed < self._seed_min:
             return None
         try:
-            result = smooth(obs, self._seed_scene_now(obs), self.model.name)
+            settings = self._buffer.seed_settings(self._seed_scene.estimator)
+            result = smooth(obs, replace(self._seed_scene, estimator=settings), self.model.name)
         except (InputError, EstimationError):
             return None if refresh else self._seed_failed()
         previous = (self.sigma, self.q)
@@ -264,20 +227,6 @@ class FixedLagSmoother:
         self._rejected_run = 0
         return self._estimate(t_s, result.inlier[-1], result.chosen_row[-1], obs)
 
-    def _seed_scene_now(self, obs):
-        """The seed's scene: RANSAC's threshold, where the scene leaves it to the paper's
-        rule (14% of the observations' extent), no tighter than SEED_THRESHOLD_SIGMAS of
-        the buffer's noise: a short buffer spans little more than its noise, and a
-        threshold inside the noise keeps a few points that agree by chance, a noise
-        estimate from them far too small and a stream that then rejects the ball."""
-        settings = self._seed_scene.estimator
-        scale = settings.obs_sigma or self._buffer.noise_scale()
-        if settings.ransac_threshold is None and scale is not None:
-            z = obs.p_world[obs.observed]
-            paper = PAPER_THRESHOLD_FRACTION * float(np.linalg.norm(np.ptp(z, axis=0)))
-            settings = replace(settings, ransac_threshold=max(paper, SEED_THRESHOLD_SIGMAS * scale))
-        return replace(self._seed_scene, estimator=settings)
-
     def _seed_failed(self):
         """Wait RESEED_BACKOFF x 2^(failures in a row - 1) more observed times (at most
         RESEED_MIN_TIMES: the stream must not stay unseeded for long) before trying again."""
@@ -286,23 +235,8 @@ class FixedLagSmoother:
         self._retry_at = self._observed + wait
         return None
 
-    def _new_smoother(self):
-        if self.backend == "isam2":
-            params = gtsam.ISAM2Params()
-            # Gauss-Newton (iSAM2's Dogleg was seen to return wild steps after a contact);
-            # a step that lands on another branch of a bounce is caught by _check_update
-            params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams())
-            # relinearise a state only when it moved by a tenth of the noise or more
-            params.setRelinearizeThreshold(RELINEARIZE_SIGMAS * self.sigma)
-            # reuse the slots of marginalised factors: without it iSAM2's factor array grows
-            # by a slot per step for ever (measured: 89,912 slots after 30,000 steps)
-            params.findUnusedFactorSlots = True
-            params.relinearizeSkip = 1
-            return gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
-        return gtsam.BatchFixedLagSmoother(self.lag_s)
-
     def _start(self, times, states, obs, result):
-        smoother = self._new_smoother()
+        smoother = new_smoother(self.backend, self.lag_s, self.sigma)
         base = self._key + 1
         running, self._linear_steps = self._linear_steps, {}
         factors = gtsam.NonlinearFactorGraph()
@@ -440,10 +374,10 @@ class FixedLagSmoother:
         estimate = self._estimate(t_s, inlier, chosen, None)
         used = (z[chosen], w[chosen]) if inlier else None
         try:
-            self._check_update(x_pred, cov_pred, used)
+            self._check(x_pred, cov_pred, used)
         except RuntimeError:
             estimate = self._resolve_window(before, key, x_pred, t_s, inlier, chosen)
-            self._check_update(x_pred, cov_pred, used)
+            self._check(x_pred, cov_pred, used)
         return estimate
 
     def _resolve_window(self, before, key, x_pred, t_s, inlier, chosen):
@@ -453,45 +387,24 @@ class FixedLagSmoother:
         started again from that, its factors and marginal prior kept: a solve the size of
         the window, where a new seed (a batch solve of the buffer, often failing the same
         way at its first step) costs ten times more."""
-        graph = self._window_graph()
+        graph = window_graph(self._smoother)
         stamps = self._smoother.timestamps()
         initial = gtsam.Values()
         for k in stamps.keys():
             initial.insert(k, before.atVector(k) if before.exists(k) else x_pred)
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(self.scene.estimator.max_iterations)
-        params.setRelativeErrorTol(self.scene.estimator.relative_tolerance)
-        values = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
-        smoother = self._new_smoother()
+        values = solve_window(graph, initial, self.scene.estimator)
+        smoother = new_smoother(self.backend, self.lag_s, self.sigma)
         smoother.update(graph, values, {k: stamps[k] for k in stamps.keys()})
         self._smoother = smoother
         return self._estimate(t_s, inlier, chosen, None)
 
-    def _check_update(self, x_pred, cov_pred, used):
-        """One Gauss-Newton step on a bounce can land on another branch of the contact. A
-        Kalman update moves the state, in the prediction's metric, by no more than the
-        innovation that passed the gate; re-smoothing the window may add a little. Twice
-        the gate (or a non-finite state) is a failed step."""
-        shift = self._x_last - x_pred
-        if not np.isfinite(shift).all():
-            raise RuntimeError("non-finite state after the update")
-        try:  # the dynamics noise makes it positive definite; lstsq only if round-off did not
-            m2 = float(shift @ np.linalg.solve(cov_pred, shift))
-        except np.linalg.LinAlgError:
-            m2 = float(shift @ np.linalg.lstsq(cov_pred, shift, rcond=None)[0])
-        if m2 > 4.0 * self.gate ** 2:
-            raise RuntimeError(f"the update moved the state {np.sqrt(m2):.0f} sigmas")
-        if used is not None:  # and it brings the state nearer the observation it used
-            z, w = used
-            before = float(np.linalg.norm(x_pred[:self.dim] - z))
-            after = float(np.linalg.norm(self._x_last[:self.dim] - z))
-            if after > max(before, self.gate * self.sigma / np.sqrt(w)):
-                raise RuntimeError("the update moved the state away from its observation")
+    def _check(self, x_pred, cov_pred, used):
+        check_update(self._x_last, x_pred, cov_pred, used, self.gate, self.sigma, self.dim)
 
     def _marginal(self, key):
         if self.backend == "isam2":
             return self._smoother.marginalCovariance(key)
-        return gtsam.Marginals(self._window_graph(),
+        return gtsam.Marginals(window_graph(self._smoother),
                                self._smoother.calculateEstimate()).marginalCovariance(key)
 
 

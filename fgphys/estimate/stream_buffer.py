@@ -7,17 +7,43 @@ whatever the length of the stream."""
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import replace
 
 import numpy as np
 
+from fgphys.errors import InputError
 from fgphys.estimate.ransac import PAPER_THRESHOLD_FRACTION, solve_two_points
 from fgphys.io.observations import Observations
+from fgphys.io.settings import EstimatorSettings
 
 SEED_WINDOW = 40  # observed times kept for seeding and noise estimation (bounded memory)
 # observed times the guess before a seed looks at: its pairs cost O(n^3) model steps, and
 # before the first seed (or after a loss, when seeds fail) it runs at every step
 HYPOTHESIS_TIMES = 12
 MIN_SECOND_DIFFERENCES = 4  # per axis, for a noise scale from the buffer
+# the seed's RANSAC threshold at least this many noise sigmas (the buffer's robust scale):
+# the 99% radius of a 3D Gaussian is 3.4 sigma
+SEED_THRESHOLD_SIGMAS = 3.4
+
+
+def checked_candidates(p_candidates, scores, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """One time's candidates as given to the stream (None, or rows of `dim` coordinates,
+    with optional scores in (0, 1]) as arrays (k, dim) and (k,); InputError if malformed."""
+    if p_candidates is None:
+        return np.empty((0, dim)), np.empty(0)
+    z = np.atleast_2d(np.asarray(p_candidates, dtype=float))
+    if z.size == 0:
+        return np.empty((0, dim)), np.empty(0)
+    if z.ndim != 2 or z.shape[1] != dim:
+        raise InputError(f"candidates have {z.shape[1]} coordinates; the scene is {dim}D")
+    if not np.isfinite(z).all():
+        raise InputError("candidate coordinates must be finite")
+    if scores is None:
+        return z, np.ones(len(z))
+    w = np.asarray(scores, dtype=float).reshape(-1)
+    if len(w) != len(z) or not ((w > 0).all() and (w <= 1).all()):
+        raise InputError("scores: one per candidate, each in (0, 1]")
+    return z, w
 
 
 class ObservationBuffer:
@@ -56,6 +82,20 @@ class ObservationBuffer:
                 rows_w.append(1.0)
         return Observations(np.array(rows_t), np.array(rows_p).reshape(-1, self.dim),
                             np.array(rows_w))
+
+    def seed_settings(self, settings: EstimatorSettings) -> EstimatorSettings:
+        """The settings of a seed's batch solve of the buffer: RANSAC's threshold, where
+        `settings` leave it to the paper's rule (14% of the observations' extent), no
+        tighter than SEED_THRESHOLD_SIGMAS of the noise (the configured sigma, else the
+        buffer's own scale): a short buffer spans little more than its noise, and a
+        threshold inside the noise keeps a few points that agree by chance, a noise
+        estimate from them far too small and a stream that then rejects the ball."""
+        scale = settings.obs_sigma or self.noise_scale()
+        if settings.ransac_threshold is not None or scale is None:
+            return settings
+        z = np.concatenate([zz for _, zz, _ in self._entries if len(zz)])
+        paper = PAPER_THRESHOLD_FRACTION * float(np.linalg.norm(np.ptp(z, axis=0)))
+        return replace(settings, ransac_threshold=max(paper, SEED_THRESHOLD_SIGMAS * scale))
 
     def noise_scale(self) -> float | None:
         """A robust scale of the observation noise (m) from the buffer's second differences

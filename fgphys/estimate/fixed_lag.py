@@ -24,16 +24,21 @@ from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
 from fgphys.estimate.smoother import smooth
-from fgphys.estimate.stream_buffer import SEED_WINDOW, ObservationBuffer, checked_candidates
-from fgphys.estimate.stream_window import check_update, new_smoother, solve_window, window_graph
+from fgphys.estimate.stream_buffer import (SEED_WINDOW, ObservationBuffer, best_pair,
+                                           checked_candidates)
+from fgphys.estimate.stream_window import (cached, check_update, new_smoother, solve_window,
+                                           window_graph)
 from fgphys.estimate.solve import AFFINE_MARGIN_SIGMAS
 from fgphys.io.scene import Scene, load_scene
 
 BACKENDS = ("isam2", "batch")
 SEED_MIN_TIMES = 4  # observed times before the first seed
 RESEED_MIN_TIMES = 8  # after a loss: enough for gravity to tell a throw from a distractor
-STEP_CACHE = 16  # step lengths (and scores) whose maps and noises are kept
-LOST_AFTER = 3  # consecutive observed times rejected before the track counts as lost
+LOST_AFTER = 3  # consecutive observed times rejected before the track counts as lost...
+# ...if that many of them lie on one trajectory: a point predicted from two others (one step
+# either side) errs by n3 - 2 n2 + n1, sqrt(6) sigma per axis, whose 3D 99% radius is
+# sqrt(6) x 3.37 sigma
+LOST_AGREE_SIGMAS = math.sqrt(6.0) * 3.37
 # The stream's dynamics intensity, relative to the batch's paper-like start (3 sigma^2/dt^3),
 # is kept within [floor, cap]: the floor so that it can still follow what its seed did not
 # see (and iSAM2's factorisation stays well conditioned), the cap because a seed from a few
@@ -94,6 +99,7 @@ class FixedLagSmoother:
         self._seed_min = SEED_MIN_TIMES  # observed times a seed needs (more after a loss)
         self._next_seed = SEED_MIN_TIMES  # observed times at which to refresh the seed
         self._failed_seeds = 0  # in a row: each doubles the wait before the next try
+        self._seeded_once = False
         self._observed = 0  # observed times so far (the buffer's count stops at its window)
         self._retry_at = 0  # the observed count at which to try a failed seed again
         # the seed's batch solve: the stream's model and parameters are as configured, so
@@ -101,13 +107,14 @@ class FixedLagSmoother:
         self._seed_scene = replace(scene, estimator=replace(scene.estimator, detect=(),
                                                             detect_impulses=False))
         self._rejected_run = 0
+        self._rejected = []  # (t, chosen candidate) of the current run of rejections
         self._run_start_t = -math.inf
         self._key = -1
         self._t_last = -math.inf
         self._x_last = None
         self.sigma = self.q = None
         self._noise = None  # the DynamicsNoise at (sigma, q), remade when they change
-        # small caches (see _cached): with jittered times every step has its own length
+        # small caches (stream_window.cached): with jittered times every step has its own length
         self._maps = {}  # dt -> free flight's map (A, b)
         self._blocks = {}  # (sigma, q, dt) -> that map whitened by the dynamics noise
         self._obs_noise = {}  # (sigma, score) -> the observation noise
@@ -141,7 +148,7 @@ class FixedLagSmoother:
             self._key += 1
             estimate = self._seed(t_s) or self._unseeded(t_s, z, w)
         self._t_last = t_s
-        if self._rejected_run >= LOST_AFTER:
+        if self._rejected_run >= LOST_AFTER and self._rejections_agree():
             # Lost: what was rejected is the new evidence. Seed again, at the next time, from
             # the buffer without what came before the run of rejections.
             self._buffer.drop_before(self._run_start_t)
@@ -201,7 +208,11 @@ class FixedLagSmoother:
         if observed < self._seed_min:
             return None
         try:
-            settings = self._buffer.seed_settings(self._seed_scene.estimator)
+            # the noise floor on RANSAC's threshold for the first seed only: a re-seed's
+            # buffer starts where the rejections began, often with a burst of outliers that
+            # inflates the buffer's noise scale and would let RANSAC take them in
+            settings = (self._buffer.seed_settings(self._seed_scene.estimator)
+                        if not self._seeded_once else self._seed_scene.estimator)
             result = smooth(obs, replace(self._seed_scene, estimator=settings), self.model.name)
         except (InputError, EstimationError):
             return None if refresh else self._seed_failed()
@@ -222,10 +233,23 @@ class FixedLagSmoother:
             self.sigma, self.q = previous
             return None if refresh else self._seed_failed()
         self._failed_seeds = self._retry_at = 0
+        self._seeded_once = True
         self._seed_min = SEED_MIN_TIMES
         self._next_seed = 2 * observed
         self._rejected_run = 0
         return self._estimate(t_s, result.inlier[-1], result.chosen_row[-1], obs)
+
+    def _rejections_agree(self) -> bool:
+        """Whether LOST_AFTER of the run's rejected candidates lie on one trajectory of the
+        model (through a pair of them, the others within LOST_AGREE_SIGMAS of it): a ball
+        gone elsewhere (an unmodelled hit, another ball) is lost; a run of scattered
+        outliers is not, and the track goes on predicting through it."""
+        if self._judge.state_dim == self.dim:  # no velocity to draw a trajectory through
+            return True
+        t_rows = np.array([t for t, _ in self._rejected])
+        p_rows = np.array([z for _, z in self._rejected])
+        best = best_pair(self._judge, t_rows, p_rows, LOST_AGREE_SIGMAS * self.sigma)
+        return best is not None and best[0][0] >= LOST_AFTER
 
     def _seed_failed(self):
         """Wait RESEED_BACKOFF x 2^(failures in a row - 1) more observed times (at most
@@ -277,7 +301,7 @@ class FixedLagSmoother:
         if not graphs.free_steps(self.dyn, np.asarray(x, dtype=float)[None], [dt], margin)[0]:
             return None
         # free flight's map depends on the step's length alone
-        return _cached(self._maps, dt, lambda: self.dyn.affine_at(x, dt, margin))
+        return cached(self._maps, dt, lambda: self.dyn.affine_at(x, dt, margin))
 
     def _dynamics_factor(self, i, j, dt, affine):
         """The model's factor over the step from state i to j; GTSAM's linear factor where
@@ -288,7 +312,7 @@ class FixedLagSmoother:
         noise = self._dynamics_noise().noise_model(dt)
         if affine is None:
             return dynamics_factor(self.dyn, key_i, key_j, dt, noise)
-        blocks = _cached(self._blocks, (self.sigma, self.q, dt),
+        blocks = cached(self._blocks, (self.sigma, self.q, dt),
                          lambda: whitened_affine(*affine, noise))
         origin = gtsam.Values()
         zero = np.zeros(self.dyn.state_dim)
@@ -327,7 +351,7 @@ class FixedLagSmoother:
     def _observation_factor(self, k, z, w):
         settings = self.scene.estimator
         w = float(w)
-        noise = _cached(self._obs_noise, (self.sigma, w), lambda: observation_noise(
+        noise = cached(self._obs_noise, (self.sigma, w), lambda: observation_noise(
             self.dim, self.sigma, w, settings.kernel, settings.kernel_scale, self.dyn.state_dim))
         return point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
 
@@ -361,6 +385,9 @@ class FixedLagSmoother:
                 factors.add(self._observation_factor(self._key, z[chosen], w[chosen]))
             if not inlier and self._rejected_run == 0:
                 self._run_start_t = t_s
+                self._rejected = []
+            if not inlier:
+                self._rejected = (self._rejected + [(t_s, z[chosen])])[-RESEED_MIN_TIMES:]
             self._rejected_run = 0 if inlier else self._rejected_run + 1
         values = gtsam.Values()
         values.insert(key, x_pred)
@@ -430,13 +457,3 @@ class FixedLagSmoother:
             return np.full(self.dim, np.nan)
         dt = t_s - self._smoother.timestamps()[prev]
         return (values.atVector(graphs.state_key(self._key)) - values.atVector(prev)) / dt
-
-
-def _cached(cache: dict, key, make):
-    """cache[key], made if missing; the cache is emptied when it holds STEP_CACHE entries,
-    so that the stream's memory stays bounded whatever its times and scores."""
-    if key not in cache:
-        if len(cache) >= STEP_CACHE:
-            cache.clear()
-        cache[key] = make()
-    return cache[key]

@@ -46,6 +46,27 @@ def checked_candidates(p_candidates, scores, dim: int) -> tuple[np.ndarray, np.n
     return z, w
 
 
+def best_pair(dyn, t_rows: np.ndarray, p_rows: np.ndarray, threshold: float):
+    """((agreeing rows, -speed), state, its time) of the trajectory of `dyn` through a pair of
+    the rows that most rows lie within `threshold` of, ties to the slowest (an outlier in a
+    pair implies a wild speed); None where no pair gives one."""
+    dim = p_rows.shape[1]
+    best = None
+    for i in range(len(t_rows)):
+        for j in range(i + 1, len(t_rows)):
+            if t_rows[j] == t_rows[i]:
+                continue
+            state = solve_two_points(dyn, p_rows[i], p_rows[j], t_rows[j] - t_rows[i])
+            if state is None:
+                continue
+            predicted = np.array([dyn.step(state, t - t_rows[i])[:dim] for t in t_rows])
+            agree = int(np.sum(np.linalg.norm(predicted - p_rows, axis=1) <= threshold))
+            key = (agree, -float(np.linalg.norm(state[dim:])))
+            if best is None or key > best[0]:
+                best = (key, state, float(t_rows[i]))
+    return best
+
+
 class ObservationBuffer:
     def __init__(self, dim: int):
         self.dim = dim
@@ -118,10 +139,9 @@ class ObservationBuffer:
         return 1.4826 * mad / np.sqrt(6.0)
 
     def hypothesis(self, dyn):
-        """(state, its time, the threshold): the trajectory of `dyn` through a pair of the
-        last HYPOTHESIS_TIMES buffered observed times that most of them agree with (within the paper's threshold,
-        14% of the buffered extent), ties to the slowest (an outlier in a pair implies a
-        wild speed); None with under three observed times or a model without velocity."""
+        """(state, its time, the threshold): best_pair over the last HYPOTHESIS_TIMES
+        buffered observed times, within the paper's threshold (14% of their extent); None
+        with under three observed times or a model without velocity."""
         recent = [entry for entry in self._entries if len(entry[1])][-HYPOTHESIS_TIMES:]
         rows = [(t, p) for t, zz, _ in recent for p in zz]
         if len(recent) < 3 or dyn.state_dim == self.dim:
@@ -129,17 +149,5 @@ class ObservationBuffer:
         t_rows = np.array([t for t, _ in rows])
         p_rows = np.array([p for _, p in rows])
         threshold = PAPER_THRESHOLD_FRACTION * float(np.linalg.norm(np.ptp(p_rows, axis=0)))
-        best = None
-        for i in range(len(rows)):
-            for j in range(i + 1, len(rows)):
-                if t_rows[j] == t_rows[i]:
-                    continue
-                state = solve_two_points(dyn, p_rows[i], p_rows[j], t_rows[j] - t_rows[i])
-                if state is None:
-                    continue
-                predicted = np.array([dyn.step(state, t - t_rows[i])[:self.dim] for t in t_rows])
-                agree = int(np.sum(np.linalg.norm(predicted - p_rows, axis=1) <= threshold))
-                key = (agree, -float(np.linalg.norm(state[self.dim:])))
-                if best is None or key > best[0]:
-                    best = (key, state, float(t_rows[i]))
+        best = best_pair(dyn, t_rows, p_rows, threshold)
         return None if best is None else (best[1], best[2], threshold)

@@ -2,7 +2,7 @@
 the stream's settings, the window's graph (its marginal prior included) and its solve to
 convergence by Levenberg-Marquardt, and the check that an incremental update is one a
 Kalman update could have made (a Gauss-Newton step on a bounce can land on the contact's
-other branch)."""
+other branch); and the small bounded caches of the step's maps and noises."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import numpy as np
 from fgphys.io.settings import EstimatorSettings
 
 RELINEARIZE_SIGMAS = 0.1  # iSAM2's relinearisation threshold, in observation sigmas
+STEP_CACHE = 16  # step lengths (and scores) whose maps and noises are kept
 
 
 def new_smoother(backend: str, lag_s: float, sigma: float):
@@ -69,3 +70,13 @@ def check_update(x_new, x_pred, cov_pred, used, gate: float, sigma: float, dim: 
         after = float(np.linalg.norm(x_new[:dim] - z))
         if after > max(before, gate * sigma / np.sqrt(w)):
             raise RuntimeError("the update moved the state away from its observation")
+
+
+def cached(cache: dict, key, make):
+    """cache[key], made if missing; the cache is emptied when it holds STEP_CACHE entries,
+    so that the stream's memory stays bounded whatever its times and scores."""
+    if key not in cache:
+        if len(cache) >= STEP_CACHE:
+            cache.clear()
+        cache[key] = make()
+    return cache[key]

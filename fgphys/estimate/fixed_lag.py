@@ -19,7 +19,7 @@ import numpy as np
 from factors.dynamics_factor import dynamics_factor, linear_dynamics_factor, whitened_affine
 from factors.observation import observation_noise, point_factor
 from fgphys.estimate import graph as graphs
-from factors.capabilities import ForwardSimulator
+from factors.capabilities import FloorContact, ForwardSimulator
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
@@ -427,6 +427,12 @@ class FixedLagSmoother:
 
     def _check(self, x_pred, cov_pred, used):
         check_update(self._x_last, x_pred, cov_pred, used, self.gate, self.sigma, self.dim)
+        # and a ball that bounces is not under its floor (a step through it is the other
+        # branch of the contact), by more than the gate's radius of the noise
+        if isinstance(self.dyn, FloorContact) and math.isfinite(self.dyn.contact_height):
+            height = float(self._x_last[:self.dim] @ self.dyn.up)
+            if height < self.dyn.contact_height - self.gate * self.sigma:
+                raise RuntimeError("the update put the ball under the floor")
 
     def _marginal(self, key):
         if self.backend == "isam2":

@@ -197,8 +197,9 @@ class FixedLagSmoother:
             return StreamEstimate(t_s, predicted, nan, None, None, None, False, sd)
         distance = np.linalg.norm(z - predicted, axis=1)
         chosen = int(np.argmin(distance))
-        guess = z[chosen].copy() if distance[chosen] <= threshold else predicted
-        return StreamEstimate(t_s, guess, nan, None, None, chosen, False, sd)
+        if distance[chosen] > threshold:  # none agrees: the prediction, no candidate
+            return StreamEstimate(t_s, predicted, nan, None, None, None, False, sd)
+        return StreamEstimate(t_s, z[chosen].copy(), nan, None, None, chosen, False, sd)
 
     def _seed(self, t_s, refresh: bool = False):
         """Batch-solve the buffer and start a new fixed-lag smoother from its solution;

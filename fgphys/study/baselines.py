@@ -22,9 +22,13 @@ def first_candidate(t_s, p_world):
 
 
 def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
-           gate: float | None = None, causal: bool = False) -> tuple[np.ndarray, np.ndarray]:
+           gate: float | None = None, causal: bool = False,
+           robust_start: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Constant-velocity RTS smoother per axis; z rows of NaN are skipped. Returns the
-    smoothed positions and velocities (T, d), or the forward filter's with `causal`."""
+    smoothed positions and velocities (T, d), or the forward filter's with `causal`. It
+    starts at the first observation with a huge covariance; with `robust_start`, at a
+    robust straight line through the first observations (robust_line_start), so that an
+    outlier among them (which the gate would then follow) cannot wreck the track."""
     t_s = np.asarray(t_s, float)
     n, d = z_world.shape
     observed = np.flatnonzero(~np.isnan(z_world[:, 0]))
@@ -33,6 +37,9 @@ def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
     spread = np.nanmax(z_world, axis=0) - np.nanmin(z_world, axis=0)
     big = (10.0 * float(np.max(spread)) + 10.0 * sigma) ** 2
     P = np.diag([big, big / max(t_s[-1] - t_s[0], 1e-9) ** 2])
+    if robust_start:
+        x[0], x[1] = robust_line_start(t_s, z_world, sigma)
+        P = np.diag([(3.0 * sigma) ** 2, 1.0])
     R = sigma ** 2
     xs_f, Ps_f, xs_p, Ps_p, Fs = [], [], [], [], []
     for k in range(n):
@@ -64,13 +71,28 @@ def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
     return xs[:, 0, :], xs[:, 1, :]
 
 
-def tuned_cv_rts(t_s, z_world, sigma, score_fn, causal: bool = False):
+def robust_line_start(t_s, z_world, sigma: float, count: int = 10):
+    """(p, v) at t_s[0] of a straight line through the first `count` observations, by
+    iteratively reweighted least squares with Cauchy weights of scale 2 sigma."""
+    rows = np.flatnonzero(~np.isnan(z_world[:, 0]))[:count]
+    A = np.c_[np.ones(len(rows)), t_s[rows] - t_s[0]]
+    w = np.ones(len(rows))
+    for _ in range(20):
+        root = np.sqrt(w)[:, None]
+        coef, *_ = np.linalg.lstsq(A * root, z_world[rows] * root, rcond=None)
+        w = 1.0 / (1.0 + (np.linalg.norm(z_world[rows] - A @ coef, axis=1) / (2.0 * sigma)) ** 2)
+    return coef[0], coef[1]
+
+
+def tuned_cv_rts(t_s, z_world, sigma, score_fn, causal: bool = False,
+                 starts: tuple[bool, ...] = (False,)):
     """The CV RTS smoother (or, with `causal`, the forward Kalman filter) with the
-    (q, gate) that minimises `score_fn(positions)`; returns (positions, q, gate)."""
+    (q, gate) that minimises `score_fn(positions)`, and the start among `starts` (plain,
+    robust: see cv_rts); returns (positions, q, gate)."""
     best = None
-    for gate in GATES:
+    for gate, robust in ((g, r) for g in GATES for r in starts):
         for q in Q_GRID:
-            positions, _ = cv_rts(t_s, z_world, sigma, q, gate, causal)
+            positions, _ = cv_rts(t_s, z_world, sigma, q, gate, causal, robust)
             score = score_fn(positions)
             if best is None or score < best[0]:
                 best = (score, positions, q, gate)

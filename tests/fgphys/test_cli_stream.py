@@ -5,6 +5,7 @@ and the log streamed to a rerun server over gRPC."""
 import csv
 import os
 import select
+import signal
 import socket
 import subprocess
 import sys
@@ -112,9 +113,11 @@ def test_connect_streams_the_log_to_a_rerun_server(tmp_path):
     port = _free_port()
     rerun = Path(sys.executable).with_name("rerun")
     received = tmp_path / "received.rrd"
+    # its own process group: the `rerun` script runs the viewer's binary as a child, which
+    # terminating the script alone would leave running
     server = subprocess.Popen([str(rerun), "--bind", "127.0.0.1", "--port", str(port), "--save",
                                str(received)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+                              stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         _wait_listening(port)
         done = run("stream", tmp_path / "obs.csv", "--config", tmp_path / "scene.toml",
@@ -123,7 +126,7 @@ def test_connect_streams_the_log_to_a_rerun_server(tmp_path):
         assert done.returncode == 0, done.stderr
         time.sleep(1.0)  # the server writes what it received as it comes
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
     steps = {}
     for chunk in RrdReader(str(received)).stream():

@@ -48,3 +48,18 @@ def test_filterpy_filter_is_the_causal_cv_filter_with_its_gate():
         peer = filterpy_cv_filter(t, z, 0.05, 50.0, gate)
         np.testing.assert_allclose(peer, ours, rtol=1e-9, atol=1e-9)
     assert np.linalg.norm(peer[30] - (z[30] - 3.0)) < 0.5  # the outlier was not followed
+
+
+def test_the_robust_start_survives_an_outlier_first():
+    """The plain start takes the first observation with a huge covariance: an outlier there,
+    and the gate then rejects the track. The robust start's line through the first ten
+    does not follow it."""
+    rng = np.random.default_rng(2)
+    t = np.arange(50) / 100.0
+    truth = np.column_stack([3.0 * t, np.zeros(50), 1.0 + 2.0 * t - 4.905 * t ** 2])
+    z = truth + rng.normal(0, 0.01, truth.shape)
+    z[0] += np.array([0.0, 1.5, 0.0])
+    error = lambda p: float(np.sqrt(np.mean(np.sum((p - truth) ** 2, axis=1))))
+    plain, _ = cv_rts(t, z, 0.01, 30.0, 3.0)
+    robust, _ = cv_rts(t, z, 0.01, 30.0, 3.0, robust_start=True)
+    assert error(robust) < 0.02 < error(plain)

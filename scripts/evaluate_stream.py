@@ -18,11 +18,50 @@ import numpy as np
 
 from fgphys.estimate.fixed_lag import FixedLagSmoother
 from fgphys.extras import require_for_script
-from fgphys.study.baselines import tuned_filterpy_filter
+from fgphys.study.baselines import initial_state, tuned
 from fgphys.study.cases import SIGMA_M, STREAM_CASES, stream_case
 from fgphys.study.metrics import rms
 
 MODEL = "bounce-local"
+
+
+def filterpy_cv_filter(t_s, z_world, sigma: float, q: float,
+                       gate: float | None = None) -> np.ndarray:
+    """The peer: filterpy's KalmanFilter, constant velocity per axis (continuous white-noise
+    acceleration of spectral density q), started as fgphys.study.baselines.cv_rts starts;
+    an observation whose innovation exceeds `gate` sigmas (chi-square style: gate^2 d) is
+    skipped. Returns the causal positions (T, d)."""
+    from filterpy.common import Q_continuous_white_noise
+    from filterpy.kalman import KalmanFilter
+
+    t_s = np.asarray(t_s, float)
+    n, d = z_world.shape
+    kf = KalmanFilter(dim_x=2 * d, dim_z=d)
+    x, P = initial_state(t_s, z_world, sigma)
+    kf.x = x.T.reshape(-1)  # (x, vx, y, vy, ...)
+    kf.P = np.kron(np.eye(d), P)
+    kf.H = np.zeros((d, 2 * d))
+    kf.H[np.arange(d), 2 * np.arange(d)] = 1.0
+    kf.R = sigma ** 2 * np.eye(d)
+    out = np.empty((n, d))
+    for k in range(n):
+        dt = t_s[k] - t_s[k - 1] if k else 0.0
+        if dt > 0:
+            kf.F = np.kron(np.eye(d), np.array([[1.0, dt], [0.0, 1.0]]))
+            kf.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=d)
+            kf.predict()
+        if not np.isnan(z_world[k, 0]):
+            y = z_world[k] - kf.H @ kf.x
+            S = kf.H @ kf.P @ kf.H.T + kf.R
+            if gate is None or float(y @ np.linalg.solve(S, y)) <= gate ** 2 * d:
+                kf.update(z_world[k])
+        out[k] = kf.x[0::2]
+    return out
+
+
+def tuned_filterpy_filter(t_s, z_world, sigma, score_fn):
+    """filterpy_cv_filter tuned to its best by the oracle (fgphys.study.baselines.tuned)."""
+    return tuned(lambda q, gate, _: filterpy_cv_filter(t_s, z_world, sigma, q, gate), score_fn)
 
 
 def run_case(name: str, seed: int, lag_s: float) -> dict:

@@ -167,7 +167,7 @@ def run_peer(runner: Path, python: str, view: str, noise: bool, flights: str) ->
                           else float(r["mean_error_m"])) for r in rows}
 
 
-def _flights(text: str) -> list[str]:
+def flight_names(text: str) -> list[str]:
     first, _, last = text.partition("-")
     return [f"{k:03d}" for k in range(int(first), int(last or first) + 1)]
 
@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     if not DATA.is_dir():
         print(f"evaluate_tt3d: {DATA} is not here", file=sys.stderr)
         return 2
-    flights = _flights(args.flights)
+    flights = flight_names(args.flights)
     for item in filter(None, args.ball.split(",")):
         key, _, value = item.partition("=")
         BALL[key] = float(value)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evaluate_tt3d import BALL, DATA, _flights  # noqa: E402  (the same ball and table)
+from evaluate_tt3d import BALL, DATA, flight_names  # noqa: E402  (the same ball and table)
 
 from fgphys.errors import EstimationError, InputError  # noqa: E402
 from fgphys.estimate.smoother import smooth  # noqa: E402
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         print(f"evaluate_tt3d_points: {DATA / '3D_gt'} is not here", file=sys.stderr)
         return 2
     models = tuple(args.models.split(","))
-    jobs = [(name, models) for name in _flights(args.flights)]
+    jobs = [(name, models) for name in flight_names(args.flights)]
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         rows = pool.map(run_flight, jobs)
     rts = np.array([r["rts"] for r in rows])

@@ -24,8 +24,8 @@ from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
 from fgphys.estimate.smoother import smooth
-from fgphys.estimate.stream_buffer import (SEED_WINDOW, ObservationBuffer, best_pair,
-                                           checked_candidates)
+from fgphys.estimate.stream_buffer import (SEED_WINDOW, ObservationBuffer, checked_candidates,
+                                           on_one_trajectory)
 from fgphys.estimate.stream_window import (cached, check_update, new_smoother, solve_window,
                                            window_graph)
 from fgphys.estimate.solve import AFFINE_MARGIN_SIGMAS
@@ -99,7 +99,6 @@ class FixedLagSmoother:
         self._seed_min = SEED_MIN_TIMES  # observed times a seed needs (more after a loss)
         self._next_seed = SEED_MIN_TIMES  # observed times at which to refresh the seed
         self._failed_seeds = 0  # in a row: each doubles the wait before the next try
-        self._seeded_once = False
         self._observed = 0  # observed times so far (the buffer's count stops at its window)
         self._retry_at = 0  # the observed count at which to try a failed seed again
         # the seed's batch solve: the stream's model and parameters are as configured, so
@@ -179,27 +178,14 @@ class FixedLagSmoother:
         return np.gradient(states[:, :self.dim], t, axis=0)
 
     def _unseeded(self, t_s, z, w):
-        """Before a seed: RANSAC in miniature over the buffer. Every pair of the recent
-        buffered observations gives the model's trajectory through it; the one most
-        observations agree with (within the paper's threshold, 14% of the buffered extent)
-        wins, ties to the slowest (an outlier in a pair implies a wild speed). The guess is
-        the candidate at t that agrees with it, else its prediction, with that threshold as
-        its spread; with under three observed times nothing can tell the ball from an
-        outlier, and there is no guess. No candidate is called an inlier before a seed."""
+        """Before a seed: the buffer's guess (ObservationBuffer.guess), or no position with
+        under three observed times. No candidate is called an inlier before a seed."""
+        guess = self._buffer.guess(self._judge, t_s, z)
         nan = np.full(self.dim, np.nan)
-        best = self._buffer.hypothesis(self._judge)
-        if best is None:
+        if guess is None:
             return StreamEstimate(t_s, nan, nan, None, None, None, False, nan)
-        state, t_a, threshold = best
-        predicted = self._judge.step(state, t_s - t_a)[:self.dim]
-        sd = np.full(self.dim, threshold)
-        if not len(z):
-            return StreamEstimate(t_s, predicted, nan, None, None, None, False, sd)
-        distance = np.linalg.norm(z - predicted, axis=1)
-        chosen = int(np.argmin(distance))
-        if distance[chosen] > threshold:  # none agrees: the prediction, no candidate
-            return StreamEstimate(t_s, predicted, nan, None, None, None, False, sd)
-        return StreamEstimate(t_s, z[chosen].copy(), nan, None, None, chosen, False, sd)
+        p, sd, chosen = guess
+        return StreamEstimate(t_s, p, nan, None, None, chosen, False, sd)
 
     def _seed(self, t_s, refresh: bool = False):
         """Batch-solve the buffer and start a new fixed-lag smoother from its solution;
@@ -213,7 +199,7 @@ class FixedLagSmoother:
             # buffer starts where the rejections began, often with a burst of outliers that
             # inflates the buffer's noise scale and would let RANSAC take them in
             settings = (self._buffer.seed_settings(self._seed_scene.estimator)
-                        if not self._seeded_once else self._seed_scene.estimator)
+                        if self.sigma is None else self._seed_scene.estimator)
             result = smooth(obs, replace(self._seed_scene, estimator=settings), self.model.name)
         except (InputError, EstimationError):
             return None if refresh else self._seed_failed()
@@ -234,7 +220,6 @@ class FixedLagSmoother:
             self.sigma, self.q = previous
             return None if refresh else self._seed_failed()
         self._failed_seeds = self._retry_at = 0
-        self._seeded_once = True
         self._seed_min = SEED_MIN_TIMES
         self._next_seed = 2 * observed
         self._rejected_run = 0
@@ -245,12 +230,8 @@ class FixedLagSmoother:
         model (through a pair of them, the others within LOST_AGREE_SIGMAS of it): a ball
         gone elsewhere (an unmodelled hit, another ball) is lost; a run of scattered
         outliers is not, and the track goes on predicting through it."""
-        if self._judge.state_dim == self.dim:  # no velocity to draw a trajectory through
-            return True
-        t_rows = np.array([t for t, _ in self._rejected])
-        p_rows = np.array([z for _, z in self._rejected])
-        best = best_pair(self._judge, t_rows, p_rows, LOST_AGREE_SIGMAS * self.sigma)
-        return best is not None and best[0][0] >= LOST_AFTER
+        return on_one_trajectory(self._judge, self._rejected, LOST_AGREE_SIGMAS * self.sigma,
+                                 LOST_AFTER)
 
     def _seed_failed(self):
         """Wait RESEED_BACKOFF x 2^(failures in a row - 1) more observed times (at most
@@ -392,7 +373,7 @@ class FixedLagSmoother:
             self._rejected_run = 0 if inlier else self._rejected_run + 1
         values = gtsam.Values()
         values.insert(key, x_pred)
-        before = self._smoother.calculateEstimate()  # (about 2% of a step)
+        before = self._smoother.calculateEstimate()  # (about 1% of a step: 8 us)
         self._smoother.update(factors, values, {key: t_s})
         if self._restore_contacts() and affine is not None:
             # the bounce the free-flight prediction missed: check against the model's own

@@ -67,6 +67,16 @@ def best_pair(dyn, t_rows: np.ndarray, p_rows: np.ndarray, threshold: float):
     return best
 
 
+def on_one_trajectory(dyn, rows, radius: float, count: int) -> bool:
+    """Whether `count` of `rows` ((t, p) pairs) lie on one trajectory of `dyn`: through a
+    pair of them, the others within `radius`. A model without velocity draws no trajectory
+    through two points: for it, always."""
+    if dyn.state_dim == len(rows[0][1]):
+        return True
+    best = best_pair(dyn, np.array([t for t, _ in rows]), np.array([p for _, p in rows]), radius)
+    return best is not None and best[0][0] >= count
+
+
 class ObservationBuffer:
     def __init__(self, dim: int):
         self.dim = dim
@@ -137,6 +147,25 @@ class ObservationBuffer:
         # about each axis's median (gravity's share is along one axis)
         mad = float(np.median(np.abs(second - np.median(second, axis=0))))
         return 1.4826 * mad / np.sqrt(6.0)
+
+    def guess(self, dyn, t_s: float, z: np.ndarray):
+        """(p_world, its spread, the candidate taken or None) at t_s before a seed: RANSAC
+        in miniature (hypothesis), the candidate in `z` that agrees with its trajectory,
+        else its prediction, with its threshold as the spread; None with under three
+        observed times, where nothing can tell the ball from an outlier."""
+        best = self.hypothesis(dyn)
+        if best is None:
+            return None
+        state, t_a, threshold = best
+        predicted = dyn.step(state, t_s - t_a)[:self.dim]
+        sd = np.full(self.dim, threshold)
+        if not len(z):
+            return predicted, sd, None
+        distance = np.linalg.norm(z - predicted, axis=1)
+        chosen = int(np.argmin(distance))
+        if distance[chosen] > threshold:  # none agrees: the prediction, no candidate
+            return predicted, sd, None
+        return z[chosen].copy(), sd, chosen
 
     def hypothesis(self, dyn):
         """(state, its time, the threshold): best_pair over the last HYPOTHESIS_TIMES

@@ -88,7 +88,19 @@ def stream_row(t_s, p_world, sd_world, v_world, inlier: bool | None) -> list[str
     return row[:1 + dim] + [format_number(s) for s in sd_world] + row[1 + dim:]
 
 
-class EstimateRowWriter:
+class _StreamRows:
+    """The stream's rows into an open text handle: the header, then a row per write."""
+
+    def _start(self, handle: TextIO, dim: int) -> None:
+        self._handle = handle
+        self._writer = csv.writer(handle, lineterminator="\n")
+        self._writer.writerow(stream_header(dim))
+
+    def write(self, t_s, p_world, sd_world, v_world, inlier: bool | None) -> None:
+        self._writer.writerow(stream_row(t_s, p_world, sd_world, v_world, inlier))
+
+
+class EstimateRowWriter(_StreamRows):
     """`stream`'s EST.csv written a row at a time into a temporary file beside `path`,
     renamed into place by `commit()` (so memory stays constant, and a failed run leaves no
     file): a context manager that discards the file unless committed."""
@@ -96,12 +108,7 @@ class EstimateRowWriter:
     def __init__(self, path: str | Path, dim: int):
         self.path = path
         self._tmp = temporary_beside(path)
-        self._handle = open(self._tmp, "w", newline="")
-        self._writer = csv.writer(self._handle, lineterminator="\n")
-        self._writer.writerow(stream_header(dim))
-
-    def write(self, t_s, p_world, sd_world, v_world, inlier: bool | None) -> None:
-        self._writer.writerow(stream_row(t_s, p_world, sd_world, v_world, inlier))
+        self._start(open(self._tmp, "w", newline=""), dim)
 
     def commit(self) -> None:
         self._handle.close()
@@ -117,20 +124,18 @@ class EstimateRowWriter:
         return False
 
 
-class LiveRowWriter:
+class LiveRowWriter(_StreamRows):
     """`stream`'s EST.csv for live input: each row written and flushed as it is made, to an
     open text stream (standard output) or a file opened in place; what was written stays,
     also when a later input row is bad (a live consumer has read it already)."""
 
     def __init__(self, target: str | Path | TextIO, dim: int):
         self._owned = not hasattr(target, "write")
-        self._handle = open(target, "w", newline="") if self._owned else target
-        self._writer = csv.writer(self._handle, lineterminator="\n")
-        self._writer.writerow(stream_header(dim))
+        self._start(open(target, "w", newline="") if self._owned else target, dim)
         self._handle.flush()
 
     def write(self, t_s, p_world, sd_world, v_world, inlier: bool | None) -> None:
-        self._writer.writerow(stream_row(t_s, p_world, sd_world, v_world, inlier))
+        super().write(t_s, p_world, sd_world, v_world, inlier)
         self._handle.flush()
 
     def commit(self) -> None:

@@ -14,8 +14,8 @@ from typing import TextIO
 import numpy as np
 
 from fgphys.errors import InputError
-from fgphys.io.observations import (AXES, MAX_TIME_S, QUAT, finite_field, header_columns,
-                                    row_coordinates, row_score)
+from fgphys.io.observations import (AXES, QUAT, header_columns, row_coordinates, row_score,
+                                    row_time)
 
 
 def live_rows(stream: TextIO, dim: int,
@@ -41,16 +41,11 @@ def live_rows(stream: TextIO, dim: int,
         fields = _fields(text, source, line)
         if not fields or all(not f.strip() for f in fields):
             continue  # blank line
-        if len(fields) != len(col):
-            raise InputError(f"{len(fields)} fields, the header has {len(col)}", source, line)
-        t = finite_field(fields[col["t"]], "t", source, line, MAX_TIME_S)
+        t = row_time(fields, col, last_t, source, line)
         if t == last_t:
             raise InputError(f"column 't': {t!r} repeats the previous time: live input takes "
                              "one row per time (each is estimated as it arrives); give "
                              "several candidates at a time in a file", source, line)
-        if t < last_t:
-            raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
-                             "(time must not go backwards)", source, line)
         last_t = t
         p = row_coordinates(fields, col, axes, source, line)
         score = row_score(fields, col, source, line)

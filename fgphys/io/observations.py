@@ -129,13 +129,7 @@ def parse_observations(text: str, dim: int, source: str = "observations",
             line += 1
             if not fields or all(not f.strip() for f in fields):
                 continue  # blank line
-            if len(fields) != len(col):
-                raise InputError(f"{len(fields)} fields, the header has {len(col)}", source, line)
-            t = finite_field(fields[col["t"]], "t", source, line, MAX_TIME_S)
-            if t < last_t:
-                raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
-                                 "(time must not go backwards)", source, line)
-            last_t = t
+            t = last_t = row_time(fields, col, last_t, source, line)
             p = row_coordinates(fields, col, axes, source, line)
             if cameras:
                 c_rows.append(_camera(fields, col, cameras, not math.isnan(p[0]), source, line))
@@ -224,6 +218,18 @@ def _camera(fields, col, cameras: tuple, observed: bool, source: str, line: int)
         raise InputError(f"column 'camera': {name!r} is not one of the scene's cameras "
                          f"({known})", source, line)
     return cameras.index(name)
+
+
+def row_time(fields, col, last_t: float, source: str, line: int) -> float:
+    """A data row's time, the row checked for its field count and its time for not going
+    back before `last_t`."""
+    if len(fields) != len(col):
+        raise InputError(f"{len(fields)} fields, the header has {len(col)}", source, line)
+    t = finite_field(fields[col["t"]], "t", source, line, MAX_TIME_S)
+    if t < last_t:
+        raise InputError(f"column 't': {t!r} is before the previous time {last_t!r} "
+                         "(time must not go backwards)", source, line)
+    return t
 
 
 def row_coordinates(fields, col, axes, source: str, line: int) -> list[float]:

@@ -31,15 +31,7 @@ def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
     outlier among them (which the gate would then follow) cannot wreck the track."""
     t_s = np.asarray(t_s, float)
     n, d = z_world.shape
-    observed = np.flatnonzero(~np.isnan(z_world[:, 0]))
-    x = np.zeros((2, d))
-    x[0] = z_world[observed[0]]
-    spread = np.nanmax(z_world, axis=0) - np.nanmin(z_world, axis=0)
-    big = (10.0 * float(np.max(spread)) + 10.0 * sigma) ** 2
-    P = np.diag([big, big / max(t_s[-1] - t_s[0], 1e-9) ** 2])
-    if robust_start:
-        x[0], x[1] = robust_line_start(t_s, z_world, sigma)
-        P = np.diag([(3.0 * sigma) ** 2, 1.0])
+    x, P = initial_state(t_s, z_world, sigma, robust_start)
     R = sigma ** 2
     xs_f, Ps_f, xs_p, Ps_p, Fs = [], [], [], [], []
     for k in range(n):
@@ -71,6 +63,21 @@ def cv_rts(t_s: np.ndarray, z_world: np.ndarray, sigma: float, q: float,
     return xs[:, 0, :], xs[:, 1, :]
 
 
+def initial_state(t_s, z_world, sigma: float, robust: bool = False):
+    """The filter's start: (x (2, d): position and velocity per axis, P (2, 2): their
+    covariance, the same on each axis). Plain: the first observation, a huge covariance;
+    robust: robust_line_start, (3 sigma)^2 and (1 m/s)^2."""
+    d = z_world.shape[1]
+    x = np.zeros((2, d))
+    if robust:
+        x[0], x[1] = robust_line_start(t_s, z_world, sigma)
+        return x, np.diag([(3.0 * sigma) ** 2, 1.0])
+    x[0] = z_world[np.flatnonzero(~np.isnan(z_world[:, 0]))[0]]
+    spread = np.nanmax(z_world, axis=0) - np.nanmin(z_world, axis=0)
+    big = (10.0 * float(np.max(spread)) + 10.0 * sigma) ** 2
+    return x, np.diag([big, big / max(t_s[-1] - t_s[0], 1e-9) ** 2])
+
+
 def robust_line_start(t_s, z_world, sigma: float, count: int = 10):
     """(p, v) at t_s[0] of a straight line through the first `count` observations, by
     iteratively reweighted least squares with Cauchy weights of scale 2 sigma."""
@@ -84,66 +91,23 @@ def robust_line_start(t_s, z_world, sigma: float, count: int = 10):
     return coef[0], coef[1]
 
 
+def tuned(run, score_fn, starts: tuple[bool, ...] = (False,)):
+    """The oracle's tuning: `run(q, gate, robust_start)` -> positions over GATES, `starts`
+    and Q_GRID, the one that minimises `score_fn(positions)`; returns (positions, q, gate)."""
+    best = None
+    for gate, robust in ((g, r) for g in GATES for r in starts):
+        for q in Q_GRID:
+            positions = run(q, gate, robust)
+            score = score_fn(positions)
+            if best is None or score < best[0]:
+                best = (score, positions, q, gate)
+    return best[1], best[2], best[3]
+
+
 def tuned_cv_rts(t_s, z_world, sigma, score_fn, causal: bool = False,
                  starts: tuple[bool, ...] = (False,)):
     """The CV RTS smoother (or, with `causal`, the forward Kalman filter) with the
     (q, gate) that minimises `score_fn(positions)`, and the start among `starts` (plain,
     robust: see cv_rts); returns (positions, q, gate)."""
-    best = None
-    for gate, robust in ((g, r) for g in GATES for r in starts):
-        for q in Q_GRID:
-            positions, _ = cv_rts(t_s, z_world, sigma, q, gate, causal, robust)
-            score = score_fn(positions)
-            if best is None or score < best[0]:
-                best = (score, positions, q, gate)
-    return best[1], best[2], best[3]
-
-
-def filterpy_cv_filter(t_s, z_world, sigma: float, q: float,
-                       gate: float | None = None) -> np.ndarray:
-    """filterpy's KalmanFilter, constant velocity per axis (continuous white-noise
-    acceleration of spectral density q), started at the first observation with the
-    covariance cv_rts starts with; an observation whose innovation exceeds `gate` sigmas
-    (chi-square style: gate^2 d) is skipped. Returns the causal positions (T, d)."""
-    from filterpy.common import Q_continuous_white_noise
-    from filterpy.kalman import KalmanFilter
-
-    t_s = np.asarray(t_s, float)
-    n, d = z_world.shape
-    observed = np.flatnonzero(~np.isnan(z_world[:, 0]))
-    kf = KalmanFilter(dim_x=2 * d, dim_z=d)
-    kf.x = np.zeros(2 * d)
-    kf.x[0::2] = z_world[observed[0]]
-    spread = np.nanmax(z_world, axis=0) - np.nanmin(z_world, axis=0)
-    big = (10.0 * float(np.max(spread)) + 10.0 * sigma) ** 2
-    kf.P = np.diag(np.tile([big, big / max(t_s[-1] - t_s[0], 1e-9) ** 2], d))
-    kf.H = np.zeros((d, 2 * d))
-    kf.H[np.arange(d), 2 * np.arange(d)] = 1.0
-    kf.R = sigma ** 2 * np.eye(d)
-    out = np.empty((n, d))
-    for k in range(n):
-        dt = t_s[k] - t_s[k - 1] if k else 0.0
-        if dt > 0:
-            kf.F = np.kron(np.eye(d), np.array([[1.0, dt], [0.0, 1.0]]))
-            kf.Q = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=q, block_size=d)
-            kf.predict()
-        if not np.isnan(z_world[k, 0]):
-            y = z_world[k] - kf.H @ kf.x
-            S = kf.H @ kf.P @ kf.H.T + kf.R
-            if gate is None or float(y @ np.linalg.solve(S, y)) <= gate ** 2 * d:
-                kf.update(z_world[k])
-        out[k] = kf.x[0::2]
-    return out
-
-
-def tuned_filterpy_filter(t_s, z_world, sigma, score_fn):
-    """filterpy_cv_filter with the (q, gate) that minimises `score_fn(positions)`: the
-    causal baseline tuned to its best by an oracle. Returns (positions, q, gate)."""
-    best = None
-    for gate in GATES:
-        for q in Q_GRID:
-            positions = filterpy_cv_filter(t_s, z_world, sigma, q, gate)
-            score = score_fn(positions)
-            if best is None or score < best[0]:
-                best = (score, positions, q, gate)
-    return best[1], best[2], best[3]
+    return tuned(lambda q, gate, robust: cv_rts(t_s, z_world, sigma, q, gate, causal, robust)[0],
+                 score_fn, starts)

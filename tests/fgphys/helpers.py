@@ -127,3 +127,15 @@ def pixel_case(seed: int, cameras=(SIDE_CAMERA,), floor=True, n=30, fps=30.0, si
     pinholes = tuple(pinhole_camera(s) for s in settings)
     obs, outlier = observe_pixels(truth, pinholes, rng, sigma_px, outlier_rate, which)
     return scene, truth, obs, outlier, np.r_[p0, v0], pinholes
+
+
+def load_script(path: Path, monkeypatch):
+    """A script of scripts/ as a module (registered while the test runs: its dataclasses
+    need it)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"script_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, module)
+    spec.loader.exec_module(module)
+    return module

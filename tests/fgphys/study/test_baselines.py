@@ -1,7 +1,12 @@
+from pathlib import Path
+
 import numpy as np
 from filterpy.kalman import KalmanFilter, rts_smoother
 
-from fgphys.study.baselines import cv_rts, filterpy_cv_filter
+from fgphys.study.baselines import cv_rts
+from tests.fgphys.helpers import load_script
+
+EVALUATE_STREAM = Path(__file__).resolve().parents[3] / "scripts" / "evaluate_stream.py"
 
 
 def test_cv_rts_matches_filterpy():
@@ -35,9 +40,11 @@ def test_cv_rts_matches_filterpy():
         np.testing.assert_allclose(ours[:, axis], smoothed[:, 0, 0], rtol=1e-9, atol=1e-9)
 
 
-def test_filterpy_filter_is_the_causal_cv_filter_with_its_gate():
-    """The streaming peer (filterpy's KalmanFilter, 3D, gated) against cv_rts's forward
-    pass: the same filter, so the same numbers; the gate drops the outliers."""
+def test_filterpy_filter_is_the_causal_cv_filter_with_its_gate(monkeypatch):
+    """The streaming peer of scripts/evaluate_stream.py (filterpy's KalmanFilter, 3D,
+    gated) against cv_rts's forward pass: the same filter, so the same numbers; the gate
+    drops the outliers."""
+    filterpy_cv_filter = load_script(EVALUATE_STREAM, monkeypatch).filterpy_cv_filter
     rng = np.random.default_rng(1)
     t = np.arange(60) / 30.0
     z = np.column_stack([t, np.cos(t), 2.0 - 4.9 * t ** 2]) + rng.normal(0, 0.05, (60, 3))
@@ -63,3 +70,4 @@ def test_the_robust_start_survives_an_outlier_first():
     plain, _ = cv_rts(t, z, 0.01, 30.0, 3.0)
     robust, _ = cv_rts(t, z, 0.01, 30.0, 3.0, robust_start=True)
     assert error(robust) < 0.02 < error(plain)
+

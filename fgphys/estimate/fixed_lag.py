@@ -19,14 +19,15 @@ import numpy as np
 from factors.dynamics_factor import dynamics_factor, linear_dynamics_factor, whitened_affine
 from factors.observation import observation_noise, point_factor
 from fgphys.estimate import graph as graphs
-from factors.capabilities import FloorContact, ForwardSimulator
+from factors.capabilities import ForwardSimulator
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
 from fgphys.estimate.smoother import smooth
 from fgphys.estimate.stream_buffer import (SEED_WINDOW, ObservationBuffer, checked_candidates,
                                            on_one_trajectory)
-from fgphys.estimate.stream_window import (cached, check_update, new_smoother, solve_window,
+from fgphys.estimate.stream_window import (cached, check_above_floor, check_contacts,
+                                           check_update, contact_chi2, frozen_contacts, new_smoother, solve_window,
                                            window_graph)
 from fgphys.estimate.solve import AFFINE_MARGIN_SIGMAS
 from fgphys.io.scene import Scene, load_scene
@@ -94,6 +95,7 @@ class FixedLagSmoother:
                        and self.dyn.surrogate is not None else self.dyn)
         self.dim = scene.dim
         self.gate = scene.estimator.gate_sigmas or CHI_GATE[self.dim]
+        self._contact_chi2 = contact_chi2(self.dyn.state_dim)
         self._buffer = ObservationBuffer(self.dim)  # the last SEED_WINDOW observed times
         self._smoother = None
         self._seed_min = SEED_MIN_TIMES  # observed times a seed needs (more after a loss)
@@ -118,6 +120,7 @@ class FixedLagSmoother:
         self._blocks = {}  # (sigma, q, dt) -> that map whitened by the dynamics noise
         self._obs_noise = {}  # (sigma, score) -> the observation noise
         self._linear_steps = {}  # j -> (i, dt): window steps that are GTSAM's linear factors
+        self._contact_key = -1  # the later state of the newest step given the model's factor
 
     # -- the API ---------------------------------------------------------------------
     def add(self, t_s: float, p_candidates=None, scores=None) -> StreamEstimate:
@@ -293,6 +296,7 @@ class FixedLagSmoother:
         key_i, key_j = graphs.state_key(i), graphs.state_key(j)
         noise = self._dynamics_noise().noise_model(dt)
         if affine is None:
+            self._contact_key = max(self._contact_key, j)
             return dynamics_factor(self.dyn, key_i, key_j, dt, noise)
         blocks = cached(self._blocks, (self.sigma, self.q, dt),
                          lambda: whitened_affine(*affine, noise))
@@ -305,19 +309,19 @@ class FixedLagSmoother:
 
     def _restore_contacts(self):
         """The linear steps of the window whose estimate no longer flies free get the
-        model's factor back (a bounce the prediction did not see coming); whether any did."""
+        model's factor back (a bounce the prediction did not see coming)."""
         stamps = self._smoother.timestamps()
         live = [(i, j, dt) for j, (i, dt) in self._linear_steps.items()
                 if graphs.state_key(i) in stamps]
         self._linear_steps = {j: (i, dt) for i, j, dt in live}
         if not live:
-            return False
+            return
         states = np.array([self._smoother.calculateEstimateVector(graphs.state_key(i))
                            for i, _, _ in live])
         free = graphs.free_steps(self.dyn, states, [dt for _, _, dt in live], 0.0)
         contact = [step for step, ok in zip(live, free) if not ok]
         if not contact:
-            return False
+            return
         pairs = {(graphs.state_key(i), graphs.state_key(j)) for i, j, _ in contact}
         window = self._smoother.getFactors()
         slots = [k for k in range(window.size())
@@ -327,8 +331,8 @@ class FixedLagSmoother:
             factors.add(dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt,
                                         self._dynamics_noise().noise_model(dt)))
             del self._linear_steps[j]
+            self._contact_key = max(self._contact_key, j)
         self._smoother.update(factors, gtsam.Values(), {}, slots)
-        return True
 
     def _observation_factor(self, k, z, w):
         settings = self.scene.estimator
@@ -375,27 +379,26 @@ class FixedLagSmoother:
         values.insert(key, x_pred)
         before = self._smoother.calculateEstimate()  # (about 1% of a step: 8 us)
         self._smoother.update(factors, values, {key: t_s})
-        if self._restore_contacts() and affine is not None:
-            # the bounce the free-flight prediction missed: check against the model's own
-            x_prior = self._smoother.calculateEstimateVector(graphs.state_key(self._key - 1))
-            x_pred, jac = self.dyn.step_and_jacobian(x_prior, dt)
-            cov_pred = jac @ cov_prev @ jac.T + self._dynamics_noise().covariance(dt)
+        self._restore_contacts()
         estimate = self._estimate(t_s, inlier, chosen, None)
         used = (z[chosen], w[chosen]) if inlier else None
+        # while a step with the model's factor is in the window (it costs a step 10%)
+        contacts = self._contact_key > 0 and before.exists(graphs.state_key(self._contact_key - 1))
         try:
-            self._check(x_pred, cov_pred, used)
+            self._check(x_pred, cov_pred, used, contacts)
         except RuntimeError:
             estimate = self._resolve_window(before, key, x_pred, t_s, inlier, chosen)
-            self._check(x_pred, cov_pred, used)
+            self._check(x_pred, cov_pred, used, contacts)
         return estimate
 
     def _resolve_window(self, before, key, x_pred, t_s, inlier, chosen):
         """A contact step whose Gauss-Newton update failed its check (it landed on the
         other branch of the bounce): the window's graph solved by Levenberg-Marquardt from
         the estimate before the step (the new state at its prediction), and the smoother
-        started again from that, its factors and marginal prior kept: a solve the size of
-        the window, where a new seed (a batch solve of the buffer, often failing the same
-        way at its first step) costs ten times more."""
+        started again from that, its factors and marginal prior kept and its contacts
+        frozen at the solution (stream_window.frozen_contacts): a solve the size of the
+        window, where a new seed (a batch solve of the buffer, often failing the same way
+        at its first step) costs ten times more."""
         graph = window_graph(self._smoother)
         stamps = self._smoother.timestamps()
         initial = gtsam.Values()
@@ -403,18 +406,16 @@ class FixedLagSmoother:
             initial.insert(k, before.atVector(k) if before.exists(k) else x_pred)
         values = solve_window(graph, initial, self.scene.estimator)
         smoother = new_smoother(self.backend, self.lag_s, self.sigma)
-        smoother.update(graph, values, {k: stamps[k] for k in stamps.keys()})
+        smoother.update(frozen_contacts(graph, values), values,
+                        {k: stamps[k] for k in stamps.keys()})
         self._smoother = smoother
         return self._estimate(t_s, inlier, chosen, None)
 
-    def _check(self, x_pred, cov_pred, used):
+    def _check(self, x_pred, cov_pred, used, contacts: bool):
         check_update(self._x_last, x_pred, cov_pred, used, self.gate, self.sigma, self.dim)
-        # and a ball that bounces is not under its floor (a step through it is the other
-        # branch of the contact), by more than the gate's radius of the noise
-        if isinstance(self.dyn, FloorContact) and math.isfinite(self.dyn.contact_height):
-            height = float(self._x_last[:self.dim] @ self.dyn.up)
-            if height < self.dyn.contact_height - self.gate * self.sigma:
-                raise RuntimeError("the update put the ball under the floor")
+        check_above_floor(self.dyn, self._x_last, self.gate * self.sigma)
+        if contacts:
+            check_contacts(self._smoother, self._contact_chi2)
 
     def _marginal(self, key):
         if self.backend == "isam2":

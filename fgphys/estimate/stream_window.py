@@ -1,17 +1,24 @@
 """The fixed-lag smoother's window as GTSAM holds it: a new smoother (iSAM2 or batch) with
 the stream's settings, the window's graph (its marginal prior included) and its solve to
-convergence by Levenberg-Marquardt, and the check that an incremental update is one a
+convergence by Levenberg-Marquardt, the checks that an incremental update is one a
 Kalman update could have made (a Gauss-Newton step on a bounce can land on the contact's
-other branch); and the small bounded caches of the step's maps and noises."""
+other branch: the newest state jumps, the ball goes under its floor, or an older contact
+step no longer fits), contacts frozen at a solution; and the small bounded caches of the
+step's maps and noises."""
 
 from __future__ import annotations
 
+import math
+
 import gtsam
 import numpy as np
+import scipy.stats
+
+from factors.capabilities import FloorContact
 
 from fgphys.io.settings import EstimatorSettings
 
-RELINEARIZE_SIGMAS = 0.1  # iSAM2's relinearisation threshold, in observation sigmas
+RELINEARIZE_SIGMAS = 0.1
 STEP_CACHE = 16  # step lengths (and scores) whose maps and noises are kept
 
 
@@ -70,6 +77,57 @@ def check_update(x_new, x_pred, cov_pred, used, gate: float, sigma: float, dim: 
         after = float(np.linalg.norm(x_new[:dim] - z))
         if after > max(before, gate * sigma / np.sqrt(w)):
             raise RuntimeError("the update moved the state away from its observation")
+
+
+def check_above_floor(dyn, x_new, tolerance_m: float) -> None:
+    """RuntimeError if a ball that bounces is under its floor by more than `tolerance_m`
+    after the update: a step through it is the other branch of the contact."""
+    if isinstance(dyn, FloorContact) and math.isfinite(dyn.contact_height):
+        if float(x_new[:dyn.dim] @ dyn.up) < dyn.contact_height - tolerance_m:
+            raise RuntimeError("the update put the ball under the floor")
+
+
+def contact_chi2(state_dim: int) -> float:
+    """The chi-square 0.999 quantile of a dynamics factor's whitened residual (`state_dim`
+    degrees of freedom)."""
+    return float(scipy.stats.chi2.ppf(0.999, state_dim))
+
+
+def contact_slots(smoother) -> list[int]:
+    """The window's slots holding the model's own dynamics factor (a Python CustomFactor
+    over two states: a contact step); free flight and frozen steps are GTSAM's linear
+    factors, observations GTSAM's priors."""
+    factors = smoother.getFactors()
+    return [k for k in range(factors.size()) if isinstance(factors.at(k), gtsam.CustomFactor)
+            and len(factors.at(k).keys()) == 2]
+
+
+def check_contacts(smoother, chi2: float) -> None:
+    """RuntimeError unless every contact step of the window fits the estimate within twice
+    the gate (whitened squared residual under 4 chi2). One Gauss-Newton step linearises a
+    contact on one side of its bounce; the step it takes can put the states on the other,
+    where the model bounces before the later time and the state still falls (measured:
+    a whitened squared residual of 4e6), while the newest state, all that check_update
+    sees, still looks right."""
+    factors, values = smoother.getFactors(), smoother.calculateEstimate()
+    for k in contact_slots(smoother):
+        if 2.0 * factors.at(k).error(values) > 4.0 * chi2:
+            raise RuntimeError("a contact step no longer fits the window's estimate")
+
+
+def frozen_contacts(graph: gtsam.NonlinearFactorGraph,
+                    values: gtsam.Values) -> gtsam.NonlinearFactorGraph:
+    """`graph` with each contact step replaced by its linearisation at `values` (a solve
+    to convergence): a bounce that falls on a sample time leaves the solution on the
+    contact's kink, where a Gauss-Newton step from it (iSAM2's next update, even the one
+    that takes the solution in) crosses to the other branch again."""
+    out = gtsam.NonlinearFactorGraph()
+    for k in range(graph.size()):
+        factor = graph.at(k)
+        if isinstance(factor, gtsam.CustomFactor) and len(factor.keys()) == 2:
+            factor = gtsam.LinearContainerFactor(factor.linearize(values), values)
+        out.add(factor)
+    return out
 
 
 def cached(cache: dict, key, make):

@@ -226,3 +226,54 @@ def test_seeded_standard_deviations_cover_the_error(name):
         sd = np.array([e.sd_world for e in estimates])[seeded]
         covered.append(np.abs(p - case.truth.p_world[seeded]) < 3.0 * sd)
     assert np.mean(np.concatenate(covered)) >= 0.95
+
+
+
+
+def _knife_edge_stream(check_contacts):
+    """80 s of an elastic ball bouncing at 30 Hz (2 cm noise, 5% outliers): at 81.8 s the
+    ball is 1 cm above the contact height, falling, and meets the floor 1.3 ms later.
+    Over the 3 s after 81.667 s: the causal positions, their truth, and after each step
+    the largest whitened squared residual of a contact step in the window; and the times
+    of the batch seeds the stream made after 80 s."""
+    from fgphys.estimate import fixed_lag
+    from fgphys.estimate.stream_window import contact_slots
+
+    scene = paper_3d_scene(restitution=1.0)
+    t_s = np.arange(3000) / 30.0
+    truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
+    obs, _ = observe(truth, np.random.default_rng(1), 0.02, 0.05)  # (3000 rows: the draws)
+    seeds, p, worst = [], [], []
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(fixed_lag, "check_contacts", check_contacts)
+        smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
+        seed = smoother._seed
+        patch.setattr(smoother, "_seed",
+                      lambda t, refresh=False: seeds.append(t) or seed(t, refresh))
+        for k in range(2545):
+            estimate = smoother.add(obs.t_s[k], None if np.isnan(obs.p_world[k, 0])
+                                    else obs.p_world[k][None])
+            if k >= 2450:
+                p.append(estimate.p_world)
+                window = smoother._smoother
+                values = window.calculateEstimate()
+                worst.append(max([2.0 * window.getFactors().at(i).error(values)
+                                  for i in contact_slots(window)], default=0.0))
+    return (np.array(p), truth.p_world[2450:2545], np.array(worst),
+            [t for t in seeds if t > 80.0])
+
+
+def test_a_bounce_on_a_sample_time_leaves_no_contact_on_its_other_branch():
+    """One Gauss-Newton step linearises the contact on one side of its bounce and can land
+    on the other (the state still falling where the model has bounced it): the check on
+    the window's contact steps catches it, the window is solved again by LM and its
+    contacts frozen there. Without that check a step's estimate was left with a contact
+    residual of 4e6 (and, before the freeze, the stream seeded again three times)."""
+    from fgphys.estimate.stream_window import check_contacts, contact_chi2
+
+    p, truth, worst, seeds = _knife_edge_stream(check_contacts)
+    assert np.max(worst) <= 4.0 * contact_chi2(6)
+    assert seeds == []
+    assert rms(p, truth) < 0.02  # the observations' own noise
+    _, _, unchecked, _ = _knife_edge_stream(lambda smoother, chi2: None)
+    assert np.max(unchecked) > 100.0 * contact_chi2(6)

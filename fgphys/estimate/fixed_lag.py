@@ -19,7 +19,7 @@ import numpy as np
 from factors.dynamics_factor import dynamics_factor, linear_dynamics_factor, whitened_affine
 from factors.observation import observation_noise, point_factor
 from fgphys.estimate import graph as graphs
-from factors.capabilities import ForwardSimulator
+from factors.capabilities import FloorContact, ForwardSimulator
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
@@ -120,7 +120,9 @@ class FixedLagSmoother:
         self._blocks = {}  # (sigma, q, dt) -> that map whitened by the dynamics noise
         self._obs_noise = {}  # (sigma, score) -> the observation noise
         self._linear_steps = {}  # j -> (i, dt): window steps that are GTSAM's linear factors
-        self._contact_key = -1  # the later state of the newest step given the model's factor
+        # j -> the model's factor over the step into state j, where it bounces fast enough
+        # for the other branch to matter (see _model_factor); checked after each update
+        self._bounces = {}
 
     # -- the API ---------------------------------------------------------------------
     def add(self, t_s: float, p_candidates=None, scores=None) -> StreamEstimate:
@@ -247,7 +249,8 @@ class FixedLagSmoother:
     def _start(self, times, states, obs, result):
         smoother = new_smoother(self.backend, self.lag_s, self.sigma)
         base = self._key + 1
-        running, self._linear_steps = self._linear_steps, {}
+        running = self._linear_steps, self._bounces
+        self._linear_steps, self._bounces = {}, {}
         factors = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         stamps = {}
@@ -257,7 +260,7 @@ class FixedLagSmoother:
             if i:
                 dt = float(t - times[i - 1])
                 factors.add(self._dynamics_factor(base + i - 1, base + i, dt,
-                                                  self._affine(states[i - 1], dt)))
+                                                  self._affine(states[i - 1], dt), states[i - 1]))
         rows = result.chosen_row[result.inlier == 1.0]
         _, row_time = obs.times()
         for r in rows:
@@ -265,7 +268,7 @@ class FixedLagSmoother:
         try:
             smoother.update(factors, values, stamps)
         except RuntimeError:
-            self._linear_steps = running  # the running smoother's, if any, goes on
+            self._linear_steps, self._bounces = running  # the running smoother's goes on
             raise
         self._smoother = smoother
         self._key = base + len(times) - 1
@@ -288,16 +291,15 @@ class FixedLagSmoother:
         # free flight's map depends on the step's length alone
         return cached(self._maps, dt, lambda: self.dyn.affine_at(x, dt, margin))
 
-    def _dynamics_factor(self, i, j, dt, affine):
-        """The model's factor over the step from state i to j; GTSAM's linear factor where
-        the step is free flight (`affine`, from _affine): iSAM2 then relinearises it without
-        a Python call, and _restore_contacts puts the model's factor back if the estimate
-        moves into contact."""
+    def _dynamics_factor(self, i, j, dt, affine, x_i):
+        """The model's factor over the step from state i (estimated at x_i) to j; GTSAM's
+        linear factor where the step is free flight (`affine`, from _affine): iSAM2 then
+        relinearises it without a Python call, and _restore_contacts puts the model's
+        factor back if the estimate moves into contact."""
+        if affine is None:
+            return self._model_factor(i, j, dt, x_i)
         key_i, key_j = graphs.state_key(i), graphs.state_key(j)
         noise = self._dynamics_noise().noise_model(dt)
-        if affine is None:
-            self._contact_key = max(self._contact_key, j)
-            return dynamics_factor(self.dyn, key_i, key_j, dt, noise)
         blocks = cached(self._blocks, (self.sigma, self.q, dt),
                          lambda: whitened_affine(*affine, noise))
         origin = gtsam.Values()
@@ -306,6 +308,21 @@ class FixedLagSmoother:
         origin.insert(key_j, zero)
         self._linear_steps[j] = (i, dt)
         return linear_dynamics_factor(key_i, key_j, blocks, origin)
+
+    def _model_factor(self, i, j, dt, x_i):
+        """The model's own factor over the step from state i to j, noted in _bounces if
+        x_i moves along the floor's normal by the noise or more in the step: there the
+        contact's two branches (the ball bounced before the later time or not yet) differ
+        by more than the noise, and an update that crosses from one to the other is one to
+        catch (stream_window.check_contacts). A ball coming to rest, slower, flips between
+        resting and hopping at every step (measured: 74 failed checks in 40 s)."""
+        factor = dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt,
+                                 self._dynamics_noise().noise_model(dt))
+        if isinstance(self.dyn, FloorContact):
+            speed = abs(float(np.asarray(x_i)[self.dim:2 * self.dim] @ self.dyn.up))
+            if speed * dt >= self.sigma:
+                self._bounces[j] = factor
+        return factor
 
     def _restore_contacts(self):
         """The linear steps of the window whose estimate no longer flies free get the
@@ -327,11 +344,10 @@ class FixedLagSmoother:
         slots = [k for k in range(window.size())
                  if window.at(k) is not None and tuple(window.at(k).keys()) in pairs]
         factors = gtsam.NonlinearFactorGraph()
-        for i, j, dt in contact:
-            factors.add(dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt,
-                                        self._dynamics_noise().noise_model(dt)))
-            del self._linear_steps[j]
-            self._contact_key = max(self._contact_key, j)
+        for (i, j, dt), ok, x_i in zip(live, free, states):
+            if not ok:
+                factors.add(self._model_factor(i, j, dt, x_i))
+                del self._linear_steps[j]
         self._smoother.update(factors, gtsam.Values(), {}, slots)
 
     def _observation_factor(self, k, z, w):
@@ -354,7 +370,7 @@ class FixedLagSmoother:
         self._key += 1
         key = graphs.state_key(self._key)
         factors = gtsam.NonlinearFactorGraph()
-        factors.add(self._dynamics_factor(self._key - 1, self._key, dt, affine))
+        factors.add(self._dynamics_factor(self._key - 1, self._key, dt, affine, self._x_last))
         inlier, chosen = None, None
         if len(z):
             d = self.dim
@@ -382,40 +398,49 @@ class FixedLagSmoother:
         self._restore_contacts()
         estimate = self._estimate(t_s, inlier, chosen, None)
         used = (z[chosen], w[chosen]) if inlier else None
-        # while a step with the model's factor is in the window (it costs a step 10%)
-        contacts = self._contact_key > 0 and before.exists(graphs.state_key(self._contact_key - 1))
         try:
-            self._check(x_pred, cov_pred, used, contacts)
+            self._check(x_pred, cov_pred, used, before)
         except RuntimeError:
-            estimate = self._resolve_window(before, key, x_pred, t_s, inlier, chosen)
-            self._check(x_pred, cov_pred, used, contacts)
+            graph, stamps = window_graph(self._smoother), self._smoother.timestamps()
+            for solve in (False, True):  # the cheap way first
+                self._resolve_window(graph, stamps, before, x_pred, solve)
+                estimate = self._estimate(t_s, inlier, chosen, None)
+                try:
+                    self._check(x_pred, cov_pred, used, before)
+                    break
+                except RuntimeError:
+                    if solve:
+                        raise
         return estimate
 
-    def _resolve_window(self, before, key, x_pred, t_s, inlier, chosen):
-        """A contact step whose Gauss-Newton update failed its check (it landed on the
-        other branch of the bounce): the window's graph solved by Levenberg-Marquardt from
-        the estimate before the step (the new state at its prediction), and the smoother
-        started again from that, its factors and marginal prior kept and its contacts
-        frozen at the solution (stream_window.frozen_contacts): a solve the size of the
-        window, where a new seed (a batch solve of the buffer, often failing the same way
-        at its first step) costs ten times more."""
-        graph = window_graph(self._smoother)
-        stamps = self._smoother.timestamps()
+    def _resolve_window(self, graph, stamps, before, x_pred, solve: bool):
+        """An update that failed its check (a Gauss-Newton step on a contact can land on
+        the other branch of its bounce) made again on a new smoother: the window's factors
+        (`graph`, its marginal prior included) from the estimate before the step (the new
+        state at its prediction), each contact step frozen (stream_window.frozen_contacts)
+        there, or, with `solve`, at the window's Levenberg-Marquardt solution from there.
+        A step's cost, or a solve the size of the window, where a new seed (a batch solve
+        of the buffer, often failing the same way at its first step) costs ten times more."""
         initial = gtsam.Values()
         for k in stamps.keys():
             initial.insert(k, before.atVector(k) if before.exists(k) else x_pred)
-        values = solve_window(graph, initial, self.scene.estimator)
+        values = solve_window(graph, initial, self.scene.estimator) if solve else initial
         smoother = new_smoother(self.backend, self.lag_s, self.sigma)
         smoother.update(frozen_contacts(graph, values), values,
                         {k: stamps[k] for k in stamps.keys()})
         self._smoother = smoother
-        return self._estimate(t_s, inlier, chosen, None)
+        self._bounces = {}  # all frozen
 
-    def _check(self, x_pred, cov_pred, used, contacts: bool):
+    def _check(self, x_pred, cov_pred, used, before: gtsam.Values):
         check_update(self._x_last, x_pred, cov_pred, used, self.gate, self.sigma, self.dim)
         check_above_floor(self.dyn, self._x_last, self.gate * self.sigma)
-        if contacts:
-            check_contacts(self._smoother, self._contact_chi2)
+        # the window's older bounces (the newest step is check_update's; a marginalised
+        # one is gone from the estimate)
+        after = self._smoother.calculateEstimate()
+        self._bounces = {j: f for j, f in self._bounces.items() if after.exists(f.keys()[0])}
+        bounces = [f for f in self._bounces.values() if before.exists(f.keys()[1])]
+        if bounces:
+            check_contacts(bounces, after, before, self._contact_chi2)
 
     def _marginal(self, key):
         if self.backend == "isam2":

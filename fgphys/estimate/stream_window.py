@@ -93,25 +93,24 @@ def contact_chi2(state_dim: int) -> float:
     return float(scipy.stats.chi2.ppf(0.999, state_dim))
 
 
-def contact_slots(smoother) -> list[int]:
-    """The window's slots holding the model's own dynamics factor (a Python CustomFactor
-    over two states: a contact step); free flight and frozen steps are GTSAM's linear
-    factors, observations GTSAM's priors."""
-    factors = smoother.getFactors()
+def contact_slots(factors: gtsam.NonlinearFactorGraph) -> list[int]:
+    """The slots of a window's factors (`smoother.getFactors()`, or its graph) holding the
+    model's own dynamics factor (a Python CustomFactor over two states: a contact step);
+    free flight and frozen steps are GTSAM's linear factors, observations GTSAM's priors."""
     return [k for k in range(factors.size()) if isinstance(factors.at(k), gtsam.CustomFactor)
             and len(factors.at(k).keys()) == 2]
 
 
-def check_contacts(smoother, chi2: float) -> None:
-    """RuntimeError unless every contact step of the window fits the estimate within twice
-    the gate (whitened squared residual under 4 chi2). One Gauss-Newton step linearises a
-    contact on one side of its bounce; the step it takes can put the states on the other,
-    where the model bounces before the later time and the state still falls (measured:
-    a whitened squared residual of 4e6), while the newest state, all that check_update
-    sees, still looks right."""
-    factors, values = smoother.getFactors(), smoother.calculateEstimate()
-    for k in contact_slots(smoother):
-        if 2.0 * factors.at(k).error(values) > 4.0 * chi2:
+def check_contacts(bounces, after: gtsam.Values, before: gtsam.Values, chi2: float) -> None:
+    """RuntimeError if an update (`before` to `after`) raised the whitened squared residual
+    of one of the window's older contact steps (`bounces`: the model's factors) by more
+    than twice the gate (4 chi2): an observation that passed the gate cannot ask that of a
+    step it is not on. One Gauss-Newton step linearises a contact on one side of its
+    bounce; the step it takes can put the states on the other, where the model bounces
+    before the later time and the state still falls (measured: a rise from 20 to 4e6),
+    while the newest state, all that check_update sees, still looks right."""
+    for factor in bounces:
+        if 2.0 * (factor.error(after) - factor.error(before)) > 4.0 * chi2:
             raise RuntimeError("a contact step no longer fits the window's estimate")
 
 
@@ -121,10 +120,11 @@ def frozen_contacts(graph: gtsam.NonlinearFactorGraph,
     to convergence): a bounce that falls on a sample time leaves the solution on the
     contact's kink, where a Gauss-Newton step from it (iSAM2's next update, even the one
     that takes the solution in) crosses to the other branch again."""
+    contacts = set(contact_slots(graph))
     out = gtsam.NonlinearFactorGraph()
     for k in range(graph.size()):
         factor = graph.at(k)
-        if isinstance(factor, gtsam.CustomFactor) and len(factor.keys()) == 2:
+        if k in contacts:
             factor = gtsam.LinearContainerFactor(factor.linearize(values), values)
         out.add(factor)
     return out

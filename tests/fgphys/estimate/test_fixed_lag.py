@@ -258,7 +258,7 @@ def _knife_edge_stream(check_contacts):
                 window = smoother._smoother
                 values = window.calculateEstimate()
                 worst.append(max([2.0 * window.getFactors().at(i).error(values)
-                                  for i in contact_slots(window)], default=0.0))
+                                  for i in contact_slots(window.getFactors())], default=0.0))
     return (np.array(p), truth.p_world[2450:2545], np.array(worst),
             [t for t in seeds if t > 80.0])
 
@@ -275,5 +275,18 @@ def test_a_bounce_on_a_sample_time_leaves_no_contact_on_its_other_branch():
     assert np.max(worst) <= 4.0 * contact_chi2(6)
     assert seeds == []
     assert rms(p, truth) < 0.02  # the observations' own noise
-    _, _, unchecked, _ = _knife_edge_stream(lambda smoother, chi2: None)
+    _, _, unchecked, _ = _knife_edge_stream(lambda *unchecked: None)
     assert np.max(unchecked) > 100.0 * contact_chi2(6)
+
+
+def test_only_contact_steps_that_bounce_faster_than_the_noise_are_checked():
+    """A step whose start moves along the floor's normal by the noise or more is noted for
+    check_contacts; a ball settling on the floor, slower, is not (it flips between resting
+    and hopping at every step: 74 failed checks in 40 s when every contact was checked)."""
+    smoother = FixedLagSmoother(paper_3d_scene(restitution=0.9), "bounce-local", 0.5)
+    smoother.sigma, smoother.q = 0.02, 0.01
+    dt = 1.0 / 30.0
+    smoother._model_factor(0, 1, dt, np.array([0.0, 0.0, 0.6, 0.3, 0.0, -8.0]))
+    smoother._model_factor(1, 2, dt, np.array([0.0, 0.0, 0.5, 0.3, 0.0, -0.5]))  # 1.7 cm a step
+    smoother._model_factor(2, 3, dt, np.array([0.0, 0.0, 0.5, 3.0, 0.0, 0.0]))  # rolling
+    assert list(smoother._bounces) == [1]

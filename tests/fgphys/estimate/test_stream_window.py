@@ -33,20 +33,27 @@ def _bounce_window(state_after):
     return ball, before, smoother, factors, values
 
 
-def test_a_contact_step_on_the_other_branch_fails_the_check():
-    """The model bounces the ball just before the later time; a later state still falling
-    (the other side of the bounce, where one Gauss-Newton step was seen to land) does not
-    fit the step, and the check says so; the model's own step passes."""
+def test_an_update_that_puts_a_contact_step_on_its_other_branch_fails_the_check():
+    """The model bounces the ball just before the later time; an update that leaves the
+    later state still falling (the other side of the bounce, where one Gauss-Newton step
+    was seen to land) raises the step's residual far past the gate, and the check says so.
+    A misfit the window already had is no failure, nor is a small rise."""
     ball, before, *_ = _bounce_window(np.zeros(6))
     after = ball.step(before, DT)
     assert after[5] > 0.0  # the model's step bounced
-    *_, fits, _, _ = _bounce_window(after)
-    check_contacts(fits, contact_chi2(6))
-    falling = after * np.array([1, 1, 1, 1, 1, -1])
-    *_, wrong, _, _ = _bounce_window(falling)
-    assert len(contact_slots(wrong)) == 1
+    _, _, smoother, factors, fits = _bounce_window(after)
+    assert contact_slots(factors) == [0]
+    falling = gtsam.Values(fits)
+    falling.update(graphs.state_key(1), after * np.array([1, 1, 1, 1, 1, -1]))
+    chi2 = contact_chi2(6)
+    check_contacts([factors.at(0)], fits, fits, chi2)
+    check_contacts([factors.at(0)], falling, falling, chi2)  # no rise
+    nudged = gtsam.Values(fits)
+    nudged.update(graphs.state_key(1), after + 1e-4)
+    check_contacts([factors.at(0)], nudged, fits, chi2)
     with pytest.raises(RuntimeError, match="contact step"):
-        check_contacts(wrong, contact_chi2(6))
+        check_contacts([factors.at(0)], falling, fits, chi2)
+    assert contact_slots(smoother.getFactors()) == [0]
 
 
 def test_frozen_contacts_are_the_steps_linearised():

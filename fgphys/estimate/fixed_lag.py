@@ -16,19 +16,18 @@ from pathlib import Path
 import gtsam
 import numpy as np
 
-from factors.dynamics_factor import dynamics_factor, linear_dynamics_factor, whitened_affine
-from factors.observation import observation_noise, point_factor
 from fgphys.estimate import graph as graphs
-from factors.capabilities import FloorContact, ForwardSimulator
+from factors.capabilities import ForwardSimulator
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.models import make_model
 from fgphys.estimate.smoother import smooth
+from fgphys.estimate.stream_factors import StreamFactors
 from fgphys.estimate.stream_buffer import (SEED_WINDOW, ObservationBuffer, checked_candidates,
                                            on_one_trajectory)
-from fgphys.estimate.stream_window import (cached, check_above_floor, check_contacts,
-                                           check_update, contact_chi2, frozen_contacts, new_smoother, solve_window,
-                                           window_graph)
+from fgphys.estimate.stream_window import (check_above_floor, check_contacts, check_update,
+                                           contact_chi2, frozen_contacts, new_smoother,
+                                           solve_window, window_graph)
 from fgphys.estimate.solve import AFFINE_MARGIN_SIGMAS
 from fgphys.io.scene import Scene, load_scene
 
@@ -113,16 +112,13 @@ class FixedLagSmoother:
         self._key = -1
         self._t_last = -math.inf
         self._x_last = None
-        self.sigma = self.q = None
-        self._noise = None  # the DynamicsNoise at (sigma, q), remade when they change
-        # small caches (stream_window.cached): with jittered times every step has its own length
-        self._maps = {}  # dt -> free flight's map (A, b)
-        self._blocks = {}  # (sigma, q, dt) -> that map whitened by the dynamics noise
-        self._obs_noise = {}  # (sigma, score) -> the observation noise
-        self._linear_steps = {}  # j -> (i, dt): window steps that are GTSAM's linear factors
-        # j -> the model's factor over the step into state j, where it bounces fast enough
-        # for the other branch to matter (see _model_factor); checked after each update
-        self._bounces = {}
+        self._factors = StreamFactors(self.dyn, scene.estimator)  # at sigma and q
+
+    # the noise levels of the last seed: observation sigma (m), dynamics intensity
+    sigma = property(lambda self: self._factors.sigma,
+                     lambda self, value: setattr(self._factors, "sigma", value))
+    q = property(lambda self: self._factors.q,
+                 lambda self, value: setattr(self._factors, "q", value))
 
     # -- the API ---------------------------------------------------------------------
     def add(self, t_s: float, p_candidates=None, scores=None) -> StreamEstimate:
@@ -249,8 +245,7 @@ class FixedLagSmoother:
     def _start(self, times, states, obs, result):
         smoother = new_smoother(self.backend, self.lag_s, self.sigma)
         base = self._key + 1
-        running = self._linear_steps, self._bounces
-        self._linear_steps, self._bounces = {}, {}
+        running = self._factors.begin()
         factors = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         stamps = {}
@@ -259,118 +254,37 @@ class FixedLagSmoother:
             stamps[graphs.state_key(base + i)] = float(t)
             if i:
                 dt = float(t - times[i - 1])
-                factors.add(self._dynamics_factor(base + i - 1, base + i, dt,
-                                                  self._affine(states[i - 1], dt), states[i - 1]))
+                factors.add(self._factors.step(base + i - 1, base + i, dt,
+                                               self._factors.affine(states[i - 1], dt),
+                                               states[i - 1]))
         rows = result.chosen_row[result.inlier == 1.0]
         _, row_time = obs.times()
         for r in rows:
-            factors.add(self._observation_factor(base + int(row_time[r]), obs.p_world[r], obs.score[r]))
+            factors.add(self._factors.observation(base + int(row_time[r]), obs.p_world[r],
+                                                  obs.score[r]))
         try:
             smoother.update(factors, values, stamps)
         except RuntimeError:
-            self._linear_steps, self._bounces = running  # the running smoother's goes on
+            self._factors.resume(running)  # the running smoother's goes on
             raise
         self._smoother = smoother
         self._key = base + len(times) - 1
         self._x_last = states[-1]
 
-    def _dynamics_noise(self) -> graphs.DynamicsNoise:
-        # (its own cache per step length is bounded: graph.NOISE_CACHE)
-        if self._noise is None or (self._noise.obs_sigma, self._noise.q) != (self.sigma, self.q):
-            settings = self.scene.estimator
-            self._noise = graphs.DynamicsNoise(self.dyn, self.sigma, self.q, settings.k1,
-                                               settings.k2)
-        return self._noise
-
-    def _affine(self, x, dt):
-        """Free flight's map (A, b) over dt where every state within AFFINE_MARGIN_SIGMAS of
-        x flies free over it (as in the batch solve), else None."""
-        margin = AFFINE_MARGIN_SIGMAS * self.sigma
-        if not graphs.free_steps(self.dyn, np.asarray(x, dtype=float)[None], [dt], margin)[0]:
-            return None
-        # free flight's map depends on the step's length alone
-        return cached(self._maps, dt, lambda: self.dyn.affine_at(x, dt, margin))
-
-    def _dynamics_factor(self, i, j, dt, affine, x_i):
-        """The model's factor over the step from state i (estimated at x_i) to j; GTSAM's
-        linear factor where the step is free flight (`affine`, from _affine): iSAM2 then
-        relinearises it without a Python call, and _restore_contacts puts the model's
-        factor back if the estimate moves into contact."""
-        if affine is None:
-            return self._model_factor(i, j, dt, x_i)
-        key_i, key_j = graphs.state_key(i), graphs.state_key(j)
-        noise = self._dynamics_noise().noise_model(dt)
-        blocks = cached(self._blocks, (self.sigma, self.q, dt),
-                         lambda: whitened_affine(*affine, noise))
-        origin = gtsam.Values()
-        zero = np.zeros(self.dyn.state_dim)
-        origin.insert(key_i, zero)
-        origin.insert(key_j, zero)
-        self._linear_steps[j] = (i, dt)
-        return linear_dynamics_factor(key_i, key_j, blocks, origin)
-
-    def _model_factor(self, i, j, dt, x_i):
-        """The model's own factor over the step from state i to j, noted in _bounces if
-        x_i moves along the floor's normal by the noise or more in the step: there the
-        contact's two branches (the ball bounced before the later time or not yet) differ
-        by more than the noise, and an update that crosses from one to the other is one to
-        catch (stream_window.check_contacts). A ball coming to rest, slower, flips between
-        resting and hopping at every step (measured: 74 failed checks in 40 s)."""
-        factor = dynamics_factor(self.dyn, graphs.state_key(i), graphs.state_key(j), dt,
-                                 self._dynamics_noise().noise_model(dt))
-        if isinstance(self.dyn, FloorContact):
-            speed = abs(float(np.asarray(x_i)[self.dim:2 * self.dim] @ self.dyn.up))
-            if speed * dt >= self.sigma:
-                self._bounces[j] = factor
-        return factor
-
-    def _restore_contacts(self):
-        """The linear steps of the window whose estimate no longer flies free get the
-        model's factor back (a bounce the prediction did not see coming)."""
-        stamps = self._smoother.timestamps()
-        live = [(i, j, dt) for j, (i, dt) in self._linear_steps.items()
-                if graphs.state_key(i) in stamps]
-        self._linear_steps = {j: (i, dt) for i, j, dt in live}
-        if not live:
-            return
-        states = np.array([self._smoother.calculateEstimateVector(graphs.state_key(i))
-                           for i, _, _ in live])
-        free = graphs.free_steps(self.dyn, states, [dt for _, _, dt in live], 0.0)
-        contact = [step for step, ok in zip(live, free) if not ok]
-        if not contact:
-            return
-        pairs = {(graphs.state_key(i), graphs.state_key(j)) for i, j, _ in contact}
-        window = self._smoother.getFactors()
-        slots = [k for k in range(window.size())
-                 if window.at(k) is not None and tuple(window.at(k).keys()) in pairs]
-        factors = gtsam.NonlinearFactorGraph()
-        for (i, j, dt), ok, x_i in zip(live, free, states):
-            if not ok:
-                factors.add(self._model_factor(i, j, dt, x_i))
-                del self._linear_steps[j]
-        self._smoother.update(factors, gtsam.Values(), {}, slots)
-
-    def _observation_factor(self, k, z, w):
-        settings = self.scene.estimator
-        w = float(w)
-        noise = cached(self._obs_noise, (self.sigma, w), lambda: observation_noise(
-            self.dim, self.sigma, w, settings.kernel, settings.kernel_scale, self.dyn.state_dim))
-        return point_factor(graphs.state_key(k), z, self.dyn.state_dim, noise)
-
     def _step(self, t_s, z, w):
         dt = t_s - self._t_last
-        affine = self._affine(self._x_last, dt)
+        affine = self._factors.affine(self._x_last, dt)
         if affine is not None and AFFINE_MARGIN_SIGMAS >= 0.0:
             # free within a margin: the map is the model's own step from x_last
             x_pred, jac = affine[0] @ self._x_last + affine[1], affine[0]
         else:
             x_pred, jac = self.dyn.step_and_jacobian(self._x_last, dt)
         cov_prev = self._cov_last  # the marginal computed at the last time: nothing new since
-        cov_pred = jac @ cov_prev @ jac.T + self._dynamics_noise().covariance(dt)
+        cov_pred = jac @ cov_prev @ jac.T + self._factors.dynamics_noise().covariance(dt)
         self._key += 1
         key = graphs.state_key(self._key)
         factors = gtsam.NonlinearFactorGraph()
-        factors.add(self._dynamics_factor(self._key - 1, self._key, dt, affine, self._x_last))
+        factors.add(self._factors.step(self._key - 1, self._key, dt, affine, self._x_last))
         inlier, chosen = None, None
         if len(z):
             d = self.dim
@@ -384,7 +298,7 @@ class FixedLagSmoother:
             chosen = int(np.argmin(m2))
             inlier = bool(m2[chosen] < self.gate ** 2)
             if inlier:
-                factors.add(self._observation_factor(self._key, z[chosen], w[chosen]))
+                factors.add(self._factors.observation(self._key, z[chosen], w[chosen]))
             if not inlier and self._rejected_run == 0:
                 self._run_start_t = t_s
                 self._rejected = []
@@ -395,7 +309,7 @@ class FixedLagSmoother:
         values.insert(key, x_pred)
         before = self._smoother.calculateEstimate()  # (about 1% of a step: 8 us)
         self._smoother.update(factors, values, {key: t_s})
-        self._restore_contacts()
+        self._factors.restore_contacts(self._smoother)
         estimate = self._estimate(t_s, inlier, chosen, None)
         used = (z[chosen], w[chosen]) if inlier else None
         try:
@@ -429,7 +343,7 @@ class FixedLagSmoother:
         smoother.update(frozen_contacts(graph, values), values,
                         {k: stamps[k] for k in stamps.keys()})
         self._smoother = smoother
-        self._bounces = {}  # all frozen
+        self._factors.bounces = {}  # all frozen
 
     def _check(self, x_pred, cov_pred, used, before: gtsam.Values):
         check_update(self._x_last, x_pred, cov_pred, used, self.gate, self.sigma, self.dim)
@@ -437,8 +351,9 @@ class FixedLagSmoother:
         # the window's older bounces (the newest step is check_update's; a marginalised
         # one is gone from the estimate)
         after = self._smoother.calculateEstimate()
-        self._bounces = {j: f for j, f in self._bounces.items() if after.exists(f.keys()[0])}
-        bounces = [f for f in self._bounces.values() if before.exists(f.keys()[1])]
+        noted = self._factors.bounces
+        self._factors.bounces = {j: f for j, f in noted.items() if after.exists(f.keys()[0])}
+        bounces = [f for f in self._factors.bounces.values() if before.exists(f.keys()[1])]
         if bounces:
             check_contacts(bounces, after, before, self._contact_chi2)
 

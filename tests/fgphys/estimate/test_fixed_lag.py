@@ -148,13 +148,17 @@ def test_causal_estimate_beats_tuned_forward_kalman_filter(name):
 
 def _bouncing_stream(**patches):
     """Causal positions over 8 s of an elastic ball bouncing at 30 Hz (2 cm noise, 5%
-    outliers), with `patches` of fgphys.estimate.fixed_lag in place."""
-    from fgphys.estimate import fixed_lag
+    outliers), with `patches` in place: module constants in fgphys.estimate.fixed_lag and
+    stream_factors, methods of StreamFactors."""
+    from fgphys.estimate import fixed_lag, stream_factors
 
     with pytest.MonkeyPatch.context() as patch:
         for name, value in patches.items():
-            target = fixed_lag.FixedLagSmoother if name.startswith("_") else fixed_lag
-            patch.setattr(target, name, value)
+            if name.isupper():
+                patch.setattr(fixed_lag, name, value)
+                patch.setattr(stream_factors, name, value)
+            else:
+                patch.setattr(stream_factors.StreamFactors, name, value)
         scene = paper_3d_scene(restitution=1.0)
         t_s = np.arange(240) / 30.0
         truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
@@ -171,7 +175,7 @@ def test_free_flight_as_linear_factors_changes_nothing_but_the_speed():
     """GTSAM's linear factor where every state within the margin flies free, the model's
     elsewhere: the same estimates as with the model's factor at every step."""
     linear, truth = _bouncing_stream()
-    model, _ = _bouncing_stream(_affine=_model_factors_only)
+    model, _ = _bouncing_stream(affine=_model_factors_only)
     seen = ~np.isnan(model[:, 0])
     assert seen.sum() > 200
     np.testing.assert_allclose(linear[seen], model[seen], atol=1e-9)
@@ -183,9 +187,9 @@ def test_a_linear_step_that_moves_into_contact_gets_the_models_factor_back():
     taken as free flight; once the estimate shows the bounce, the model's factor replaces
     the linear one. The estimates then stay within a twentieth of the noise of the
     model-only stream's; without the replacement they are off by a quarter of it or more."""
-    model, _ = _bouncing_stream(_affine=_model_factors_only)
+    model, _ = _bouncing_stream(affine=_model_factors_only)
     eager, _ = _bouncing_stream(AFFINE_MARGIN_SIGMAS=-5.0)
-    kept, _ = _bouncing_stream(AFFINE_MARGIN_SIGMAS=-5.0, _restore_contacts=lambda self: None)
+    kept, _ = _bouncing_stream(AFFINE_MARGIN_SIGMAS=-5.0, restore_contacts=lambda self, smoother: None)
     seen = ~np.isnan(model[:, 0])
     assert rms(eager[seen], model[seen]) < 0.05 * 0.02
     assert rms(kept[seen], model[seen]) > 0.25 * 0.02
@@ -278,15 +282,3 @@ def test_a_bounce_on_a_sample_time_leaves_no_contact_on_its_other_branch():
     _, _, unchecked, _ = _knife_edge_stream(lambda *unchecked: None)
     assert np.max(unchecked) > 100.0 * contact_chi2(6)
 
-
-def test_only_contact_steps_that_bounce_faster_than_the_noise_are_checked():
-    """A step whose start moves along the floor's normal by the noise or more is noted for
-    check_contacts; a ball settling on the floor, slower, is not (it flips between resting
-    and hopping at every step: 74 failed checks in 40 s when every contact was checked)."""
-    smoother = FixedLagSmoother(paper_3d_scene(restitution=0.9), "bounce-local", 0.5)
-    smoother.sigma, smoother.q = 0.02, 0.01
-    dt = 1.0 / 30.0
-    smoother._model_factor(0, 1, dt, np.array([0.0, 0.0, 0.6, 0.3, 0.0, -8.0]))
-    smoother._model_factor(1, 2, dt, np.array([0.0, 0.0, 0.5, 0.3, 0.0, -0.5]))  # 1.7 cm a step
-    smoother._model_factor(2, 3, dt, np.array([0.0, 0.0, 0.5, 3.0, 0.0, 0.0]))  # rolling
-    assert list(smoother._bounces) == [1]

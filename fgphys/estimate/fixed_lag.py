@@ -348,14 +348,9 @@ class FixedLagSmoother:
     def _check(self, x_pred, cov_pred, used, before: gtsam.Values):
         check_update(self._x_last, x_pred, cov_pred, used, self.gate, self.sigma, self.dim)
         check_above_floor(self.dyn, self._x_last, self.gate * self.sigma)
-        # the window's older bounces (the newest step is check_update's; a marginalised
-        # one is gone from the estimate)
         after = self._smoother.calculateEstimate()
-        noted = self._factors.bounces
-        self._factors.bounces = {j: f for j, f in noted.items() if after.exists(f.keys()[0])}
-        bounces = [f for f in self._factors.bounces.values() if before.exists(f.keys()[1])]
-        if bounces:
-            check_contacts(bounces, after, before, self._contact_chi2)
+        check_contacts(self._factors.older_bounces(before, after), after, before,
+                       self._contact_chi2)
 
     def _marginal(self, key):
         if self.backend == "isam2":

@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from fgphys.errors import InputError
+from fgphys.estimate.noise import MAD_TO_SIGMA
 from fgphys.estimate.ransac import PAPER_THRESHOLD_FRACTION, solve_two_points
 from fgphys.io.observations import Observations
 from fgphys.io.settings import EstimatorSettings
@@ -146,7 +147,7 @@ class ObservationBuffer:
             return None
         # about each axis's median (gravity's share is along one axis)
         mad = float(np.median(np.abs(second - np.median(second, axis=0))))
-        return 1.4826 * mad / np.sqrt(6.0)
+        return MAD_TO_SIGMA * mad / np.sqrt(6.0)
 
     def guess(self, dyn, t_s: float, z: np.ndarray):
         """(p_world, its spread, the candidate taken or None) at t_s before a seed: RANSAC

@@ -46,6 +46,13 @@ class StreamFactors:
     def resume(self, running) -> None:
         self.linear_steps, self.bounces = running
 
+    def older_bounces(self, before: gtsam.Values, after: gtsam.Values) -> list:
+        """The noted bounces of an update's window (`after`: its estimate) that were in it
+        before (`before`): the newest step is check_update's. Those marginalised by the
+        update are forgotten."""
+        self.bounces = {j: f for j, f in self.bounces.items() if after.exists(f.keys()[0])}
+        return [f for f in self.bounces.values() if before.exists(f.keys()[1])]
+
     def dynamics_noise(self) -> graphs.DynamicsNoise:
         # (its own cache per step length is bounded: graph.NOISE_CACHE)
         if self._noise is None or (self._noise.obs_sigma, self._noise.q) != (self.sigma, self.q):

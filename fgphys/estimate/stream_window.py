@@ -3,8 +3,8 @@ the stream's settings, the window's graph (its marginal prior included) and its 
 convergence by Levenberg-Marquardt, the checks that an incremental update is one a
 Kalman update could have made (a Gauss-Newton step on a bounce can land on the contact's
 other branch: the newest state jumps, the ball goes under its floor, or an older contact
-step no longer fits), contacts frozen at a solution; and the small bounded caches of the
-step's maps and noises."""
+step no longer fits), the window's contact steps frozen at an estimate; and the small
+bounded caches of the step's maps and noises."""
 
 from __future__ import annotations
 
@@ -15,10 +15,9 @@ import numpy as np
 import scipy.stats
 
 from factors.capabilities import FloorContact
-
 from fgphys.io.settings import EstimatorSettings
 
-RELINEARIZE_SIGMAS = 0.1
+RELINEARIZE_SIGMAS = 0.1  # iSAM2's relinearisation threshold, in observation sigmas
 STEP_CACHE = 16  # step lengths (and scores) whose maps and noises are kept
 
 
@@ -26,7 +25,7 @@ def new_smoother(backend: str, lag_s: float, sigma: float):
     if backend == "isam2":
         params = gtsam.ISAM2Params()
         # Gauss-Newton (iSAM2's Dogleg was seen to return wild steps after a contact); a
-        # step that lands on another branch of a bounce is caught by check_update
+        # step that lands on another branch of a bounce is caught by the checks below
         params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams())
         # relinearise a state only when it moved by a tenth of the noise or more
         params.setRelinearizeThreshold(RELINEARIZE_SIGMAS * sigma)
@@ -116,10 +115,11 @@ def check_contacts(bounces, after: gtsam.Values, before: gtsam.Values, chi2: flo
 
 def frozen_contacts(graph: gtsam.NonlinearFactorGraph,
                     values: gtsam.Values) -> gtsam.NonlinearFactorGraph:
-    """`graph` with each contact step replaced by its linearisation at `values` (a solve
-    to convergence): a bounce that falls on a sample time leaves the solution on the
-    contact's kink, where a Gauss-Newton step from it (iSAM2's next update, even the one
-    that takes the solution in) crosses to the other branch again."""
+    """`graph` with each contact step replaced by its linearisation at `values` (the
+    estimate before a failed update, or the window's solve from it): a bounce that falls
+    on a sample time leaves the solution on the contact's kink, where a Gauss-Newton step
+    from it (iSAM2's next update, even the one that takes the solution in) crosses to the
+    other branch again."""
     contacts = set(contact_slots(graph))
     out = gtsam.NonlinearFactorGraph()
     for k in range(graph.size()):

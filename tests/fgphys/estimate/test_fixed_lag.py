@@ -146,6 +146,15 @@ def test_causal_estimate_beats_tuned_forward_kalman_filter(name):
     assert np.mean(ours < reference) >= 5 / 6, (ours, reference)
 
 
+def _bouncing_case(steps: int):
+    """An elastic ball bouncing at 30 Hz for `steps` frames, 2 cm noise, 5% outliers."""
+    scene = paper_3d_scene(restitution=1.0)
+    t_s = np.arange(steps) / 30.0
+    truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
+    obs, _ = observe(truth, np.random.default_rng(1), 0.02, 0.05)
+    return scene, truth, obs
+
+
 def _bouncing_stream(**patches):
     """Causal positions over 8 s of an elastic ball bouncing at 30 Hz (2 cm noise, 5%
     outliers), with `patches` in place: module constants in fgphys.estimate.fixed_lag and
@@ -159,10 +168,7 @@ def _bouncing_stream(**patches):
                 patch.setattr(stream_factors, name, value)
             else:
                 patch.setattr(stream_factors.StreamFactors, name, value)
-        scene = paper_3d_scene(restitution=1.0)
-        t_s = np.arange(240) / 30.0
-        truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
-        obs, _ = observe(truth, np.random.default_rng(1), 0.02, 0.05)
+        scene, truth, obs = _bouncing_case(240)
         smoother = FixedLagSmoother(scene, "bounce-local", 0.5)
         return np.array([e.p_world for e in _stream(smoother, obs)]), truth
 
@@ -243,10 +249,7 @@ def _knife_edge_stream(check_contacts):
     from fgphys.estimate import fixed_lag
     from fgphys.estimate.stream_window import contact_slots
 
-    scene = paper_3d_scene(restitution=1.0)
-    t_s = np.arange(3000) / 30.0
-    truth = simulate(scene, [0.0, 0.0, 3.0], [0.3, 0.1, 4.0], t_s)
-    obs, _ = observe(truth, np.random.default_rng(1), 0.02, 0.05)  # (3000 rows: the draws)
+    scene, truth, obs = _bouncing_case(3000)  # (3000 rows: the benchmark's draws)
     seeds, p, worst = [], [], []
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(fixed_lag, "check_contacts", check_contacts)

@@ -103,9 +103,11 @@ class FixedLagSmoother:
         self._observed = 0  # observed times so far (the buffer's count stops at its window)
         self._retry_at = 0  # the observed count at which to try a failed seed again
         # the seed's batch solve: the stream's model and parameters are as configured, so
-        # it looks for no impulses and detects nothing (the stream itself handles a loss)
+        # it looks for no impulses and detects nothing (the stream itself handles a loss);
+        # one dynamics intensity, the one the stream's steps all take
         self._seed_scene = replace(scene, estimator=replace(scene.estimator, detect=(),
-                                                            detect_impulses=False))
+                                                            detect_impulses=False,
+                                                            contact_noise=False))
         self._rejected_run = 0
         self._rejected = []  # (t, chosen candidate) of the current run of rejections
         self._run_start_t = -math.inf

@@ -165,11 +165,12 @@ def free_steps(model: DynamicsModel, states: np.ndarray, dts, margin: float) -> 
     return np.zeros(len(dts), dtype=bool)
 
 
-def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
+def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_step,
                      affine: list | None = None, parameters: ParameterSpace | None = None,
                      broken: tuple[int, ...] = (), broken_noise_for_dt=None) -> DynamicsFactors:
-    """A factor per consecutive pair: GTSAM's own linear factor where `affine` gives the
-    step's map (see affine_steps), the model's CustomFactor elsewhere; with `parameters`,
+    """A factor per consecutive pair, its noise model `noise_for_step(k, dt)`: GTSAM's own
+    linear factor where `affine` gives the step's map (see affine_steps), the model's
+    CustomFactor elsewhere; with `parameters`,
     that CustomFactor also depends on theta (THETA_KEY). The `broken` steps (an unmodelled
     impulse inside) get `broken_noise_for_dt`: the same prediction, barely weighted."""
     nonlinear = gtsam.NonlinearFactorGraph()
@@ -180,7 +181,7 @@ def dynamics_factors(model: DynamicsModel, t_s: np.ndarray, noise_for_dt,
         if k in broken:
             step, noise = None, broken_noise_for_dt(dt)
         else:
-            noise = noise_for_dt(dt)
+            noise = noise_for_step(k, dt)
         if step is None and parameters is not None:
             nonlinear.add(parametrised_dynamics_factor(parameters, state_key(k), state_key(k + 1),
                                                        THETA_KEY, dt, noise))

@@ -8,7 +8,8 @@ remains is noise: each normalised difference has the observation sigma as its st
 deviation, and the median absolute value makes the estimate robust to the few windows that
 straddle a bounce or an outlier. q starts where one step's displacement noise equals sigma,
 as loose as the paper's rule. After each fit, Helmert's variance component estimation
-scales each group (observations, dynamics) by its weighted squared residuals over its
+scales each group (observations, dynamics; the dynamics of the steps on the floor apart from
+flight's, see fgphys.estimate.contact_steps) by its weighted squared residuals over its
 redundancy."""
 
 from __future__ import annotations
@@ -18,16 +19,20 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fgphys.estimate import graph as graphs
+from fgphys.estimate.contact_steps import (CONTACT_BAND_SIGMAS, contact_redundancy, has_floor,
+                                           step_squares)
 
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4)
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
 Q_FLOOR = 1e-6  # lowest dynamics intensity, relative to the initial (paper-like) one
-# Pixels: the local model starts this much tighter than the paper-like rule. Its seed is a
-# physical trajectory through the pixels already (RANSAC's, refitted), and from one camera
-# the loose start let the first pass slide the states along their rays (depth is seen only
-# through the physics), which later passes did not undo: 4.7 m off a free flight seeded at
-# 1.2 cm. Variance components raise q from here where the data ask.
-PIXEL_Q_START = 0.01
+# Where the seed is a physical trajectory the local model starts this much tighter than the
+# paper-like rule, and variance components raise q from here where the data ask. Pixels:
+# from one camera the loose start let the first pass slide the states along their rays
+# (depth is seen only through the physics), which later passes did not undo: 4.7 m off a
+# free flight seeded at 1.2 cm. Flight beside contact steps (fgphys.estimate.contact_steps):
+# from the loose start the passes settled where the states follow the noise, a
+# constant-velocity smoother's fixed point (real mocap throws: 10.5 mm in place of 6.6).
+SEEDED_Q_START = 0.01
 MIN_REDUNDANCY = 4.0  # below it a variance factor is noise: keep the level as it is
 
 
@@ -40,11 +45,26 @@ class Noise:
     q: float | None = None
     q_floor: float = 0.0
     sigma_floor: float = 0.0
+    # the steps on the floor's own intensity (fgphys.estimate.contact_steps); None: q's
+    q_contact: float | None = None
 
     def settled(self, before: Noise) -> bool:
         close = lambda a, b: a is None or abs(np.log(a / b)) < VCE_TOLERANCE
-        return close(self.sigma, before.sigma) and (
-            close(self.q, before.q) or self.q <= self.q_floor)
+        return close(self.sigma, before.sigma) and all(
+            close(a, b) or a <= self.q_floor
+            for a, b in ((self.q, before.q), (self.q_contact, before.q_contact)))
+
+    def dynamics(self, dyn, settings) -> graphs.DynamicsNoise:
+        return graphs.DynamicsNoise(dyn, self.sigma, self.q, settings.k1, settings.k2)
+
+    def contact_dynamics(self, dyn, settings) -> graphs.DynamicsNoise | None:
+        if self.q_contact is None:
+            return None
+        return graphs.DynamicsNoise(dyn, self.sigma, self.q_contact, settings.k1, settings.k2)
+
+    def contact_band(self) -> float:
+        """How near the floor (m) a state is in contact: the contact group is for points."""
+        return CONTACT_BAND_SIGMAS * self.sigma
 
 
 def third_differences(t_s: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -107,15 +127,23 @@ def initial_noise(problem, rows, threshold, states=None) -> Noise:
     q0 = 3.0 * sigma_m ** 2 / dt ** 3 if model.dynamics.state_dim > obs.dim else sigma_m ** 2 / dt
     floor_q = Q_FLOOR * q0
     if obs.pixels:
-        q0 *= PIXEL_Q_START
+        q0 *= SEEDED_Q_START
+    # pixels keep one intensity: their sigma is not in metres, so no band to the floor
+    if settings.contact_noise and has_floor(model.dynamics) and not obs.pixels:
+        # flight and contact apart (fgphys.estimate.contact_steps): the contact steps start
+        # loose, the flight as tight as pixels do, for the same reason (a physical seed)
+        return Noise(sigma, q0 * SEEDED_Q_START, q_floor=floor_q, sigma_floor=floor, q_contact=q0)
     return Noise(sigma, q0, q_floor=floor_q, sigma_floor=floor)
 
 
-def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarray | None) -> Noise:
+def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarray | None,
+                        marginals=None) -> Noise:
     """Helmert's variance component estimation: each group's (observations, dynamics)
     weighted squared residuals over its redundancy, the redundancy from the marginal
     covariances. Scales sigma and q by their factors, for what the scene does not fix.
-    `model` is the problem's at the solved parameters; `solve` its fgphys.estimate.solve.Solve."""
+    `model` is the problem's at the solved parameters; `solve` its fgphys.estimate.solve.Solve;
+    with `marginals` (GTSAM's, at the solve) the steps on the floor are a group of their own
+    where both they and the flight have the redundancy to say."""
     obs, settings = problem.obs, problem.settings
     m = problem.measure.size
     n = model.dynamics.state_dim
@@ -125,7 +153,11 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
     redundancy_total = m * len(rows) - n
     if redundancy_total < MIN_REDUNDANCY:
         return noise
-    dyn_sq = dynamics_sq(model.dynamics, problem.times, solve.states, noise, settings, solve.breaks)
+    squares = step_squares(model.dynamics, problem.times, solve.states,
+                           noise.dynamics(model.dynamics, settings),
+                           noise.contact_dynamics(model.dynamics, settings), solve.contact,
+                           solve.breaks)
+    dyn_sq = float(np.sum(squares))
     if model.parametrisation == "global" or noise.q is None or cov is None:
         # One group: the dynamics weights (if any) move with sigma, as the paper's rule has it.
         factor = (obs_sq + dyn_sq) / redundancy_total
@@ -134,38 +166,30 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
     obs_redundancy = m * len(rows) - float(np.sum(
         w * problem.measured_traces(solve.states, cov, rows))) / noise.sigma ** 2
     dyn_redundancy = redundancy_total - obs_redundancy
-    sigma, q = noise.sigma, noise.q
+    sigma, q, q_contact = noise.sigma, noise.q, noise.q_contact
     if settings.obs_sigma is None and obs_redundancy >= MIN_REDUNDANCY:
         sigma = sigma * np.sqrt(_clamp(obs_sq / obs_redundancy))
     if settings.process_noise is None and dyn_redundancy >= MIN_REDUNDANCY:
-        q = max(q * _clamp(dyn_sq / dyn_redundancy), noise.q_floor)
-    return replace(noise, sigma=max(sigma, noise.sigma_floor), q=q)
+        contact = [k for k in solve.contact if k not in solve.breaks]
+        contact_r = (None if marginals is None or not contact else contact_redundancy(
+            model.dynamics, problem.times, solve.states,
+            noise.contact_dynamics(model.dynamics, settings), contact, marginals))
+        if contact_r is not None and min(contact_r, dyn_redundancy - contact_r) >= MIN_REDUNDANCY:
+            contact_sq = float(np.sum(squares[contact]))
+            q = max(q * _clamp((dyn_sq - contact_sq) / (dyn_redundancy - contact_r)), noise.q_floor)
+            q_contact = max(q_contact * _clamp(contact_sq / contact_r), noise.q_floor)
+        else:  # one group: the two intensities keep their ratio
+            factor = _clamp(dyn_sq / dyn_redundancy)
+            q = max(q * factor, noise.q_floor)
+            q_contact = None if q_contact is None else max(q_contact * factor, noise.q_floor)
+    return replace(noise, sigma=max(sigma, noise.sigma_floor), q=q, q_contact=q_contact)
 
 
-def dynamics_sq(dyn, times, states, noise: Noise, settings, breaks=()) -> float:
+def dynamics_sq(dyn, times, states, noise: Noise, settings, breaks=(), contact=()) -> float:
     """Sum over steps (but the broken ones) of the dynamics residuals squared, whitened by
-    their noise."""
-    dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
-    dts = np.array(graphs.step_lengths(times))
-    # free flight's steps through their shared affine maps, a few matrix products in all
-    predicted = np.empty_like(states[1:])
-    groups = {}
-    for k, step in enumerate(graphs.affine_steps(dyn, times, states, 0.0)):
-        if step is None:
-            predicted[k] = dyn.step(states[k], dts[k])
-        else:
-            groups.setdefault(id(step), (step, []))[1].append(k)
-    for (A, b), ks in groups.values():
-        predicted[ks] = states[ks] @ A.T + b
-    residuals = predicted - states[1:]
-    sound = np.ones(len(dts), dtype=bool)
-    sound[list(breaks)] = False
-    total = 0.0
-    for dt in np.unique(dts).tolist():
-        ks = np.flatnonzero((dts == dt) & sound)
-        r = residuals[ks]
-        total += float(np.sum(r * np.linalg.solve(dynamics.covariance(dt), r.T).T))
-    return total
+    their noise (the `contact` steps' by the contact intensity)."""
+    return float(np.sum(step_squares(dyn, times, states, noise.dynamics(dyn, settings),
+                                     noise.contact_dynamics(dyn, settings), contact, breaks)))
 
 
 def _clamp(factor: float) -> float:

@@ -52,7 +52,7 @@ def refine(problem: Problem, seeder: Problem, want_covariances: bool,
             current = replace(model, dynamics=space.model(fit.theta))
         marg = marginals(fit)
         cov = covariances(fit, marg)
-        updated = variance_components(problem, current, rows, noise, fit, cov)
+        updated = variance_components(problem, current, rows, noise, fit, cov, marg)
         _, new_rows = gate(problem, fit.states, cov, updated.sigma, threshold, rows)
         # A gate that has flipped between the same two sets since CYCLE_PASSES settles
         # nothing more: a long sequence has a few observations on its threshold.
@@ -89,7 +89,7 @@ def _result(problem, states, chosen, rows, noise, fit, passes, seed, cov) -> Smo
     return SmootherResult(
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
         chosen_row=np.where(np.isnan(inlier), -1, chosen), obs_sigma=noise.sigma,
-        process_noise=noise.q, costs=fit.costs, passes=passes, rollouts=fit.rollouts,
+        process_noise=noise.q, process_noise_contact=noise.q_contact, costs=fit.costs, passes=passes, rollouts=fit.rollouts,
         ransac=seed, covariance=cov,
         simulations_per_linearization=(None if fit.rollout is None
                                        else fit.rollout.simulations_per_linearization),

@@ -192,11 +192,14 @@ def metres_per_observed_unit(scene: Scene, theta: np.ndarray) -> float:
 
 def estimates(scene: Scene, theta: np.ndarray, covariance: np.ndarray | None
               ) -> tuple[ParameterEstimate, ...]:
+    """Each parameter's estimate as the physics took it (held within BOUNDS, as scene_at
+    holds it: LM's theta may sit past a bound it cannot feel), with its marginal sigma."""
     out, i = [], 0
     sigma = None if covariance is None else np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     for name, size in parameter_layout(scene):
+        low, high = BOUNDS.get(name, (-np.inf, np.inf)) if name != "px_per_m" else (0.0, np.inf)
         out.append(ParameterEstimate(
-            name, tuple(float(x) for x in theta[i:i + size]),
+            name, tuple(float(np.clip(x, low, high)) for x in theta[i:i + size]),
             None if sigma is None else tuple(float(x) for x in sigma[i:i + size]), UNITS[name]))
         i += size
     return tuple(out)

@@ -22,6 +22,8 @@ class SmootherResult:
     chosen_row: np.ndarray  # (T,) the observation row used at each time, -1 for none
     obs_sigma: float  # the observation sigma used (m)
     process_noise: float | None = None  # white-noise acceleration intensity q (m^2 s^-3)
+    # the same on the steps on the floor (fgphys.estimate.contact_steps); None: q's
+    process_noise_contact: float | None = None
     costs: tuple[float, ...] = ()  # graph error per LM iteration, last pass
     passes: int = 0
     rollouts: int | None = None  # global models: rollouts over the whole solve

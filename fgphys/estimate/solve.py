@@ -23,6 +23,7 @@ from factors.rollout import Rollout
 from fgphys.estimate import graph as graphs
 from fgphys.estimate import physical
 from fgphys.estimate.chain_lm import optimize_chain, state_values
+from fgphys.estimate.contact_steps import contact_steps
 from fgphys.estimate.problem import Problem, Start
 
 # A local step is a native linear factor if free flight holds this many observation sigmas
@@ -43,6 +44,7 @@ class Solve:
     n_observation_factors: int
     theta: np.ndarray | None = None  # the estimated parameters, where there are any
     breaks: tuple[int, ...] = ()  # steps with an unmodelled impulse inside
+    contact: tuple[int, ...] = ()  # steps on the floor, with the contact intensity
 
     @property
     def rollout(self) -> Rollout | None:
@@ -107,14 +109,17 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
                                                         settings.kernel, settings.kernel_scale,
                                                         problem.measure, obs.camera)
         linear_observations = gtsam.GaussianFactorGraph()
-    dynamics = graphs.DynamicsNoise(dyn, noise.sigma, noise.q, settings.k1, settings.k2)
+    dynamics = noise.dynamics(dyn, settings)
     states = np.asarray(start.states, dtype=float)
     if space is None or set(p.split("[")[0] for p in space.names) <= physical.CONTACT_ONLY:
         affine = graphs.affine_steps(dyn, times, states, AFFINE_MARGIN_SIGMAS * noise.sigma)
     else:
         affine = [None] * (len(times) - 1)
+    contact, noise_for_step = _contact_noise(dyn, times, states, noise, settings, dynamics)
+    for k in contact:
+        affine[k] = None
     while True:
-        steps = graphs.dynamics_factors(dyn, times, dynamics.noise_model, affine, space, breaks,
+        steps = graphs.dynamics_factors(dyn, times, noise_for_step, affine, space, breaks,
                                         dynamics.broken_noise_model)
         graph = gtsam.NonlinearFactorGraph(observations)
         if space is None:
@@ -142,9 +147,21 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
                 graph.push_back(steps.graph())
                 graph.push_back(graphs.as_nonlinear(linear_observations, dyn.state_dim,
                                                     len(times)))
-            return Solve(states, graph, values, costs, (), None, len(rows), solved_theta, breaks)
+            return Solve(states, graph, values, costs, (), None, len(rows), solved_theta, breaks,
+                         contact)
         for k in moved:
             affine[k] = None
+
+
+def _contact_noise(dyn, times, states, noise, settings, dynamics):
+    """The steps on the floor at `states` (fgphys.estimate.contact_steps), and each step's
+    noise model from (k, dt): the contact intensity's on those, `dynamics`' elsewhere."""
+    contact_dynamics = noise.contact_dynamics(dyn, settings)
+    if contact_dynamics is None:
+        return (), lambda k, dt: dynamics.noise_model(dt)
+    mask = contact_steps(dyn, times, states, noise.contact_band())
+    return (tuple(np.flatnonzero(mask).tolist()),
+            lambda k, dt: (contact_dynamics if mask[k] else dynamics).noise_model(dt))
 
 
 def multi_start(problem: Problem, start: Start, direct: Solve) -> Solve:

@@ -262,7 +262,7 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
         elif key == "detect":
             names(raw, DETECTABLE, "cannot detect", name, source)
             values[key] = tuple(dict.fromkeys(raw))
-        elif key == "detect_impulses":
+        elif key in ("detect_impulses", "contact_noise"):
             if not isinstance(raw, bool):
                 raise InputError(f"{name}: expected true or false, got {raw!r}", source)
             values[key] = raw

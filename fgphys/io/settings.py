@@ -32,6 +32,10 @@ class EstimatorSettings:
     # K2 = K1 (1/(2 dt))^2, each overridable by `k1` (m^-2) and `k2` ((m/s)^-2).
     dynamics_noise: str = "adaptive"
     process_noise: float | None = None
+    # adaptive: the steps on the floor (a bounce, a roll, rest) get an intensity of their
+    # own, estimated apart from the flight's (fgphys.estimate.contact_steps); points only.
+    # Off by default: see docs/estimator.md for where it helps and where it does not.
+    contact_noise: bool = False
     k1: float | None = None
     k2: float | None = None
     kernel: str = "huber"  # robust kernel of the observation factors

@@ -39,7 +39,7 @@ def _problem(kernel: str, seed: int = 3):
                                                     settings.kernel_scale)
     dynamics_noise = graphs.DynamicsNoise(dyn, noise.sigma, noise.q)
     affine = graphs.affine_steps(dyn, times, start, AFFINE_MARGIN_SIGMAS * noise.sigma)
-    steps = graphs.dynamics_factors(dyn, times, dynamics_noise.noise_model, affine)
+    steps = graphs.dynamics_factors(dyn, times, lambda k, dt: dynamics_noise.noise_model(dt), affine)
     assert steps.linear.size() > 0 and steps.nonlinear.size() > 0  # both kinds are exercised
     return observations, steps, start, settings
 
@@ -146,7 +146,7 @@ def test_a_graph_of_linear_factors_only_is_solved_in_one_step():
     rows = np.flatnonzero(obs.observed)
     dyn = model.dynamics
     noise = graphs.DynamicsNoise(dyn, 0.1, 0.5)
-    steps = graphs.dynamics_factors(dyn, times, noise.noise_model,
+    steps = graphs.dynamics_factors(dyn, times, lambda k, dt: noise.noise_model(dt),
                                     graphs.affine_steps(dyn, times, np.zeros((len(times), 6)), 0.0))
     assert steps.nonlinear.size() == 0
     linear = gtsam.GaussianFactorGraph()

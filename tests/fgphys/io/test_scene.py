@@ -12,7 +12,10 @@ def test_defaults_and_dimension():
 
 def test_estimator_overrides():
     scene = parse_scene({"estimator": {"kernel": "cauchy", "ransac_iterations": 300,
-                                       "dynamics_noise": "paper", "k1": 10.0}})
+                                       "dynamics_noise": "paper", "k1": 10.0,
+                                       "contact_noise": True}})
+    assert scene.estimator.contact_noise is True
+    assert parse_scene({}).estimator.contact_noise is False
     assert scene.estimator.kernel == "cauchy"
     assert scene.estimator.ransac_iterations == 300
     assert scene.estimator.k1 == 10.0
@@ -32,6 +35,7 @@ def test_estimator_overrides():
     ({"estimator": {"k1": 3.0}}, "dynamics_noise"),
     ({"estimator": {"ransac_iterations": 2.5}}, "whole number"),
     ({"estimator": {"obs_sigma": -0.1}}, "must be positive"),
+    ({"estimator": {"contact_noise": "yes"}}, "estimator.contact_noise: expected true or false"),
     ({"world": {"box": [{"center": [0, 0, 0]}]}}, "missing 'half_extents'"),
 ])
 def test_bad_scenes_name_the_key(data, message):

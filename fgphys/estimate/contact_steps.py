@@ -1,0 +1,95 @@
+"""The steps a local model spends on the floor, and their own process noise. A real ball's
+misfit is of two kinds: in flight the model is good to millimetres (gravity and drag), in
+contact it is not (a soft ball compresses, skids, rolls against resistance, rocks at rest).
+One white-noise intensity for both, estimated over the whole sequence, is inflated by the
+contacts and turns the flight into a constant-velocity smoother (on the real mocap throws
+the flight's error doubled). So the steps in contact get an intensity of their own,
+`Noise.q_contact`, estimated by the same variance component estimation as the flight's, on
+the contact steps' own residuals and redundancy.
+
+A step is in contact where the ball, by the states at its ends and free flight from the
+first, comes within a band of the floor's contact height: bounces, rolls and rest. The
+contact group's redundancy needs each step's joint marginal; the flight's is what is left
+of the dynamics' redundancy."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from factors.capabilities import FloorContact, Gravitating
+from fgphys.estimate import graph as graphs
+
+CONTACT_BAND_SIGMAS = 3.0  # a state this many observation sigmas from the floor touches it
+
+
+def has_floor(dyn) -> bool:
+    return (isinstance(dyn, FloorContact) and isinstance(dyn, Gravitating)
+            and np.isfinite(dyn.contact_height) and dyn.state_dim >= 2 * dyn.dim)
+
+
+def contact_steps(dyn, times: np.ndarray, states: np.ndarray, band_m: float) -> np.ndarray:
+    """Per step, whether it touches the floor within `band_m` metres (see the module's note);
+    all False for a model without a floor."""
+    dts = np.asarray(graphs.step_lengths(times))
+    if not has_floor(dyn) or len(dts) == 0:
+        return np.zeros(len(dts), dtype=bool)
+    d, up = dyn.dim, np.asarray(dyn.up, dtype=float)
+    height = states[:, :d] @ up - dyn.contact_height
+    vn = states[:-1, d:2 * d] @ up
+    g_into_floor = -float(np.asarray(dyn.gravity, dtype=float) @ up)
+    flown = height[:-1] + vn * dts - 0.5 * g_into_floor * dts ** 2
+    return np.minimum(np.minimum(height[:-1], height[1:]), flown) < band_m
+
+
+def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
+                 contact_dynamics: graphs.DynamicsNoise | None, contact: tuple[int, ...],
+                 skip: tuple[int, ...] = ()) -> np.ndarray:
+    """Each step's dynamics residual squared, whitened by the noise its factor had (the
+    contact steps' by `contact_dynamics`, if any); 0 for the `skip`ped (broken) steps."""
+    dts = graphs.step_lengths(times)
+    if contact_dynamics is None:
+        contact = ()
+    predicted = np.empty_like(states[1:])
+    groups = {}
+    # free flight's steps through their shared affine maps, a few matrix products in all
+    for k, step in enumerate(graphs.affine_steps(dyn, times, states, 0.0)):
+        if step is None:
+            predicted[k] = dyn.step(states[k], dts[k])
+        else:
+            groups.setdefault(id(step), (step, []))[1].append(k)
+    for (A, b), ks in groups.values():
+        predicted[ks] = states[ks] @ A.T + b
+    residuals = predicted - states[1:]
+    in_contact = np.zeros(len(dts), dtype=bool)
+    in_contact[list(contact)] = True
+    squares = np.zeros(len(dts))
+    for dt in np.unique(dts).tolist():
+        for noise, mine in ((dynamics, ~in_contact), (contact_dynamics, in_contact)):
+            ks = np.flatnonzero((np.asarray(dts) == dt) & mine)
+            if len(ks) == 0:
+                continue
+            r = residuals[ks]
+            squares[ks] = np.sum(r * np.linalg.solve(noise.covariance(dt), r.T).T, axis=1)
+    squares[list(skip)] = 0.0
+    return squares
+
+
+def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNoise,
+                       steps, marginals) -> float | None:
+    """The contact steps' share of the redundancy: per step n - tr(Q^-1 J S J^T), J the
+    step's residual Jacobian [F, -I] and S the joint marginal of its two states (the
+    parameters' own uncertainty left out). None where GTSAM cannot give a marginal."""
+    dts = graphs.step_lengths(times)
+    n = dyn.state_dim
+    total = 0.0
+    for k in steps:
+        try:
+            joint = marginals.jointMarginalCovariance(
+                gtsam.KeyVector([graphs.state_key(k), graphs.state_key(k + 1)])).fullMatrix()
+        except RuntimeError:
+            return None
+        J = np.hstack([dyn.jacobian(states[k], dts[k]), -np.eye(n)])
+        Q = contact_dynamics.covariance(dts[k])
+        total += n - float(np.trace(np.linalg.solve(Q, J @ joint @ J.T)))
+    return total

@@ -1,0 +1,136 @@
+"""The steps on the floor and their own process noise (fgphys.estimate.contact_steps)."""
+
+import dataclasses
+
+import gtsam
+import numpy as np
+import pytest
+
+from fgphys.estimate import graph as graphs
+from fgphys.estimate.contact_steps import contact_redundancy, contact_steps, step_squares
+from fgphys.estimate.models import make_model
+from fgphys.estimate.noise import Noise
+from fgphys.estimate.smoother import smooth
+from fgphys.io.observations import Observations
+from fgphys.io.scene import Scene
+from fgphys.study.metrics import rms
+from tests.fgphys.helpers import paper_case
+
+G = 9.81
+RADIUS = 0.045
+
+
+def _throw_and_roll(seed: int, sigma: float = 0.01, rate_hz: float = 60.0):
+    """A ball thrown up, landing without a bounce, then rolling against a resistance of
+    1.8 m/s^2 that the bounce model does not have (a soft ball on a floor): (scene, t_s,
+    true positions, observations, which times are in flight)."""
+    t_s = np.arange(0.0, 1.6, 1.0 / rate_hz)
+    p0, v0 = np.array([0.0, 0.0, 1.0]), np.array([0.6, 0.2, 3.0])
+    # landing: 1.0 + 3 t - g t^2 / 2 = RADIUS
+    t_land = (3.0 + np.sqrt(9.0 + 2.0 * G * (1.0 - RADIUS))) / G
+    p = np.empty((len(t_s), 3))
+    flight = t_s < t_land
+    tf = t_s[flight][:, None]
+    p[flight] = p0 + v0 * tf + 0.5 * np.array([0.0, 0.0, -G]) * tf ** 2
+    v_h = v0[:2]
+    speed = float(np.linalg.norm(v_h))
+    stop = speed / 1.8
+    tr = np.minimum(t_s[~flight] - t_land, stop)[:, None]
+    land_xy = p0[:2] + v_h * t_land
+    p[~flight, :2] = land_xy + v_h / speed * (speed * tr - 0.9 * tr ** 2)
+    p[~flight, 2] = RADIUS
+    rng = np.random.default_rng(seed)
+    z = p + rng.normal(0.0, sigma, p.shape)
+    scene = Scene(gravity=(0.0, 0.0, -G), floor_height=0.0, radius=RADIUS, restitution=0.2)
+    return scene, t_s, p, Observations(t_s, z, np.ones(len(t_s))), flight
+
+
+def test_steps_near_the_floor_are_contact_steps_and_flight_is_not():
+    scene, t_s, p, _, flight = _throw_and_roll(0)
+    dyn = make_model("bounce-local", scene).dynamics
+    v = np.gradient(p, t_s, axis=0)
+    contact = contact_steps(dyn, t_s, np.hstack([p, v]), band_m=0.03)
+    in_flight = flight[:-1] & flight[1:]
+    high = in_flight & (p[:-1, 2] > 0.5)
+    assert not contact[high].any()  # well above the floor
+    assert contact[~flight[:-1]].all()  # rolling
+    assert contact[np.flatnonzero(flight)[-1]]  # the landing step
+    assert not contact_steps(make_model("ballistic", scene).dynamics, t_s,
+                             np.hstack([p, v]), 0.03).any()  # no floor, no contact
+
+
+def test_step_squares_whiten_each_step_by_its_own_group():
+    scene, truth, obs, _, _ = paper_case(43, outlier_rate=0.0)
+    dyn = make_model("bounce-local", scene).dynamics
+    times, _ = obs.times()
+    states = np.hstack([truth.p_world, truth.v_world])
+    states = states + np.random.default_rng(1).normal(0.0, 0.05, states.shape)
+    flight, contact_noise = graphs.DynamicsNoise(dyn, 0.1, 0.5), graphs.DynamicsNoise(dyn, 0.1, 8.0)
+    contact = (2, 5, 11)
+    got = step_squares(dyn, times, states, flight, contact_noise, contact, skip=(7,))
+    for k, dt in enumerate(graphs.step_lengths(times)):
+        r = dyn.step(states[k], dt) - states[k + 1]
+        noise = contact_noise if k in contact else flight
+        expected = 0.0 if k == 7 else float(r @ np.linalg.solve(noise.covariance(dt), r))
+        assert got[k] == pytest.approx(expected, rel=1e-10)
+
+
+def test_partial_redundancies_add_up_to_the_total():
+    """Helmert's identity: the observations' and every step's partial redundancies sum to
+    the number of measurements less the number of unknowns. With every step counted as a
+    contact step, contact_redundancy is the dynamics' whole share: a check of its joint
+    marginals and Jacobians against the observations' share from the state marginals."""
+    scene, truth, obs, _, _ = paper_case(7, outlier_rate=0.0)
+    model = make_model("bounce-local", scene)
+    gaussian = dataclasses.replace(scene.estimator, kernel="none", detect_impulses=False,
+                                   contact_noise=True)
+    result = smooth(obs, dataclasses.replace(scene, estimator=gaussian), "bounce-local",
+                    covariances=True)
+    times, row_time = obs.times()
+    states = np.hstack([result.p_world, result.v_world])
+    noise = graphs.DynamicsNoise(model.dynamics, result.obs_sigma, result.process_noise_contact)
+    graph = gtsam.NonlinearFactorGraph()
+    rows = np.flatnonzero(result.inlier[row_time] == 1.0)
+    graph.push_back(graphs.state_observation_factors(rows, row_time, obs.p_world, obs.score, 6,
+                                                     result.obs_sigma, "none", None))
+    n_steps = len(times) - 1
+    # every step with the contact noise: the graph as contact_redundancy sees it
+    steps = graphs.dynamics_factors(model.dynamics, times, lambda k, dt: noise.noise_model(dt))
+    graph.push_back(steps.graph())
+    values = gtsam.Values()
+    for k in range(len(times)):
+        values.insert(graphs.state_key(k), states[k])
+    marginals = gtsam.Marginals(graph, values)
+    dyn_r = contact_redundancy(model.dynamics, times, states, noise, range(n_steps), marginals)
+    obs_r = 3 * len(rows) - sum(np.trace(marginals.marginalCovariance(graphs.state_key(
+        int(row_time[r])))[:3, :3]) for r in rows) / result.obs_sigma ** 2
+    assert obs_r + dyn_r == pytest.approx(3 * len(rows) - 6, abs=1e-6)
+    assert 0.0 < dyn_r < 6 * n_steps
+
+
+def test_a_roll_the_model_misses_leaves_the_flight_its_physics():
+    """The roll's misfit (a resistance the model lacks) goes into the contact steps'
+    intensity, not the flight's: the flight stays within twice what a six-parameter
+    parabola through its observations can reach (sigma sqrt(6 / n)), and better than with
+    one intensity for both, which follows the noise instead (7-10 mm here)."""
+    errors = {True: [], False: []}
+    for seed in (3, 4, 5):
+        scene, t_s, p, obs, flight = _throw_and_roll(seed)
+        for split in (True, False):
+            settings = dataclasses.replace(scene.estimator, contact_noise=split)
+            result = smooth(obs, dataclasses.replace(scene, estimator=settings), "bounce-local")
+            errors[split].append(rms(result.p_world[flight], p[flight]))
+            if split:
+                assert result.process_noise_contact > 10.0 * result.process_noise
+            else:
+                assert result.process_noise_contact is None
+    reach = 0.01 * np.sqrt(6.0 / np.count_nonzero(flight))
+    assert max(errors[True]) < 2.0 * reach
+    assert np.mean(errors[True]) < 0.8 * np.mean(errors[False])
+
+
+def test_noise_settles_only_when_both_intensities_do():
+    before = Noise(0.01, 1.0, q_contact=10.0)
+    assert Noise(0.01, 1.0, q_contact=10.05).settled(before)
+    assert not Noise(0.01, 1.0, q_contact=12.0).settled(before)
+    assert not Noise(0.01, 1.2, q_contact=10.0).settled(before)

@@ -17,15 +17,18 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from factors.capabilities import FloorContact, Gravitating
+from factors.capabilities import Gravitating
 from fgphys.estimate import graph as graphs
 
 CONTACT_BAND_SIGMAS = 3.0  # a state this many observation sigmas from the floor touches it
 
 
 def has_floor(dyn) -> bool:
-    return (isinstance(dyn, FloorContact) and isinstance(dyn, Gravitating)
-            and np.isfinite(dyn.contact_height) and dyn.state_dim >= 2 * dyn.dim)
+    """A model with a floor under gravity and a velocity in its state: the bounce models,
+    and the spinning ball (whose floor is its frictionless surrogate's)."""
+    floor = getattr(dyn, "contact_height", None)
+    return (isinstance(dyn, Gravitating) and hasattr(dyn, "up") and floor is not None
+            and np.isfinite(floor) and dyn.state_dim >= 2 * dyn.dim)
 
 
 def contact_steps(dyn, times: np.ndarray, states: np.ndarray, band_m: float) -> np.ndarray:

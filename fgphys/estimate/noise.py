@@ -19,8 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fgphys.estimate import graph as graphs
-from fgphys.estimate.contact_steps import (CONTACT_BAND_SIGMAS, contact_redundancy, has_floor,
-                                           step_squares)
+from fgphys.estimate.contact_steps import (CONTACT_BAND_SIGMAS, contact_redundancy,
+                                           contact_steps, has_floor, step_squares)
 
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4)
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
@@ -128,12 +128,25 @@ def initial_noise(problem, rows, threshold, states=None) -> Noise:
     floor_q = Q_FLOOR * q0
     if obs.pixels:
         q0 *= SEEDED_Q_START
-    # pixels keep one intensity: their sigma is not in metres, so no band to the floor
-    if settings.contact_noise and has_floor(model.dynamics) and not obs.pixels:
+    if _seed_touches_floor(problem, states, sigma):
         # flight and contact apart (fgphys.estimate.contact_steps): the contact steps start
         # loose, the flight as tight as pixels do, for the same reason (a physical seed)
         return Noise(sigma, q0 * SEEDED_Q_START, q_floor=floor_q, sigma_floor=floor, q_contact=q0)
     return Noise(sigma, q0, q_floor=floor_q, sigma_floor=floor)
+
+
+def _seed_touches_floor(problem, states, sigma: float) -> bool:
+    """Whether the contact steps get an intensity of their own: asked for, a model with a
+    floor, points (a pixel's sigma is not in metres: no band to the floor) and a seed with
+    a step on the floor. A flight that never comes down (a real basketball throw with drag
+    and a scale error) keeps one intensity and the loose start: from the tight one its
+    first pass rejected most of the flight."""
+    dyn, settings = problem.model.dynamics, problem.settings
+    if (not settings.contact_noise or problem.obs.pixels or states is None
+            or not has_floor(dyn) or np.shape(states)[1] < 2 * problem.dim):
+        return False
+    return bool(contact_steps(dyn, problem.times, np.asarray(states, dtype=float),
+                              CONTACT_BAND_SIGMAS * sigma).any())
 
 
 def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarray | None,

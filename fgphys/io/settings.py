@@ -33,9 +33,9 @@ class EstimatorSettings:
     dynamics_noise: str = "adaptive"
     process_noise: float | None = None
     # adaptive: the steps on the floor (a bounce, a roll, rest) get an intensity of their
-    # own, estimated apart from the flight's (fgphys.estimate.contact_steps); points only.
-    # Off by default: see docs/estimator.md for where it helps and where it does not.
-    contact_noise: bool = False
+    # own, estimated apart from the flight's (fgphys.estimate.contact_steps); points only,
+    # and where the seed touches the floor
+    contact_noise: bool = True
     k1: float | None = None
     k2: float | None = None
     kernel: str = "huber"  # robust kernel of the observation factors

@@ -134,3 +134,17 @@ def test_noise_settles_only_when_both_intensities_do():
     assert Noise(0.01, 1.0, q_contact=10.05).settled(before)
     assert not Noise(0.01, 1.0, q_contact=12.0).settled(before)
     assert not Noise(0.01, 1.2, q_contact=10.0).settled(before)
+
+
+def test_a_flight_that_never_comes_down_keeps_one_intensity():
+    """No step of the seed on the floor (here 10 m below the throw): one intensity and the
+    loose start, as with contact_noise off, to the last bit."""
+    scene, t_s, p, obs, flight = _throw_and_roll(3)
+    rows = np.flatnonzero(flight)
+    obs = Observations(t_s[rows], obs.p_world[rows], np.ones(len(rows)))
+    deep = dataclasses.replace(scene, floor_height=-10.0)
+    on = smooth(obs, deep, "bounce-local")
+    off = smooth(obs, dataclasses.replace(deep, estimator=dataclasses.replace(
+        deep.estimator, contact_noise=False)), "bounce-local")
+    assert on.process_noise_contact is None
+    assert np.array_equal(on.p_world, off.p_world) and on.process_noise == off.process_noise

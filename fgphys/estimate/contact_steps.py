@@ -21,6 +21,10 @@ from factors.capabilities import Gravitating
 from fgphys.estimate import graph as graphs
 
 CONTACT_BAND_SIGMAS = 3.0  # a state this many observation sigmas from the floor touches it
+# Each contact step's share of the redundancy costs a joint marginal: over more steps than
+# this, that many evenly spaced stand for all (a long recording lies on the floor for
+# thousands of steps; summing every one made a 6,282-frame run several times slower)
+MAX_REDUNDANCY_STEPS = 200
 
 
 def has_floor(dyn) -> bool:
@@ -82,11 +86,16 @@ def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNois
                        steps, marginals) -> float | None:
     """The contact steps' share of the redundancy: per step n - tr(Q^-1 J S J^T), J the
     step's residual Jacobian [F, -I] and S the joint marginal of its two states (the
-    parameters' own uncertainty left out). None where GTSAM cannot give a marginal."""
+    parameters' own uncertainty left out), over MAX_REDUNDANCY_STEPS of them at most, scaled
+    to all. None where GTSAM cannot give a marginal."""
     dts = graphs.step_lengths(times)
     n = dyn.state_dim
+    steps = np.asarray(list(steps), dtype=int)
+    picked = steps
+    if len(steps) > MAX_REDUNDANCY_STEPS:
+        picked = steps[np.linspace(0, len(steps) - 1, MAX_REDUNDANCY_STEPS).round().astype(int)]
     total = 0.0
-    for k in steps:
+    for k in picked.tolist():
         try:
             joint = marginals.jointMarginalCovariance(
                 gtsam.KeyVector([graphs.state_key(k), graphs.state_key(k + 1)])).fullMatrix()
@@ -95,4 +104,4 @@ def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNois
         J = np.hstack([dyn.jacobian(states[k], dts[k]), -np.eye(n)])
         Q = contact_dynamics.covariance(dts[k])
         total += n - float(np.trace(np.linalg.solve(Q, J @ joint @ J.T)))
-    return total
+    return total * len(steps) / max(len(picked), 1)

@@ -34,8 +34,8 @@ class EstimatorSettings:
     process_noise: float | None = None
     # adaptive: the steps on the floor (a bounce, a roll, rest) get an intensity of their
     # own, estimated apart from the flight's (fgphys.estimate.contact_steps); points only,
-    # and where the seed touches the floor
-    contact_noise: bool = True
+    # and where the seed touches the floor. Off by default: docs/estimator.md says why.
+    contact_noise: bool = False
     k1: float | None = None
     k2: float | None = None
     kernel: str = "huber"  # robust kernel of the observation factors

@@ -142,9 +142,40 @@ def test_a_flight_that_never_comes_down_keeps_one_intensity():
     scene, t_s, p, obs, flight = _throw_and_roll(3)
     rows = np.flatnonzero(flight)
     obs = Observations(t_s[rows], obs.p_world[rows], np.ones(len(rows)))
-    deep = dataclasses.replace(scene, floor_height=-10.0)
+    deep = dataclasses.replace(scene, floor_height=-10.0, estimator=dataclasses.replace(
+        scene.estimator, contact_noise=True))
     on = smooth(obs, deep, "bounce-local")
     off = smooth(obs, dataclasses.replace(deep, estimator=dataclasses.replace(
         deep.estimator, contact_noise=False)), "bounce-local")
     assert on.process_noise_contact is None
     assert np.array_equal(on.p_world, off.p_world) and on.process_noise == off.process_noise
+
+
+def test_the_contact_redundancy_of_a_few_evenly_spaced_steps_stands_for_all(monkeypatch):
+    """Over MAX_REDUNDANCY_STEPS contact steps the sum is taken over that many, scaled: on a
+    throw and roll at its solution, 12 of its 45 contact steps give the whole sum within 10%
+    (measured 3.4% off: each roll step's share is alike)."""
+    from fgphys.estimate import contact_steps as module
+
+    scene, t_s, p, obs, flight = _throw_and_roll(3)
+    dyn = make_model("bounce-local", scene).dynamics
+    settings = dataclasses.replace(scene.estimator, contact_noise=True)
+    result = smooth(obs, dataclasses.replace(scene, estimator=settings), "bounce-local",
+                    covariances=True)
+    states = np.hstack([result.p_world, result.v_world])
+    noise = graphs.DynamicsNoise(dyn, result.obs_sigma, result.process_noise_contact)
+    graph = gtsam.NonlinearFactorGraph()
+    rows = np.arange(len(t_s))
+    graph.push_back(graphs.state_observation_factors(rows, rows, obs.p_world, obs.score, 6,
+                                                     result.obs_sigma, "none", None))
+    graph.push_back(graphs.dynamics_factors(dyn, t_s, lambda k, dt: noise.noise_model(dt)).graph())
+    values = gtsam.Values()
+    for k in range(len(t_s)):
+        values.insert(graphs.state_key(k), states[k])
+    marginals = gtsam.Marginals(graph, values)
+    steps = np.flatnonzero(contact_steps(dyn, t_s, states, 3 * result.obs_sigma))
+    exact = contact_redundancy(dyn, t_s, states, noise, steps, marginals)
+    monkeypatch.setattr(module, "MAX_REDUNDANCY_STEPS", 12)
+    sampled = contact_redundancy(dyn, t_s, states, noise, steps, marginals)
+    assert len(steps) > 24 and sampled != exact
+    assert sampled == pytest.approx(exact, rel=0.1)

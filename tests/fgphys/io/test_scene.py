@@ -13,9 +13,9 @@ def test_defaults_and_dimension():
 def test_estimator_overrides():
     scene = parse_scene({"estimator": {"kernel": "cauchy", "ransac_iterations": 300,
                                        "dynamics_noise": "paper", "k1": 10.0,
-                                       "contact_noise": False}})
-    assert scene.estimator.contact_noise is False
-    assert parse_scene({}).estimator.contact_noise is True
+                                       "contact_noise": True}})
+    assert scene.estimator.contact_noise is True
+    assert parse_scene({}).estimator.contact_noise is False
     assert scene.estimator.kernel == "cauchy"
     assert scene.estimator.ransac_iterations == 300
     assert scene.estimator.k1 == 10.0

@@ -18,6 +18,7 @@ the last tracked frame. Throw 4 ends on the robot and throw 5 in a hand, not on 
 
     PYTHONPATH=. python scripts/evaluate_mocap_throws.py [--throws 1-6]
         [--models bounce-local,bounce-global] [--friction 0.5] [--seed-offset 0]
+        [--one-intensity]
 """
 
 from __future__ import annotations
@@ -67,13 +68,13 @@ def sensor_view(throw: int, t_all, p_all, seed_offset: int = 0):
     return t_all[frames] - t_all[frames[0]], truth, z
 
 
-def scene_for(friction: float) -> Scene:
+def scene_for(friction: float, contact_noise: bool = True) -> Scene:
     return Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, friction=friction,
-                 estimator=EstimatorSettings(estimate=("restitution",), contact_noise=True),
-                 **BALL)
+                 estimator=EstimatorSettings(estimate=("restitution",),
+                                             contact_noise=contact_noise), **BALL)
 
 
-def run_throw(throw: int, models, friction: float, t_all, p_all, seed_offset: int) -> dict:
+def run_throw(throw: int, models, scene: Scene, t_all, p_all, seed_offset: int) -> dict:
     t_s, truth, z = sensor_view(throw, t_all, p_all, seed_offset)
     times, first = first_candidate(t_s, z)
     rts, _, _ = tuned_cv_rts(times, first, NOISE_M, lambda p: rms(p, truth), starts=(False, True))
@@ -82,7 +83,7 @@ def run_throw(throw: int, models, friction: float, t_all, p_all, seed_offset: in
     for model in models:
         start = time.perf_counter()
         try:
-            result = smooth(obs, scene_for(friction), model)
+            result = smooth(obs, scene, model)
         except (EstimationError, InputError) as error:
             out[model] = (float("nan"), str(error))
             continue
@@ -104,17 +105,22 @@ def main(argv=None) -> int:
     parser.add_argument("--models", default="bounce-local,bounce-global")
     parser.add_argument("--friction", type=float, default=0.5,
                         help="the scene's ball.friction (0: the frictionless bounce)")
-    parser.add_argument("--seed-offset", type=int, default=0)
+    parser.add_argument("--seed-offset", type=int, default=0,
+                        help="noise seeds 1000 + throw + 100 x this (0: the issue's table)")
+    parser.add_argument("--one-intensity", action="store_true",
+                        help="contact_noise = false: one process noise for flight and floor")
     args = parser.parse_args(argv)
     models = args.models.split(",")
     t_all, p_all = load()
-    print(f"mocap hand throws at 60 Hz, 1 cm noise, 10% outliers; scene: restitution 0.4 "
-          f"(estimated), friction {args.friction}, g 9.81; RMS in mm against the mocap")
+    print(f"mocap hand throws at 60 Hz, 1 cm noise, 10% outliers (seed offset "
+          f"{args.seed_offset}); scene: restitution 0.4 (estimated), friction {args.friction}, "
+          f"g 9.81, contact_noise {not args.one_intensity}; RMS in mm against the mocap")
     print("| throw | samples | " + " | ".join(models) + " | tuned RTS | better / RTS |")
     print("| --- | --- | " + " | ".join("---" for _ in models) + " | --- | --- |")
     ratios, notes = [], []
     for throw in parse_throws(args.throws):
-        row = run_throw(throw, models, args.friction, t_all, p_all, args.seed_offset)
+        row = run_throw(throw, models, scene_for(args.friction, not args.one_intensity),
+                        t_all, p_all, args.seed_offset)
         best = np.nanmin([row[m][0] for m in models])
         ratios.append(best / row["rts"])
         cells = " | ".join(f"{1000 * row[m][0]:.1f}" for m in models)

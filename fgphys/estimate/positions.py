@@ -30,6 +30,7 @@ from fgphys.io.scene import Scene
 # re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
 MAX_BATCH_TIMES = 10_000
 NO_FLOOR = "no floor in the scene: free flight"
+ONE_INTENSITY = "contact_noise: one process noise for flight and floor, the split failed"
 
 
 def smooth_positions(obs: Observations, scene: Scene, model_name: str, covariances: bool = False,
@@ -62,7 +63,17 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
                          "depth): give a model with gravity (ballistic, bounce, bullet)")
     check_against_scene(obs, scene, model)
     problem = Problem.of(obs, model, scene.estimator, measure)
-    result = _estimated(problem, scene, seeder, covariances)
+    try:
+        result = _estimated(problem, scene, seeder, covariances)
+    except EstimationError as error:
+        if not scene.estimator.contact_noise:
+            raise
+        # the contact steps' own intensity can go loose enough to leave a state unconstrained
+        # (a real throw: "Indeterminate linear system"): the one intensity instead, said so
+        one = replace(scene.estimator, contact_noise=False)
+        problem = Problem.of(obs, model, one, measure)
+        result = _estimated(problem, replace(scene, estimator=one), seeder, covariances)
+        result = replace(result, notes=result.notes + (f"{ONE_INTENSITY} ({error})",))
     if model.spec.floor and scene.floor_height is None:
         result = replace(result, notes=result.notes + (NO_FLOOR,))
     if obs.pixels:

@@ -179,3 +179,33 @@ def test_the_contact_redundancy_of_a_few_evenly_spaced_steps_stands_for_all(monk
     sampled = contact_redundancy(dyn, t_s, states, noise, steps, marginals)
     assert len(steps) > 24 and sampled != exact
     assert sampled == pytest.approx(exact, rel=0.1)
+
+
+def test_a_failed_split_falls_back_to_one_intensity_and_says_so(monkeypatch):
+    from fgphys.errors import EstimationError
+    from fgphys.estimate import positions
+
+    real = positions._estimated
+
+    def failing_split(problem, scene, seeder, covariances):
+        if problem.settings.contact_noise:
+            raise EstimationError("model 'bounce-local': the solver failed: Indeterminate")
+        return real(problem, scene, seeder, covariances)
+
+    monkeypatch.setattr(positions, "_estimated", failing_split)
+    scene, t_s, p, obs, flight = _throw_and_roll(3)
+    split = dataclasses.replace(scene, estimator=dataclasses.replace(scene.estimator,
+                                                                     contact_noise=True))
+    one = dataclasses.replace(scene, estimator=dataclasses.replace(scene.estimator,
+                                                                   contact_noise=False))
+    fell_back, plain = smooth(obs, split, "bounce-local"), smooth(obs, one, "bounce-local")
+    assert np.array_equal(fell_back.p_world, plain.p_world)
+    assert [n for n in fell_back.notes if "split failed" in n and "Indeterminate" in n]
+    assert not plain.notes
+
+    def failing(problem, scene, seeder, covariances):
+        raise EstimationError("model 'bounce-local': only 1 observations are consistent")
+
+    monkeypatch.setattr(positions, "_estimated", failing)
+    with pytest.raises(EstimationError, match="only 1 observations"):
+        smooth(obs, split, "bounce-local")

@@ -27,6 +27,11 @@ CONTACT_BAND_SIGMAS = 3.0  # a state this many observation sigmas from the floor
 MAX_REDUNDANCY_STEPS = 200
 
 
+def contact_band(sigma_m: float) -> float:
+    """How near the floor (m) a state is in contact, for observations of noise sigma_m."""
+    return CONTACT_BAND_SIGMAS * sigma_m
+
+
 def has_floor(dyn) -> bool:
     """A model with a floor under gravity and a velocity in its state: the bounce models,
     and the spinning ball (whose floor is its frictionless surrogate's)."""
@@ -54,7 +59,7 @@ def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
                  skip: tuple[int, ...] = ()) -> np.ndarray:
     """Each step's dynamics residual squared, whitened by the noise its factor had (the
     contact steps' by `contact_dynamics`, if any); 0 for the `skip`ped (broken) steps."""
-    dts = graphs.step_lengths(times)
+    dts = np.asarray(graphs.step_lengths(times))
     if contact_dynamics is None:
         contact = ()
     predicted = np.empty_like(states[1:])
@@ -73,7 +78,7 @@ def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
     squares = np.zeros(len(dts))
     for dt in np.unique(dts).tolist():
         for noise, mine in ((dynamics, ~in_contact), (contact_dynamics, in_contact)):
-            ks = np.flatnonzero((np.asarray(dts) == dt) & mine)
+            ks = np.flatnonzero((dts == dt) & mine)
             if len(ks) == 0:
                 continue
             r = residuals[ks]

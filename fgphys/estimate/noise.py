@@ -19,8 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fgphys.estimate import graph as graphs
-from fgphys.estimate.contact_steps import (CONTACT_BAND_SIGMAS, contact_redundancy,
-                                           contact_steps, has_floor, step_squares)
+from fgphys.estimate.contact_steps import (contact_band, contact_redundancy, contact_steps,
+                                           has_floor, step_squares)
 
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4)
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
@@ -61,10 +61,6 @@ class Noise:
         if self.q_contact is None:
             return None
         return graphs.DynamicsNoise(dyn, self.sigma, self.q_contact, settings.k1, settings.k2)
-
-    def contact_band(self) -> float:
-        """How near the floor (m) a state is in contact: the contact group is for points."""
-        return CONTACT_BAND_SIGMAS * self.sigma
 
 
 def third_differences(t_s: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -146,7 +142,7 @@ def _seed_touches_floor(problem, states, sigma: float) -> bool:
             or not has_floor(dyn) or np.shape(states)[1] < 2 * problem.dim):
         return False
     return bool(contact_steps(dyn, problem.times, np.asarray(states, dtype=float),
-                              CONTACT_BAND_SIGMAS * sigma).any())
+                              contact_band(sigma)).any())
 
 
 def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarray | None,
@@ -196,13 +192,6 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
             q = max(q * factor, noise.q_floor)
             q_contact = None if q_contact is None else max(q_contact * factor, noise.q_floor)
     return replace(noise, sigma=max(sigma, noise.sigma_floor), q=q, q_contact=q_contact)
-
-
-def dynamics_sq(dyn, times, states, noise: Noise, settings, breaks=(), contact=()) -> float:
-    """Sum over steps (but the broken ones) of the dynamics residuals squared, whitened by
-    their noise (the `contact` steps' by the contact intensity)."""
-    return float(np.sum(step_squares(dyn, times, states, noise.dynamics(dyn, settings),
-                                     noise.contact_dynamics(dyn, settings), contact, breaks)))
 
 
 def _clamp(factor: float) -> float:

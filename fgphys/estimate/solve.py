@@ -23,7 +23,7 @@ from factors.rollout import Rollout
 from fgphys.estimate import graph as graphs
 from fgphys.estimate import physical
 from fgphys.estimate.chain_lm import optimize_chain, state_values
-from fgphys.estimate.contact_steps import contact_steps
+from fgphys.estimate.contact_steps import contact_band, contact_steps
 from fgphys.estimate.problem import Problem, Start
 
 # A local step is a native linear factor if free flight holds this many observation sigmas
@@ -159,7 +159,7 @@ def _contact_noise(dyn, times, states, noise, settings, dynamics):
     contact_dynamics = noise.contact_dynamics(dyn, settings)
     if contact_dynamics is None:
         return (), lambda k, dt: dynamics.noise_model(dt)
-    mask = contact_steps(dyn, times, states, noise.contact_band())
+    mask = contact_steps(dyn, times, states, contact_band(noise.sigma))
     return (tuple(np.flatnonzero(mask).tolist()),
             lambda k, dt: (contact_dynamics if mask[k] else dynamics).noise_model(dt))
 

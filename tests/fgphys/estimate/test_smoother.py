@@ -311,9 +311,10 @@ def test_a_find_that_a_later_one_explains_is_dropped(seed, monkeypatch):
 
 @pytest.mark.parametrize("breaks", [(), (3, 17)])
 def test_dynamics_residuals_summed_in_groups_are_the_sum_over_steps(breaks):
-    """dynamics_sq takes free flight's steps through their shared maps at once: the same
+    """step_squares takes free flight's steps through their shared maps at once: the same
     sum, to round-off, as every step through the model, whitened by its own noise."""
-    from fgphys.estimate.noise import Noise, dynamics_sq
+    from fgphys.estimate.contact_steps import step_squares
+    from fgphys.estimate.noise import Noise
 
     scene, truth, obs, _, _ = paper_case(43, outlier_rate=0.0)
     model = make_model("bounce-local", scene)
@@ -329,5 +330,5 @@ def test_dynamics_residuals_summed_in_groups_are_the_sum_over_steps(breaks):
         if k not in breaks:
             r = model.dynamics.step(states[k], dt) - states[k + 1]
             expected += float(r @ np.linalg.solve(dynamics.covariance(dt), r))
-    got = dynamics_sq(model.dynamics, times, states, noise, scene.estimator, breaks)
+    got = float(np.sum(step_squares(model.dynamics, times, states, dynamics, None, (), breaks)))
     assert got == pytest.approx(expected, rel=1e-12)

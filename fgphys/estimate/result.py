@@ -46,3 +46,6 @@ class SmootherResult:
     notes: tuple[str, ...] = ()
     # from pixels: the estimate reprojected into each camera, (name, (T, 2) pixels)
     uv_px: tuple[tuple[str | None, np.ndarray], ...] = ()
+    # with `[estimator] held_model`: the recording's flight, floor and held segments, each
+    # a fgphys.estimate.recording.SegmentEstimate; empty otherwise
+    segments: tuple = ()

@@ -6,8 +6,10 @@ inliers."""
 
 from __future__ import annotations
 
+from fgphys.errors import InputError
 from fgphys.estimate.pose import smooth_pose
 from fgphys.estimate.positions import smooth_positions
+from fgphys.estimate.recording import smooth_recording
 from fgphys.estimate.result import SmootherResult
 from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene
@@ -22,6 +24,11 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
     its trajectory (refitted to them) is the start that `model_name` refines (the paper's
     Fig. 5: every model seeded by the collision model). `none` ignores it: it takes the
     best-scored observation at each time as it is."""
+    if scene.estimator.held_model is not None:
+        if obs.q_world is not None:
+            raise InputError("estimator.held_model: cutting a recording into segments takes "
+                             "positions; these observations have orientations")
+        return smooth_recording(obs, scene, model_name, covariances)
     if obs.q_world is not None:
         return smooth_pose(obs, scene, model_name, covariances, seed_model)
     return smooth_positions(obs, scene, model_name, covariances, seed_model)

@@ -14,7 +14,7 @@ import numpy as np
 from fgphys.errors import InputError, read_input_file
 from fgphys.io.cameras import CameraSettings, read_camera, read_cameras
 from fgphys.io.toml_values import is_number, names, no_unknown, number, table, vector
-from fgphys.io.settings import (DETECTABLE, DYNAMICS_NOISE, KERNELS, PARAMETERS, POSE_COSTS, EstimatorSettings,
+from fgphys.io.settings import (DETECTABLE, DYNAMICS_NOISE, HELD_MODELS, KERNELS, PARAMETERS, POSE_COSTS, EstimatorSettings,
                              settings_keys)
 
 
@@ -241,6 +241,10 @@ def _estimator(table: dict, source: str) -> EstimatorSettings:
         elif key == "dynamics_noise":
             if raw not in DYNAMICS_NOISE:
                 raise InputError(f"{name}: '{raw}' is not one of {', '.join(DYNAMICS_NOISE)}", source)
+            values[key] = raw
+        elif key == "held_model":
+            if raw not in HELD_MODELS:
+                raise InputError(f"{name}: {raw!r} is not one of {', '.join(HELD_MODELS)}", source)
             values[key] = raw
         elif key == "pose_cost":
             if raw not in POSE_COSTS:

@@ -16,6 +16,7 @@ PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
 # sides, so that a floor merely a little higher or lower (or a detector's bias at the
 # bounces) is not taken for a tilt.
 DETECTABLE = {"drag": ((), ("drag",)), "floor_tilt": (("floor_height",), ("floor_tilt",))}
+HELD_MODELS = ("none", "cd", "cv")  # the model-free models (fgphys.estimate.models)
 POSE_COSTS = ("geodesic", "paper")  # as factors.rotation.POSE_COSTS
 
 
@@ -55,6 +56,10 @@ class EstimatorSettings:
     # unmodelled impulses (a hit, a kick): sequential RANSAC finds where one trajectory
     # ends and another begins, and each side is solved with its own (fgphys.estimate.impulses)
     detect_impulses: bool = True
+    # a recording with a hand in it: cut into flight, floor and held segments, the held
+    # ones smoothed by this model-free model (HELD_MODELS), the rest each on its own with
+    # the physics (fgphys.estimate.recording); None: the whole input is one free motion
+    held_model: str | None = None
     # what the scene may have wrong: a global model tests whether freeing each of these
     # (DETECTABLE) explains the data significantly better, and if so estimates it
     # (fgphys.estimate.smoother); those in `estimate` are estimated anyway

@@ -1,0 +1,177 @@
+"""A whole recording with a hand in it (thrown, caught, carried, picked up from the floor):
+cut into flight, floor and held segments (fgphys.estimate.segmentation), each flight and
+floor segment smoothed on its own with the physics model, each held one with the
+model-free fallback the scene names (`[estimator] held_model`), and the pieces joined into
+one estimate that says which segments it found. Each piece is a small problem of its own,
+so the cost grows with the recording's length, not faster."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fgphys.errors import EstimationError, InputError
+from fgphys.estimate.models import make_model
+from fgphys.estimate.noise import third_difference_sigma
+from fgphys.estimate.physical import ParameterEstimate
+from fgphys.estimate.positions import best_observation, smooth_positions
+from fgphys.estimate.result import SmootherResult
+from fgphys.estimate.segmentation import (FLOOR_BAND_RADII, WINDOW_TIMES, Floor, Segment,
+                                          find_segments)
+from fgphys.io.observations import Observations
+from fgphys.io.scene import Scene
+
+
+@dataclass(frozen=True)
+class SegmentEstimate:
+    kind: str  # flight, floor or held (fgphys.estimate.segmentation.KINDS)
+    t_start_s: float  # its first and last time
+    t_end_s: float
+    model: str  # the model that smoothed it
+    times: int  # distinct times in it
+    inliers: int  # observed times used
+    observed: int  # observed times
+    obs_sigma: float  # the noise its solve estimated (m; NaN for model none)
+    lands: bool = False  # a flight whose next segment starts on the floor
+    parameters: tuple[ParameterEstimate, ...] = ()
+    failed: str | None = None  # why the physics failed on it (then the fallback smoothed it)
+
+    def describe(self) -> str:
+        what = f"{self.kind} t {self.t_start_s:.4g}-{self.t_end_s:.4g} s"
+        how = (f"{self.times} times, {self.inliers} of {self.observed} observed inliers, "
+               f"{self.model}")
+        extra = ", lands on the floor" if self.lands else ""
+        extra += "".join(f", {p.name} {', '.join(f'{v:.3g}' for v in p.value)}"
+                         for p in self.parameters)
+        if self.failed:
+            extra += f" (the physics failed: {self.failed})"
+        return f"segment {what}: {how}{extra}"
+
+
+def smooth_recording(obs: Observations, scene: Scene, model_name: str,
+                     covariances: bool = False) -> SmootherResult:
+    """The trajectory behind a recording with held phases: `model_name` (a physical model)
+    on its flight and floor segments, `scene.estimator.held_model` on the rest."""
+    if obs.pixels:
+        raise InputError("estimator.held_model: cutting a recording into segments takes "
+                         "positions, not pixels")
+    model = make_model(model_name, scene)  # the scene's errors before any work
+    if not model.spec.physical:
+        raise InputError(f"estimator.held_model: model '{model_name}' has no physics to "
+                         "tell a flight from a hand; give ballistic, a bounce or a bullet model")
+    times, row_time = obs.times()
+    first_seen = best_observation(obs, "none")
+    p_seen = np.full((len(times), obs.dim), np.nan)
+    have = first_seen.chosen_row >= 0
+    p_seen[have] = obs.p_world[first_seen.chosen_row[have]]
+    sigma = scene.estimator.obs_sigma or third_difference_sigma(times[have], p_seen[have])
+    floor = _floor(scene, model, sigma or 0.0)
+    segments = find_segments(times, p_seen, np.asarray(scene.gravity), floor, sigma or 0.0)
+    pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances),
+                    times, seg)
+              for seg, span in zip(segments, _spans(segments))]
+    return _joined(model_name, times, segments, pieces, p_seen, floor)
+
+
+def _floor(scene: Scene, model, sigma: float) -> Floor | None:
+    if not model.spec.floor or scene.floor_height is None or not scene.radius:
+        return None
+    g = np.asarray(scene.gravity, dtype=float)
+    up = -g / np.linalg.norm(g)
+    return Floor(up, scene.floor_height + scene.radius,
+                 max(FLOOR_BAND_RADII * scene.radius, 3.0 * sigma))
+
+
+def _spans(segments) -> list[tuple[int, int]]:
+    """The times each segment is solved over: a flight or floor segment reaches
+    WINDOW_TIMES back into a flight or floor segment before it, so that it sees the ball
+    arrive (its first times are a bounce); never into a held one. Not forwards: a flight
+    solved into the floor after it must fit the bounce with the scene's guesses (a real
+    throw's last flight time went from 2 to 60 mm off)."""
+    spans = []
+    for k, seg in enumerate(segments):
+        first = seg.first
+        if seg.kind != "held" and k > 0 and segments[k - 1].kind != "held":
+            first = max(segments[k - 1].first, first - WINDOW_TIMES)
+        spans.append((first, seg.last))
+    return spans
+
+
+def _core(piece, times, seg: Segment):
+    """A piece solved over a wider span cut back to its segment's own times."""
+    result, rows, failed = piece
+    keep = (result.t_s >= times[seg.first]) & (result.t_s <= times[seg.last])
+    if keep.all():
+        return piece
+    cov = None if result.covariance is None else result.covariance[keep]
+    return replace(result, t_s=result.t_s[keep], p_world=result.p_world[keep],
+                   v_world=result.v_world[keep], inlier=result.inlier[keep],
+                   chosen_row=result.chosen_row[keep], covariance=cov), rows, failed
+
+
+def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene: Scene,
+           model_name: str, covariances: bool) -> tuple[SmootherResult, np.ndarray, str | None]:
+    """(the estimate over `span`, its observations' rows in `obs`, why the physics failed)."""
+    rows = np.flatnonzero((row_time >= span[0]) & (row_time <= span[1]))
+    sub = obs.subset(rows)
+    held = replace(scene, estimator=replace(scene.estimator, estimate=(), detect=(),
+                                            contact_noise=False, held_model=None))
+    fallback = scene.estimator.held_model
+    if kind == "held":
+        return smooth_positions(sub, held, fallback, covariances), rows, None
+    settings = replace(scene.estimator, held_model=None)
+    if kind == "floor":  # no hand in it, by construction: no impulses to look for
+        settings = replace(settings, detect_impulses=False)
+    try:
+        return smooth_positions(sub, replace(scene, estimator=settings), model_name,
+                                covariances), rows, None
+    except (EstimationError, InputError) as error:
+        return smooth_positions(sub, held, fallback, covariances), rows, str(error)
+
+
+def _joined(model_name: str, times, segments, pieces, p_seen, floor) -> SmootherResult:
+    """The pieces as one estimate, in time order, with a note per segment."""
+    described = []
+    for k, (seg, (result, rows, failed)) in enumerate(zip(segments, pieces)):
+        nxt = segments[k + 1] if k + 1 < len(segments) else None
+        lands = (seg.kind == "flight" and nxt is not None and floor is not None
+                 and _on_floor(p_seen[nxt.first:nxt.last + 1], floor))
+        observed = result.inlier == result.inlier
+        described.append(SegmentEstimate(
+            seg.kind, float(times[seg.first]), float(times[seg.last]), result.model,
+            seg.last - seg.first + 1, int((result.inlier == 1.0).sum()), int(observed.sum()),
+            float(result.obs_sigma), bool(lands), result.parameters, failed))
+    results = [piece[0] for piece in pieces]
+    chosen = np.concatenate([np.where(r.chosen_row >= 0, rows[np.maximum(r.chosen_row, 0)], -1)
+                             for r, rows, _ in pieces])
+    covariance = None
+    if all(r.covariance is not None for r in results):
+        size = max(r.covariance.shape[1] for r in results)
+        covariance = np.concatenate([_padded(r.covariance, size) for r in results])
+    sigmas = [s.obs_sigma for s in described if s.kind != "held" and not s.failed]
+    notes = tuple(s.describe() for s in described)
+    notes += tuple(f"segment t {s.t_start_s:.4g} s: {note}"
+                   for s, r in zip(described, results) for note in r.notes)
+    return SmootherResult(
+        model=model_name, t_s=times,
+        p_world=np.concatenate([r.p_world for r in results]),
+        v_world=np.concatenate([r.v_world for r in results]),
+        inlier=np.concatenate([r.inlier for r in results]), chosen_row=chosen,
+        obs_sigma=float(np.median(sigmas)) if sigmas else float("nan"),
+        covariance=covariance, breaks=tuple(b for r in results for b in r.breaks),
+        notes=notes, segments=tuple(described))
+
+
+def _on_floor(p_world: np.ndarray, floor: Floor) -> bool:
+    seen = p_world[~np.isnan(p_world[:, 0])]
+    return len(seen) > 0 and abs(seen[0] @ floor.up - floor.contact_height_m) <= floor.band_m
+
+
+def _padded(cov: np.ndarray, size: int) -> np.ndarray:
+    """A fallback's position-only covariances padded to the physics' state size (NaN)."""
+    if cov.shape[1] == size:
+        return cov
+    out = np.full((cov.shape[0], size, size), np.nan)
+    out[:, :cov.shape[1], :cov.shape[2]] = cov
+    return out

@@ -1,0 +1,174 @@
+"""A long recording cut into what the physics can smooth and what it cannot: a ball in
+free flight, a ball on the floor (low hops, rolling, at rest) and a ball in a hand, which
+throws, catches and carries it with forces no model of ours knows. Each observed time's
+acceleration is fitted, with its standard error, by a quadratic over the observed times
+around it (a robust refit drops an outlier); a time is in flight where that acceleration
+is within half of gravity's magnitude of free fall (3 standard errors given), on the floor
+where the ball's centre is within its band of the contact height, and held otherwise: a
+hand that holds the ball still is a full g from free fall. Short runs are noise (a soft
+ball rings for a few frames after its release; a window over a bounce is neither flight nor
+floor) and join their neighbours."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+WINDOW_TIMES = 15  # observed times in each acceleration fit
+HELD_SHARE_OF_G = 0.5  # how far from free fall (in |g|) a held ball's acceleration is at least
+FLOOR_BAND_RADII = 0.25  # the floor's band: a real ball deforms, a real floor is uneven
+KINDS = ("flight", "floor", "held")
+
+
+@dataclass(frozen=True)
+class Segment:
+    kind: str  # one of KINDS
+    first: int  # first and last index into the recording's distinct times
+    last: int
+
+
+@dataclass(frozen=True)
+class Floor:
+    up: np.ndarray  # unit vector against gravity
+    contact_height_m: float  # the ball's centre at rest on the floor, along `up`
+    band_m: float  # the centre within this of the contact height is on the floor
+
+
+def find_segments(t_s: np.ndarray, p_world: np.ndarray, gravity: np.ndarray,
+                  floor: Floor | None, sigma_m: float) -> tuple[Segment, ...]:
+    """The recording's segments, in time order, covering every distinct time; `p_world`
+    holds one position per time (NaN where none was observed), `sigma_m` is the
+    observations' noise (m), for the robust refit."""
+    seen = np.flatnonzero(~np.isnan(p_world[:, 0]))
+    if len(seen) < WINDOW_TIMES:
+        return (Segment("held", 0, len(t_s) - 1),)
+    a_world, sd_a = window_accelerations(t_s[seen], p_world[seen], sigma_m)
+    g = np.asarray(gravity, dtype=float)
+    off = np.linalg.norm(a_world - g, axis=1) - 3.0 * sd_a
+    labels = np.where(off <= HELD_SHARE_OF_G * np.linalg.norm(g), 0, 2)
+    if floor is not None:
+        height = p_world[seen] @ floor.up
+        labels[(labels == 2) & (np.abs(height - floor.contact_height_m) <= floor.band_m)] = 1
+    runs = _cleaned(_runs(labels), WINDOW_TIMES)
+    # each run reaches to the observed time before the next: unobserved times go with
+    # the run they follow
+    starts = [0] + [int(seen[first]) for _, first, _ in runs[1:]]
+    stops = starts[1:] + [len(t_s)]
+    return tuple(Segment(KINDS[kind], start, stop - 1)
+                 for (kind, _, _), start, stop in zip(runs, starts, stops))
+
+
+def window_accelerations(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """(n, dim) accelerations and (n,) their standard errors: a quadratic in time fitted by
+    least squares to the WINDOW_TIMES observed times around each, without the gross
+    outliers (`gross_outliers`); the standard error from the fit's residuals."""
+    w = WINDOW_TIMES
+    index = _window_starts(t_s, w)[:, None] + np.arange(w)[None, :]
+    dt = t_s[index] - t_s[:, None]
+    design = np.stack([np.ones_like(dt), dt, 0.5 * dt ** 2], axis=2)  # (n, w, 3)
+    y = p_world[index]  # (n, w, dim)
+    keep = (~gross_outliers(t_s, p_world, sigma_m))[index].astype(float)
+    normal = np.einsum("nwi,nw,nwj->nij", design, keep, design)
+    inverse = np.linalg.pinv(normal)  # pinv: a window may have lost a few points
+    coef = inverse @ np.einsum("nwi,nw,nwd->nid", design, keep, y)
+    residual = y - design @ coef
+    dof = np.maximum(keep.sum(axis=1) - 3.0, 1.0) * y.shape[2]
+    s2 = (keep[:, :, None] * residual ** 2).sum(axis=(1, 2)) / dof
+    return coef[:, 2, :], np.sqrt(np.maximum(inverse[:, 2, 2] * s2, 0.0))
+
+
+def gross_outliers(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float) -> np.ndarray:
+    """Where an observation is more than 10 sigma from the quadratic through its two
+    neighbours on each side, and further than they are from theirs: an isolated wild
+    point, not a hand's push (smooth, so its neighbours predict it)."""
+    n = len(t_s)
+    miss = np.zeros(n)
+    for k in range(2, n - 2):
+        near = np.array([k - 2, k - 1, k + 1, k + 2])
+        dt = t_s[near] - t_s[k]
+        design = np.column_stack([np.ones(4), dt, dt ** 2])
+        coef = np.linalg.lstsq(design, p_world[near], rcond=None)[0]
+        miss[k] = np.linalg.norm(p_world[k] - coef[0])
+    wild = miss > 10.0 * sigma_m
+    local_max = np.array([miss[k] >= miss[max(0, k - 2):k + 3].max() for k in range(n)])
+    return wild & local_max
+
+
+def _window_starts(t_s: np.ndarray, w: int) -> np.ndarray:
+    """Each time's window: centred, unless a window on one side of it spans less than half
+    the time (a gap in the tracking: the times across it may belong to other motion)."""
+    n = len(t_s)
+    span = t_s[w - 1:] - t_s[:n - w + 1]  # of the window starting at each index
+    centred = np.clip(np.arange(n) - w // 2, 0, n - w)
+    lo = np.clip(np.arange(n) - w + 1, 0, n - w)
+    starts = centred.copy()
+    for k in np.flatnonzero(span[centred] > 2.0 * np.min(span)):
+        options = np.arange(lo[k], min(k, n - w) + 1)
+        # of the compact ones, the most nearly centred
+        compact = options[span[options] <= 1.01 * np.min(span[options])]
+        best = compact[np.argmin(np.abs(compact - centred[k]))]
+        if span[centred[k]] > 2.0 * span[best]:
+            starts[k] = best
+    return starts
+
+
+def _weighted_fit(design, y, keep):
+    normal = np.einsum("nwi,nw,nwj->nij", design, keep, design)
+    rhs = np.einsum("nwi,nw,nwd->nid", design, keep, y)
+    coef = np.linalg.pinv(normal) @ rhs  # pinv: a window may have lost all but a few
+    return coef, y - design @ coef
+
+
+def _runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
+    """(label, first, last) of each run of equal labels."""
+    edges = np.flatnonzero(np.diff(labels)) + 1
+    firsts = np.concatenate([[0], edges])
+    lasts = np.concatenate([edges - 1, [len(labels) - 1]])
+    return [(int(labels[a]), int(a), int(b)) for a, b in zip(firsts, lasts)]
+
+
+def _cleaned(runs, shortest: int) -> list[tuple[int, int, int]]:
+    """Runs shorter than `shortest` joined to their neighbours: first the short holds,
+    then the rest, shortest first. A run between two of one kind takes that kind (a soft
+    ball rings for a few frames after its release: short holds inside a flight); one
+    between flight and the floor (a window over a bounce) is flight, the bounce models' own
+    business. A short flight or floor run left over, too short for the physics, is held; a
+    short hold left over stays (a catch at the end of a track)."""
+    runs = list(runs)
+    for group in ((2,), (0, 1)):
+        while True:
+            short = [k for k, (label, first, last) in enumerate(runs)
+                     if label in group and last - first + 1 < shortest]
+            merge = [k for k in sorted(short, key=lambda k: runs[k][2] - runs[k][1])
+                     if _sandwich(runs, k) is not None]
+            if not merge:
+                break
+            k = merge[0]
+            runs[k] = (_sandwich(runs, k),) + runs[k][1:]
+            runs = _merged(runs)
+    # a flight that is not a hop between two contacts must be long enough to tell from a
+    # hand moving the ball at nearly free fall
+    runs = [(2 if b - a + 1 < (2 * shortest if label == 0 else shortest) else label, a, b)
+            for label, a, b in runs]
+    return _merged(runs)
+
+
+def _sandwich(runs, k: int) -> int | None:
+    """The kind a run takes from its neighbours, if they agree (flight and the floor agree
+    on flight), else None."""
+    if k == 0 or k == len(runs) - 1:
+        return None
+    before, after = runs[k - 1][0], runs[k + 1][0]
+    return before if before == after else 0 if {before, after} == {0, 1} else None
+
+
+def _merged(runs):
+    out = [runs[0]]
+    for kind, a, b in runs[1:]:
+        if kind == out[-1][0]:
+            out[-1] = (kind, out[-1][1], b)
+        else:
+            out.append((kind, a, b))
+    return out

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WINDOW_TIMES = 15  # observed times in each acceleration fit
+WINDOW_TIMES = 15  # the fewest observed times in each acceleration fit
 HELD_SHARE_OF_G = 0.5  # how far from free fall (in |g|) a held ball's acceleration is at least
 FLOOR_BAND_RADII = 0.25  # the floor's band: a real ball deforms, a real floor is uneven
 KINDS = ("flight", "floor", "held")
@@ -43,14 +43,16 @@ def find_segments(t_s: np.ndarray, p_world: np.ndarray, gravity: np.ndarray,
     seen = np.flatnonzero(~np.isnan(p_world[:, 0]))
     if len(seen) < WINDOW_TIMES:
         return (Segment("held", 0, len(t_s) - 1),)
-    a_world, sd_a = window_accelerations(t_s[seen], p_world[seen], sigma_m)
     g = np.asarray(gravity, dtype=float)
+    window = window_times(t_s[seen], sigma_m, HELD_SHARE_OF_G * np.linalg.norm(g))
+    a_world, sd_a = window_accelerations(t_s[seen], p_world[seen], sigma_m, window)
     off = np.linalg.norm(a_world - g, axis=1) - 3.0 * sd_a
     labels = np.where(off <= HELD_SHARE_OF_G * np.linalg.norm(g), 0, 2)
     if floor is not None:
         height = p_world[seen] @ floor.up
         labels[(labels == 2) & (np.abs(height - floor.contact_height_m) <= floor.band_m)] = 1
-    runs = _cleaned(_runs(labels), WINDOW_TIMES)
+    runs = _cleaned(_runs(labels), window)
+    runs = _released_and_caught(runs, t_s[seen], p_world[seen], g, sigma_m, window)
     # each run reaches to the observed time before the next: unobserved times go with
     # the run they follow
     starts = [0] + [int(seen[first]) for _, first, _ in runs[1:]]
@@ -59,12 +61,23 @@ def find_segments(t_s: np.ndarray, p_world: np.ndarray, gravity: np.ndarray,
                  for (kind, _, _), start, stop in zip(runs, starts, stops))
 
 
-def window_accelerations(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float
-                         ) -> tuple[np.ndarray, np.ndarray]:
+def window_times(t_s: np.ndarray, sigma_m: float, tolerance: float) -> int:
+    """The odd number of observed times (at least WINDOW_TIMES, at most a quarter of them)
+    whose quadratic fit, at the median step and `sigma_m` of noise, gives the acceleration
+    with a standard error of a sixth of `tolerance` (m/s^2): so that 3 of them leave half
+    the tolerance to tell a hand from free fall. For uniform steps dt the error is
+    2 sigma sqrt(180 / (w (w^2 - 1) (w^2 - 4))) / dt^2, about 27 sigma / (w^2.5 dt^2)."""
+    dt = float(np.median(np.diff(t_s)))
+    need = (2.0 * np.sqrt(180.0) * sigma_m / (dt ** 2 * tolerance / 6.0)) ** 0.4
+    w = int(np.clip(np.ceil(need), WINDOW_TIMES, max(WINDOW_TIMES, len(t_s) // 4)))
+    return w + 1 - w % 2
+
+
+def window_accelerations(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float,
+                         w: int = WINDOW_TIMES) -> tuple[np.ndarray, np.ndarray]:
     """(n, dim) accelerations and (n,) their standard errors: a quadratic in time fitted by
-    least squares to the WINDOW_TIMES observed times around each, without the gross
-    outliers (`gross_outliers`); the standard error from the fit's residuals."""
-    w = WINDOW_TIMES
+    least squares to the `w` observed times around each, without the gross outliers
+    (`gross_outliers`); the standard error from the fit's residuals."""
     index = _window_starts(t_s, w)[:, None] + np.arange(w)[None, :]
     dt = t_s[index] - t_s[:, None]
     design = np.stack([np.ones_like(dt), dt, 0.5 * dt ** 2], axis=2)  # (n, w, 3)
@@ -119,6 +132,50 @@ def _weighted_fit(design, y, keep):
     rhs = np.einsum("nwi,nw,nwd->nid", design, keep, y)
     coef = np.linalg.pinv(normal) @ rhs  # pinv: a window may have lost all but a few
     return coef, y - design @ coef
+
+
+def _released_and_caught(runs, t_s, p_world, g, sigma_m: float, w: int):
+    """Each flight's ends next to a hold moved outwards over the times its free fall
+    still explains. A window's acceleration lags a release (the hand's push at the
+    window's edge still pulls the fit), so the labels start a flight a few times late
+    and end it a few early; the flight's own first (last) `w` times, fitted with gravity
+    alone, are extrapolated back (on) one time after another while each falls within
+    3.4 sigma per axis of it (chi-square 3, 0.99)."""
+    runs = [list(run) for run in runs]
+    limit = 3.4 * sigma_m
+    for k, (label, first, last) in enumerate(runs):
+        if label != 0:
+            continue
+        if k > 0 and runs[k - 1][0] == 2:
+            fit = _free_fall(t_s, p_world, g, first, min(last, first + w - 1))
+            b = first
+            while b - 1 > runs[k - 1][1] and _miss(fit, t_s[b - 1], p_world[b - 1], g) <= limit:
+                b -= 1
+            runs[k - 1][2], runs[k][1] = b - 1, b
+        if k + 1 < len(runs) and runs[k + 1][0] == 2:
+            fit = _free_fall(t_s, p_world, g, max(runs[k][1], last - w + 1), last)
+            e = last
+            while e + 1 < runs[k + 1][2] and _miss(fit, t_s[e + 1], p_world[e + 1], g) <= limit:
+                e += 1
+            runs[k][2], runs[k + 1][1] = e, e + 1
+    return [tuple(run) for run in runs]
+
+
+def _free_fall(t_s, p_world, g, first: int, last: int):
+    """(t0, p0, v0): position and velocity at t0 of the free fall through times first..last."""
+    t0 = t_s[first]
+    dt = t_s[first:last + 1] - t0
+    y = p_world[first:last + 1] - 0.5 * np.outer(dt ** 2, g)
+    design = np.column_stack([np.ones_like(dt), dt])
+    ok = ~np.isnan(y[:, 0])
+    coef = np.linalg.lstsq(design[ok], y[ok], rcond=None)[0]
+    return t0, coef[0], coef[1]
+
+
+def _miss(fit, t: float, p: np.ndarray, g) -> float:
+    t0, p0, v0 = fit
+    dt = t - t0
+    return float(np.max(np.abs(p - (p0 + v0 * dt + 0.5 * g * dt ** 2))))
 
 
 def _runs(labels: np.ndarray) -> list[tuple[int, int, int]]:

@@ -13,7 +13,12 @@ at the first frame after the apex that differs by more than g: on the floor, the
 the frame of the largest upward acceleration in the 20 frames from there (the impact);
 otherwise it is a catch (throw 4 on the robot, throw 5 in a hand).
 
-    PYTHONPATH=. python scripts/evaluate_mocap_recording.py [--held-model cv]
+With `--sensor`, the recording as a sensor would see it (60 Hz, 1 cm noise, 10% outliers, as
+scripts/evaluate_mocap_throws.py makes each throw), with the constant-velocity RTS smoother
+tuned to its best on the flights' truth beside it.
+
+    PYTHONPATH=. python scripts/evaluate_mocap_recording.py [--held-model cv] [--sensor]
+        [--seed 1000]
 """
 
 from __future__ import annotations
@@ -28,9 +33,10 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from fgphys.estimate.smoother import smooth
-from fgphys.io.observations import read_observations
+from fgphys.io.observations import Observations, read_observations
 from fgphys.io.scene import parse_scene
 from fgphys.io.settings import HELD_MODELS
+from fgphys.study.baselines import tuned_cv_rts
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "mocap-hand-throws.csv"
 RATE_HZ = 300.0
@@ -40,7 +46,8 @@ SCENE = {"world": {"gravity": list(G), "floor_height": 0.0},
          "ball": {"radius": CONTACT_M, "mass": 0.1, "restitution": 0.4},
          "estimator": {"estimate": ["restitution", "floor_height"], "held_model": "cv"}}
 FLOOR_BAND_M = 0.02  # the README's rolling heights are 41-45 mm
-APEX_ABOVE_M = 1.0  # a throw's flight goes above this; the hand's motion does not
+APEX_ABOVE_M = 1.0
+DECIMATE, NOISE_M, OUTLIER_RATE = 5, 0.01, 0.10  # the sensor view: 60 Hz, 1 cm, 10%  # a throw's flight goes above this; the hand's motion does not
 
 
 def reference(t_s: np.ndarray, p: np.ndarray) -> list[dict]:
@@ -76,50 +83,113 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(a, b - 1) for a, b in zip(starts, list(edges + 1) + [len(mask)]) if mask[a]]
 
 
+def sensor_view(t_s: np.ndarray, p: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(300 Hz frames, observations): the tracked frames decimated to 60 Hz, with 1 cm of
+    Gaussian noise per axis and 10% outliers uniform over the recording's box grown by 0.5 m
+    (as scripts/evaluate_mocap_throws.py does per throw)."""
+    frames = np.arange(0, len(t_s), DECIMATE)
+    frames = frames[~np.isnan(p[frames, 0])]
+    truth = p[frames]
+    rng = np.random.default_rng(seed)
+    z = truth + rng.normal(0.0, NOISE_M, truth.shape)
+    k = int(round(OUTLIER_RATE * len(frames)))
+    rows = np.sort(rng.choice(len(frames), k, replace=False))
+    z[rows] = rng.uniform(np.nanmin(p, axis=0) - 0.5, np.nanmax(p, axis=0) + 0.5, (k, 3))
+    return frames, z
+
+
+def boundaries(segments, t_obs: np.ndarray) -> tuple[list[int], list[int]]:
+    """The 300 Hz frames where fgphys's flights start after a hold or a tracking gap (a
+    release), and where they first touch the floor or end (a landing or a catch)."""
+    frame = lambda t: int(round(t * RATE_HZ))  # noqa: E731  (t = (frame - 1)/300, row = frame - 1)
+    step = float(np.median(np.diff(t_obs)))
+    starts, ends = [], []
+    for k, s in enumerate(segments):
+        if s.kind != "flight":
+            continue
+        before = t_obs[t_obs < s.t_start_s]
+        if k == 0 or segments[k - 1].kind == "held" or (
+                len(before) and s.t_start_s - before[-1] > 3 * step):
+            starts.append(frame(s.t_start_s))
+        if s.landing_s is not None:
+            ends.append(frame(s.landing_s))
+        if k + 1 < len(segments):
+            ends.append(frame(segments[k + 1].t_start_s))
+    return starts, ends
+
+
+def flight_frames(throw: dict, p: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Indices into `frames` of the throw's flight (from the first tracked frame where the
+    release is not seen) to its end."""
+    lo = throw["release"]
+    if lo is None:
+        lo = throw["apex"]
+        while lo > 0 and not np.isnan(p[lo - 1, 0]):
+            lo -= 1
+    return np.flatnonzero((frames >= lo) & (frames < throw["end"]))
+
+
+def report(result, t_s, p, frames, rts) -> None:
+    starts, ends = boundaries(result.segments, result.t_s[result.inlier == result.inlier])
+    print("\nthrow | release: mocap, fgphys (300 Hz frames) | flight end: kind, mocap, fgphys | "
+          "flight RMS mm" + (" | tuned RTS mm" if rts is not None else ""))
+    worst, errors, rts_errors = 0, [], []
+    for n, throw in enumerate(reference(t_s, p), start=1):
+        rel, end = throw["release"], throw["end"]
+        est_rel = min(starts, key=lambda f: abs(f - (rel if rel is not None else throw["apex"])))
+        est_end = min(ends, key=lambda f: abs(f - end))
+        rows = flight_frames(throw, p, frames)
+        err = np.linalg.norm(result.p_world[rows] - p[frames[rows]], axis=1)
+        errors.append(err)
+        worst = max(worst, abs(est_end - end), 0 if rel is None else abs(est_rel - rel))
+        rel_text = ("not seen (tracking starts in flight)" if rel is None
+                    else f"{rel}, {est_rel} ({est_rel - rel:+d})")
+        line = (f"{n} | {rel_text} | {throw['kind']}, {end}, {est_end} ({est_end - end:+d}) | "
+                f"{1000 * rms(err):.2f} (worst {1000 * err.max():.1f} at frame {frames[rows][np.argmax(err)]})")
+        if rts is not None:
+            rts_errors.append(np.linalg.norm(rts[rows] - p[frames[rows]], axis=1))
+            line += f" | {1000 * rms(rts_errors[-1]):.2f}"
+        print(line)
+    every = np.concatenate(errors)
+    print(f"\nlargest boundary offset {worst} frames (300 Hz); in flight "
+          f"{1000 * rms(every):.2f} mm RMS over {len(every)} times"
+          + (f", the tuned RTS {1000 * rms(np.concatenate(rts_errors)):.2f} mm" if rts is not None else ""))
+
+
+def rms(err: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(err ** 2)))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--held-model", default="cv", choices=HELD_MODELS)
+    parser.add_argument("--sensor", action="store_true",
+                        help="60 Hz, 1 cm noise, 10%% outliers, with the tuned RTS beside")
+    parser.add_argument("--seed", type=int, default=1000)
     args = parser.parse_args()
     data = np.genfromtxt(DATA, delimiter=",", skip_header=1)
     t_s, p = data[:, 0], data[:, 1:4]
     table = dict(SCENE, estimator=dict(SCENE["estimator"], held_model=args.held_model))
     scene = parse_scene(table, "evaluate_mocap_recording")
-    obs = read_observations(DATA, scene)
+    if args.sensor:
+        frames, z = sensor_view(t_s, p, args.seed)
+        obs = Observations(t_s=t_s[frames], p_world=z, score=np.ones(len(frames)))
+    else:
+        obs, frames = read_observations(DATA, scene), np.arange(len(t_s))
     start = time.perf_counter()
     result = smooth(obs, scene, "bounce-local")
     seconds = time.perf_counter() - start
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for note in result.notes:
         print(note)
-    frame = lambda t: int(round(t * RATE_HZ))  # noqa: E731  (t = (frame - 1)/300, row = frame - 1)
-    segs = result.segments
-    starts = [frame(s.t_start_s) for k, s in enumerate(segs)
-              if s.kind == "flight" and (k == 0 or segs[k - 1].kind == "held")]
-    ends = [frame(segs[k + 1].t_start_s) for k, s in enumerate(segs[:-1]) if s.kind == "flight"]
-    print("\nthrow | release: mocap, fgphys (frames) | flight end: kind, mocap, fgphys | "
-          "flight RMS mm")
-    worst, flight_err = 0, []
-    for n, throw in enumerate(reference(t_s, p), start=1):
-        rel, end = throw["release"], throw["end"]
-        est_rel = min(starts, key=lambda f: abs(f - (rel if rel is not None else throw["apex"])))
-        est_end = min(ends, key=lambda f: abs(f - end))
-        lo = rel if rel is not None else throw["apex"] - 1
-        while lo > 0 and not np.isnan(p[lo - 1, 0]) and rel is None:
-            lo -= 1
-        rows = np.arange(lo, end)
-        rows = rows[~np.isnan(p[rows, 0])]
-        err = np.linalg.norm(result.p_world[rows] - p[rows], axis=1)
-        flight_err.append(err)
-        d_rel = None if rel is None else est_rel - rel
-        worst = max(worst, abs(est_end - end), 0 if d_rel is None else abs(d_rel))
-        rel_text = "not seen (tracking starts in flight)" if rel is None else \
-            f"{rel}, {est_rel} ({d_rel:+d})"
-        print(f"{n} | {rel_text} | {throw['kind']}, {end}, {est_end} ({est_end - end:+d}) | "
-              f"{1000 * np.sqrt(np.mean(err ** 2)):.2f} (worst {1000 * err.max():.1f} at "
-              f"frame {rows[np.argmax(err)]})")
-    every = np.concatenate(flight_err)
-    print(f"\nlargest boundary offset {worst} frames; in flight {1000 * np.sqrt(np.mean(every ** 2)):.2f}"
-          f" mm RMS over {len(every)} frames; {seconds:.1f} s, peak memory {peak_mb:.0f} MB")
+    rts = None
+    if args.sensor:  # the RTS tuned to its best on the flights' truth
+        flights = np.concatenate([flight_frames(th, p, frames) for th in reference(t_s, p)])
+        rts, _, _ = tuned_cv_rts(t_s[frames], z, NOISE_M,
+                                 lambda q: rms(np.linalg.norm(q[flights] - p[frames[flights]], axis=1)),
+                                 starts=(False, True))
+    report(result, t_s, p, frames, rts)
+    print(f"{seconds:.1f} s, peak memory {peak_mb:.0f} MB")
     return 0
 
 

@@ -33,19 +33,22 @@ class SegmentEstimate:
     inliers: int  # observed times used
     observed: int  # observed times
     obs_sigma: float  # the noise its solve estimated (m; NaN for model none)
-    lands: bool = False  # a flight whose next segment starts on the floor
+    # a flight's first contact with the floor: its first time after its apex whose estimate
+    # is within the floor's band, else the next segment's first time where that starts on
+    # the floor
+    landing_s: float | None = None
     parameters: tuple[ParameterEstimate, ...] = ()
-    failed: str | None = None  # why the physics failed on it (then the fallback smoothed it)
+    failed: str | None = None  # why its model failed on it (then the fallback smoothed it)
 
     def describe(self) -> str:
         what = f"{self.kind} t {self.t_start_s:.4g}-{self.t_end_s:.4g} s"
         how = (f"{self.times} times, {self.inliers} of {self.observed} observed inliers, "
                f"{self.model}")
-        extra = ", lands on the floor" if self.lands else ""
+        extra = "" if self.landing_s is None else f", lands at t = {self.landing_s:.4g} s"
         extra += "".join(f", {p.name} {', '.join(f'{v:.3g}' for v in p.value)}"
                          for p in self.parameters)
         if self.failed:
-            extra += f" (the physics failed: {self.failed})"
+            extra += f" (failed: {self.failed})"
         return f"segment {what}: {how}{extra}"
 
 
@@ -112,22 +115,30 @@ def _core(piece, times, seg: Segment):
 
 def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene: Scene,
            model_name: str, covariances: bool) -> tuple[SmootherResult, np.ndarray, str | None]:
-    """(the estimate over `span`, its observations' rows in `obs`, why the physics failed)."""
+    """(the estimate over `span`, its observations' rows in `obs`, why its model failed):
+    the physics on a flight or floor segment, else the fallback; the fallback, else the
+    observations as they are (model none)."""
     rows = np.flatnonzero((row_time >= span[0]) & (row_time <= span[1]))
     sub = obs.subset(rows)
+    # no robust kernel in the hand: its pushes are the held model's large residuals, not
+    # outliers, and down-weighted they left cv extrapolating through a fast swing (168 mm
+    # off at the end of one); the gate between passes still drops wild points
     held = replace(scene, estimator=replace(scene.estimator, estimate=(), detect=(),
-                                            contact_noise=False, held_model=None))
-    fallback = scene.estimator.held_model
-    if kind == "held":
-        return smooth_positions(sub, held, fallback, covariances), rows, None
+                                            contact_noise=False, held_model=None,
+                                            kernel="none"))
     settings = replace(scene.estimator, held_model=None)
     if kind == "floor":  # no hand in it, by construction: no impulses to look for
         settings = replace(settings, detect_impulses=False)
-    try:
-        return smooth_positions(sub, replace(scene, estimator=settings), model_name,
-                                covariances), rows, None
-    except (EstimationError, InputError) as error:
-        return smooth_positions(sub, held, fallback, covariances), rows, str(error)
+    tries = [(held, scene.estimator.held_model)]
+    if kind != "held":
+        tries.insert(0, (replace(scene, estimator=settings), model_name))
+    failed = None
+    for here, name in tries:
+        try:
+            return smooth_positions(sub, here, name, covariances), rows, failed
+        except (EstimationError, InputError) as error:
+            failed = f"{name}: {error}" if failed is None else f"{failed}; {name}: {error}"
+    return best_observation(sub, "none"), rows, failed
 
 
 def _joined(model_name: str, times, segments, pieces, p_seen, floor) -> SmootherResult:
@@ -135,13 +146,12 @@ def _joined(model_name: str, times, segments, pieces, p_seen, floor) -> Smoother
     described = []
     for k, (seg, (result, rows, failed)) in enumerate(zip(segments, pieces)):
         nxt = segments[k + 1] if k + 1 < len(segments) else None
-        lands = (seg.kind == "flight" and nxt is not None and floor is not None
-                 and _on_floor(p_seen[nxt.first:nxt.last + 1], floor))
+        landing = _landing(result, floor, nxt, times, p_seen) if seg.kind == "flight" else None
         observed = result.inlier == result.inlier
         described.append(SegmentEstimate(
             seg.kind, float(times[seg.first]), float(times[seg.last]), result.model,
             seg.last - seg.first + 1, int((result.inlier == 1.0).sum()), int(observed.sum()),
-            float(result.obs_sigma), bool(lands), result.parameters, failed))
+            float(result.obs_sigma), landing, result.parameters, failed))
     results = [piece[0] for piece in pieces]
     chosen = np.concatenate([np.where(r.chosen_row >= 0, rows[np.maximum(r.chosen_row, 0)], -1)
                              for r, rows, _ in pieces])
@@ -163,9 +173,23 @@ def _joined(model_name: str, times, segments, pieces, p_seen, floor) -> Smoother
         notes=notes, segments=tuple(described))
 
 
-def _on_floor(p_world: np.ndarray, floor: Floor) -> bool:
-    seen = p_world[~np.isnan(p_world[:, 0])]
-    return len(seen) > 0 and abs(seen[0] @ floor.up - floor.contact_height_m) <= floor.band_m
+def _landing(result: SmootherResult, floor: Floor | None, nxt: Segment | None, times,
+             p_seen) -> float | None:
+    """A flight's first contact (SegmentEstimate.landing_s), or None."""
+    if floor is None:
+        return None
+    height = result.p_world @ floor.up
+    apex = int(np.argmax(height))  # a release may start near the floor: after the apex
+    near = np.flatnonzero(height[apex:] - floor.contact_height_m <= floor.band_m)
+    if len(near):
+        return float(result.t_s[apex + near[0]])
+    if nxt is None:
+        return None
+    after = p_seen[nxt.first:nxt.last + 1]
+    seen = np.flatnonzero(~np.isnan(after[:, 0]))
+    if len(seen) and abs(after[seen[0]] @ floor.up - floor.contact_height_m) <= floor.band_m:
+        return float(times[nxt.first + seen[0]])
+    return None
 
 
 def _padded(cov: np.ndarray, size: int) -> np.ndarray:

@@ -19,6 +19,7 @@ WINDOW_TIMES = 15  # the fewest observed times in each acceleration fit
 HELD_SHARE_OF_G = 0.5  # how far from free fall (in |g|) a held ball's acceleration is at least
 FLOOR_BAND_RADII = 0.25  # the floor's band: a real ball deforms, a real floor is uneven
 KINDS = ("flight", "floor", "held")
+GAP_STEPS = 3.0  # a tracking gap: more than this many median steps between observed times
 
 
 @dataclass(frozen=True)
@@ -39,26 +40,55 @@ def find_segments(t_s: np.ndarray, p_world: np.ndarray, gravity: np.ndarray,
                   floor: Floor | None, sigma_m: float) -> tuple[Segment, ...]:
     """The recording's segments, in time order, covering every distinct time; `p_world`
     holds one position per time (NaN where none was observed), `sigma_m` is the
-    observations' noise (m), for the robust refit."""
+    observations' noise (m). The recording is first cut at each tracking gap that no free
+    fall bridges (`_pieces`); each piece is labelled on its own."""
     seen = np.flatnonzero(~np.isnan(p_world[:, 0]))
     if len(seen) < WINDOW_TIMES:
         return (Segment("held", 0, len(t_s) - 1),)
     g = np.asarray(gravity, dtype=float)
-    window = window_times(t_s[seen], sigma_m, HELD_SHARE_OF_G * np.linalg.norm(g))
-    a_world, sd_a = window_accelerations(t_s[seen], p_world[seen], sigma_m, window)
-    off = np.linalg.norm(a_world - g, axis=1) - 3.0 * sd_a
-    labels = np.where(off <= HELD_SHARE_OF_G * np.linalg.norm(g), 0, 2)
-    if floor is not None:
-        height = p_world[seen] @ floor.up
-        labels[(labels == 2) & (np.abs(height - floor.contact_height_m) <= floor.band_m)] = 1
-    runs = _cleaned(_runs(labels), window)
-    runs = _released_and_caught(runs, t_s[seen], p_world[seen], g, sigma_m, window)
+    t_seen, p_seen = t_s[seen], p_world[seen]
+    window = window_times(t_seen, sigma_m, HELD_SHARE_OF_G * np.linalg.norm(g))
+    runs = []
+    for lo, hi in _pieces(t_seen, p_seen, g, sigma_m, window):
+        runs += [(kind, a + lo, b + lo) for kind, a, b in
+                 _labelled(t_seen[lo:hi], p_seen[lo:hi], g, floor, sigma_m, window)]
     # each run reaches to the observed time before the next: unobserved times go with
     # the run they follow
     starts = [0] + [int(seen[first]) for _, first, _ in runs[1:]]
     stops = starts[1:] + [len(t_s)]
     return tuple(Segment(KINDS[kind], start, stop - 1)
                  for (kind, _, _), start, stop in zip(runs, starts, stops))
+
+
+def _labelled(t_s, p_world, g, floor: Floor | None, sigma_m: float, window: int):
+    """(kind, first, last) runs of one piece: all held where it is shorter than a window."""
+    if len(t_s) < window:
+        return [(2, 0, len(t_s) - 1)]
+    a_world, sd_a = window_accelerations(t_s, p_world, sigma_m, window)
+    off = np.linalg.norm(a_world - g, axis=1) - 3.0 * sd_a
+    labels = np.where(off <= HELD_SHARE_OF_G * np.linalg.norm(g), 0, 2)
+    if floor is not None:
+        height = p_world @ floor.up
+        labels[(labels == 2) & (np.abs(height - floor.contact_height_m) <= floor.band_m)] = 1
+    runs = _cleaned(_runs(labels), window)
+    return _released_and_caught(runs, t_s, p_world, g, sigma_m, window)
+
+
+def _pieces(t_s, p_world, g, sigma_m: float, w: int) -> list[tuple[int, int]]:
+    """[lo, hi) index ranges split at the gaps (more than GAP_STEPS median steps) that no
+    free fall bridges: one fitted with gravity alone to the `w` observed times on each side
+    misses the median one by more than 3.4 sigma per axis. A ball lost in flight stays one
+    piece; one lost in a hand, or rolling out of view, is cut there, so that a window can
+    never tie a hand's motion on one side to a flight on the other."""
+    step = float(np.median(np.diff(t_s)))
+    cuts = [0]
+    for i in np.flatnonzero(np.diff(t_s) > GAP_STEPS * step):
+        first, last = max(cuts[-1], i - w + 1), min(len(t_s) - 1, i + w)
+        fit = _free_fall(t_s, p_world, g, first, last)
+        miss = [_miss(fit, t_s[k], p_world[k], g) for k in range(first, last + 1)]
+        if np.median(miss) > 3.4 * sigma_m:
+            cuts.append(int(i) + 1)
+    return list(zip(cuts, cuts[1:] + [len(t_s)]))
 
 
 def window_times(t_s: np.ndarray, sigma_m: float, tolerance: float) -> int:
@@ -135,30 +165,79 @@ def _weighted_fit(design, y, keep):
 
 
 def _released_and_caught(runs, t_s, p_world, g, sigma_m: float, w: int):
-    """Each flight's ends next to a hold moved outwards over the times its free fall
-    still explains. A window's acceleration lags a release (the hand's push at the
-    window's edge still pulls the fit), so the labels start a flight a few times late
-    and end it a few early; the flight's own first (last) `w` times, fitted with gravity
-    alone, are extrapolated back (on) one time after another while each falls within
-    3.4 sigma per axis of it (chi-square 3, 0.99)."""
+    """Each flight's ends next to a hold moved to where the hand lets go (or takes it): a
+    window's acceleration lags a release (the hand's push at the window's edge still pulls
+    the fit), so the labels start a flight a few times late and end it a few early.
+
+    Where the noise lets a single time show a push at the tolerance within 3 steps
+    (1/2 tolerance (3 dt)^2 over 3.4 sigma), the flight's own first (last) `w` times,
+    fitted with gravity alone, are extrapolated back (on) one time after another while each
+    falls within 3.4 sigma per axis of it (chi-square 3, 0.99). With more noise that walk
+    runs on into the hand, and the change point is taken instead: of the splits within a
+    window of the labels' boundary, the one where free fall on the flight's side and a
+    quadratic (any constant acceleration: the hand) on the other leave the least squares.
+    (On raw motion capture the change point is worse: a soft ball rings for some frames
+    after its release, which a quadratic fits better than free fall.)"""
     runs = [list(run) for run in runs]
-    limit = 3.4 * sigma_m
+    keep = ~gross_outliers(t_s, p_world, sigma_m)
+    step = float(np.median(np.diff(t_s)))
+    tolerance = HELD_SHARE_OF_G * np.linalg.norm(g)
+    walk = 0.5 * tolerance * (3.0 * step) ** 2 > 3.4 * sigma_m
     for k, (label, first, last) in enumerate(runs):
         if label != 0:
             continue
         if k > 0 and runs[k - 1][0] == 2:
-            fit = _free_fall(t_s, p_world, g, first, min(last, first + w - 1))
-            b = first
-            while b - 1 > runs[k - 1][1] and _miss(fit, t_s[b - 1], p_world[b - 1], g) <= limit:
-                b -= 1
+            lo = runs[k - 1][1] + 3
+            if walk:
+                b = _walked(t_s, p_world, g, sigma_m, first, min(last, first + w - 1), lo, -1)
+            else:
+                options = range(max(lo, first - w), min(last - 2, first + w // 2) + 1)
+                b = min(options, key=lambda b: _split_cost(t_s, p_world, keep, g, b, w, True),
+                        default=first)
             runs[k - 1][2], runs[k][1] = b - 1, b
         if k + 1 < len(runs) and runs[k + 1][0] == 2:
-            fit = _free_fall(t_s, p_world, g, max(runs[k][1], last - w + 1), last)
-            e = last
-            while e + 1 < runs[k + 1][2] and _miss(fit, t_s[e + 1], p_world[e + 1], g) <= limit:
-                e += 1
+            hi = runs[k + 1][2] - 3
+            if walk:
+                e = _walked(t_s, p_world, g, sigma_m, max(runs[k][1], last - w + 1), last, hi, 1)
+            else:
+                options = range(max(runs[k][1] + 2, last - w // 2), min(hi, last + w) + 1)
+                e = min(options, key=lambda e: _split_cost(t_s, p_world, keep, g, e + 1, w,
+                                                           False), default=last)
             runs[k][2], runs[k + 1][1] = e, e + 1
     return [tuple(run) for run in runs]
+
+
+def _walked(t_s, p_world, g, sigma_m: float, first: int, last: int, bound: int,
+            direction: int) -> int:
+    """The flight's end (first time if direction is -1, last if 1) after the walk."""
+    fit = _free_fall(t_s, p_world, g, first, last)
+    end = first if direction < 0 else last
+    while (end + direction - bound) * direction <= 0 and \
+            _miss(fit, t_s[end + direction], p_world[end + direction], g) <= 3.4 * sigma_m:
+        end += direction
+    return end
+
+
+def _split_cost(t_s, p_world, keep, g, b: int, w: int, flight_after: bool) -> float:
+    """Least squares of free fall on one side of the split before time index b and of a
+    quadratic on the other, each over at most `w` times."""
+    before = np.arange(max(0, b - w), b)
+    after = np.arange(b, min(len(t_s), b + w))
+    free, hand = (after, before) if flight_after else (before, after)
+    return _rss(t_s, p_world, keep, free, g) + _rss(t_s, p_world, keep, hand, None)
+
+
+def _rss(t_s, p_world, keep, index, g) -> float:
+    index = index[keep[index]]
+    dt = t_s[index] - t_s[index[0]]
+    y = p_world[index]
+    if g is None:
+        design = np.column_stack([np.ones_like(dt), dt, dt ** 2])
+    else:
+        y = y - 0.5 * np.outer(dt ** 2, g)
+        design = np.column_stack([np.ones_like(dt), dt])
+    residual = y - design @ np.linalg.lstsq(design, y, rcond=None)[0]
+    return float(np.sum(residual ** 2))
 
 
 def _free_fall(t_s, p_world, g, first: int, last: int):

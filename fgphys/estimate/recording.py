@@ -18,7 +18,7 @@ from fgphys.estimate.physical import ParameterEstimate
 from fgphys.estimate.positions import best_observation, smooth_positions
 from fgphys.estimate.result import SmootherResult
 from fgphys.estimate.segmentation import (FLOOR_BAND_RADII, WINDOW_TIMES, Floor, Segment,
-                                          find_segments)
+                                          find_segments, gross_outliers)
 from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene
 
@@ -71,7 +71,9 @@ def smooth_recording(obs: Observations, scene: Scene, model_name: str,
     sigma = scene.estimator.obs_sigma or third_difference_sigma(times[have], p_seen[have])
     floor = _floor(scene, model, sigma or 0.0)
     segments = find_segments(times, p_seen, np.asarray(scene.gravity), floor, sigma or 0.0)
-    pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances),
+    seen = np.flatnonzero(have)
+    wild = first_seen.chosen_row[seen[gross_outliers(times[seen], p_seen[seen], sigma or 0.0)]]
+    pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances, wild),
                     times, seg)
               for seg, span in zip(segments, _spans(segments))]
     return _joined(model_name, times, segments, pieces, p_seen, floor)
@@ -114,31 +116,60 @@ def _core(piece, times, seg: Segment):
 
 
 def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene: Scene,
-           model_name: str, covariances: bool) -> tuple[SmootherResult, np.ndarray, str | None]:
+           model_name: str, covariances: bool, wild: np.ndarray
+           ) -> tuple[SmootherResult, np.ndarray, str | None]:
     """(the estimate over `span`, its observations' rows in `obs`, why its model failed):
     the physics on a flight or floor segment, else the fallback; the fallback, else the
     observations as they are (model none)."""
     rows = np.flatnonzero((row_time >= span[0]) & (row_time <= span[1]))
     sub = obs.subset(rows)
-    # no robust kernel in the hand: its pushes are the held model's large residuals, not
-    # outliers, and down-weighted they left cv extrapolating through a fast swing (168 mm
-    # off at the end of one); the gate between passes still drops wild points
-    held = replace(scene, estimator=replace(scene.estimator, estimate=(), detect=(),
-                                            contact_noise=False, held_model=None,
-                                            kernel="none"))
+    # In the hand, no robust kernel and no gate: its pushes are the held model's large
+    # residuals, not outliers, and down-weighted or gated out they left cv extrapolating
+    # through a fast swing (168 mm off at the end of one). The wild points the
+    # segmentation found (`wild`, rows of `obs`) are left out instead.
+    # A physics segment the physics failed on is a free motion still: there the fallback
+    # keeps the scene's robust kernel and gate.
+    plain = replace(scene.estimator, estimate=(), detect=(), contact_noise=False,
+                    held_model=None)
+    held = replace(scene, estimator=replace(plain, kernel="none", gate_sigmas=1e9))
     settings = replace(scene.estimator, held_model=None)
     if kind == "floor":  # no hand in it, by construction: no impulses to look for
         settings = replace(settings, detect_impulses=False)
-    tries = [(held, scene.estimator.held_model)]
-    if kind != "held":
-        tries.insert(0, (replace(scene, estimator=settings), model_name))
+    left_out = np.isin(rows, wild)
+    hand = _without(sub, left_out)
+    if kind == "held":
+        tries = [(held, scene.estimator.held_model, hand, left_out)]
+    else:
+        tries = [(replace(scene, estimator=settings), model_name, sub, None),
+                 (replace(scene, estimator=plain), scene.estimator.held_model, sub, None)]
     failed = None
-    for here, name in tries:
+    for here, name, data, out in tries:
         try:
-            return smooth_positions(sub, here, name, covariances), rows, failed
+            return _rejected(smooth_positions(data, here, name, covariances), data, out), \
+                rows, failed
         except (EstimationError, InputError) as error:
             failed = f"{name}: {error}" if failed is None else f"{failed}; {name}: {error}"
-    return best_observation(sub, "none"), rows, failed
+    return _rejected(best_observation(hand, "none"), hand, left_out), rows, failed
+
+
+def _without(obs: Observations, rows: np.ndarray) -> Observations:
+    """The observations with `rows` (a mask) made unobserved: their times kept."""
+    if not rows.any():
+        return obs
+    p_world = obs.p_world.copy()
+    p_world[rows] = np.nan
+    return replace(obs, p_world=p_world)
+
+
+def _rejected(result: SmootherResult, obs: Observations, left_out) -> SmootherResult:
+    """Times whose only observation `_without` left out are rejected (0), not unobserved."""
+    if left_out is None or not left_out.any():
+        return result
+    _, row_time = obs.times()
+    inlier = result.inlier.copy()
+    out = np.unique(row_time[left_out])
+    inlier[out[np.isnan(inlier[out])]] = 0.0
+    return replace(result, inlier=inlier)
 
 
 def _joined(model_name: str, times, segments, pieces, p_seen, floor) -> SmootherResult:

@@ -108,3 +108,33 @@ def test_the_command_line_says_the_segments(tmp_path):
 def test_settings_default_to_no_segmentation():
     assert EstimatorSettings().held_model is None
     assert dataclasses.replace(EstimatorSettings(), held_model="cd").held_model == "cd"
+
+
+def test_the_hand_is_followed_through_its_push_and_a_wild_point_is_rejected():
+    rec = throw_recording(seed=7, sigma_m=SIGMA, rate_hz=100.0)
+    p_obs = rec.p_obs.copy()
+    p_obs[20] += [0.0, 0.0, 0.3]  # a wild point while the ball is held still
+    obs = Observations(t_s=rec.t_s, p_world=p_obs, score=np.ones(len(rec.t_s)))
+    result = smooth(obs, _scene(), "bounce-local")
+    held = result.segments[0]
+    assert held.kind == "held"
+    n = held.times
+    err = np.linalg.norm(result.p_world[:n] - rec.p_true[:n], axis=1)
+    # the push ends the held segment: a fallback that gave up on its fast end (a gate or a
+    # robust kernel against a process noise fitted to the still part) is centimetres off
+    # there; one that keeps each observation is within a few sigma of it
+    assert err[-1] < 4 * SIGMA and np.sqrt(np.mean(err ** 2)) < 2 * SIGMA
+    assert result.inlier[20] == 0.0 and np.sum(result.inlier[:n] == 0.0) == 1
+
+
+def test_no_flight_spans_a_tracking_gap_that_free_fall_cannot_bridge():
+    rec = throw_recording(seed=11, sigma_m=SIGMA, rate_hz=100.0)
+    # the same throw twice, the ball carried back unseen for a second in between
+    t_s = np.concatenate([rec.t_s, rec.t_s + rec.t_s[-1] + 1.0])
+    p_obs = np.concatenate([rec.p_obs, rec.p_obs])
+    result = smooth(Observations(t_s=t_s, p_world=p_obs, score=np.ones(len(t_s))), _scene(),
+                    "bounce-local")
+    assert [s.kind for s in result.segments] == ["held", "flight", "floor", "held"] * 2
+    flights = [s for s in result.segments if s.kind == "flight"]
+    for s, start in zip(flights, (0.0, rec.t_s[-1] + 1.0)):
+        assert s.landing_s == pytest.approx(start + rec.t_s[rec.landing], abs=0.02)

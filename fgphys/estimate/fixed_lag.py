@@ -86,6 +86,9 @@ class FixedLagSmoother:
             raise InputError(f"lag: {lag_s} must be a positive number of seconds")
         if backend not in BACKENDS:
             raise InputError(f"backend '{backend}' is not one of {', '.join(BACKENDS)}")
+        if scene.estimator.held_model is not None:
+            raise InputError("estimator.held_model: the batch smoother's (fgphys smooth); the "
+                             "fixed-lag smoother does not cut a stream into segments")
         self.scene, self.model, self.lag_s, self.backend = scene, choice, float(lag_s), backend
         self.dyn = choice.dynamics
         # the pre-seed RANSAC runs pairs in both directions: a simulator (forwards only)

@@ -122,6 +122,10 @@ def test_times_must_increase_and_models_must_be_local():
         FixedLagSmoother(scene, "bounce-global", 0.5)
     with pytest.raises(InputError, match="lag"):
         FixedLagSmoother(scene, "cv", -1.0)
+    held = dataclasses.replace(scene, estimator=dataclasses.replace(scene.estimator,
+                                                                    held_model="cv"))
+    with pytest.raises(InputError, match="held_model"):
+        FixedLagSmoother(held, "bounce-local", 0.5)
 
 
 @pytest.mark.slow

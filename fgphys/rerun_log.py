@@ -215,7 +215,7 @@ class RunLog:
 
     def _log_notes(self, name: str, result) -> None:
         """What the run found beside the trajectory: a simulator's rollouts, the dynamics
-        breaks, the estimated physical parameters."""
+        breaks, a recording's segments, the estimated physical parameters."""
         sims = result.simulations_per_linearization
         if sims is not None and sims > 1:  # a simulator's rollouts, shared by every factor
             self.rec.log(f"plots/{name}/simulations_per_linearization",
@@ -225,6 +225,9 @@ class RunLog:
         if result.breaks:  # where the dynamics break (fgphys.estimate.impulses)
             self.rec.log(f"plots/{name}/dynamics_breaks", rr.TextDocument("\n".join(
                 f"between t = {a:.6g} s and {b:.6g} s" for a, b in result.breaks)), static=True)
+        if result.segments:  # a recording cut into segments (fgphys.estimate.recording)
+            self.rec.log(f"plots/{name}/segments", rr.TextDocument("\n".join(
+                segment.describe() for segment in result.segments)), static=True)
         if result.parameters:  # the estimated physical parameters, as --params-out writes them
             lines = ["| parameter | value | sigma | unit |", "|---|---|---|---|"]
             for p in result.parameters:

@@ -53,6 +53,21 @@ def test_a_simulator_run_logs_its_simulations_per_linearisation(tmp_path):
     assert "/plots/bounce-global/simulations_per_linearization" not in entities
 
 
+def test_a_recording_logs_its_segments(tmp_path):
+    from tests.fgphys.estimate.recording_case import throw_recording
+    from tests.fgphys.estimate.test_recording import _obs, _scene
+
+    rec = throw_recording(seed=12, sigma_m=0.0005, rate_hz=60.0)
+    obs = _obs(rec)
+    result = smooth(obs, _scene(), "bounce-local", covariances=True)
+    with RunLog(tmp_path / "run.rrd", 3) as log:
+        log.log_estimate(obs, result)
+    (_, batch), = _read(tmp_path / "run.rrd")["/plots/bounce-local/segments"]
+    text = [c for c in batch.schema.names if c.endswith(":text")][0]
+    lines = batch.column(text).to_pylist()[0][0].splitlines()
+    assert lines == [s.describe() for s in result.segments] and len(lines) == 4
+
+
 def test_abandoned_log_leaves_no_file(tmp_path):
     log = RunLog(tmp_path / "run.rrd", 3)
     log.abandon()

@@ -138,3 +138,13 @@ def test_no_flight_spans_a_tracking_gap_that_free_fall_cannot_bridge():
     flights = [s for s in result.segments if s.kind == "flight"]
     for s, start in zip(flights, (0.0, rec.t_s[-1] + 1.0)):
         assert s.landing_s == pytest.approx(start + rec.t_s[rec.landing], abs=0.02)
+
+
+def test_a_2d_recording_is_cut_the_same_way():
+    rec = throw_recording(seed=3, sigma_m=SIGMA, rate_hz=100.0)
+    scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, radius=RADIUS, mass=0.1,
+                  restitution=0.3, estimator=EstimatorSettings(held_model="cv"))
+    obs = Observations(t_s=rec.t_s, p_world=rec.p_obs[:, [0, 2]], score=np.ones(len(rec.t_s)))
+    result = smooth(obs, scene, "bounce-local")
+    assert [s.kind for s in result.segments] == ["held", "flight", "floor", "held"]
+    assert result.segments[1].landing_s == pytest.approx(rec.t_s[rec.landing], abs=0.02)

@@ -18,7 +18,7 @@ the last tracked frame. Throw 4 ends on the robot and throw 5 in a hand, not on 
 
     PYTHONPATH=. python scripts/evaluate_mocap_throws.py [--throws 1-6]
         [--models bounce-local,bounce-global] [--friction 0.5] [--seed-offset 0]
-        [--one-intensity]
+        [--one-intensity] [--estimate restitution] [--held-model cv]
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene
-from fgphys.io.settings import EstimatorSettings
+from fgphys.io.settings import HELD_MODELS, EstimatorSettings
 from fgphys.study.baselines import first_candidate, tuned_cv_rts
 from fgphys.study.metrics import rms
 
@@ -68,10 +68,12 @@ def sensor_view(throw: int, t_all, p_all, seed_offset: int = 0):
     return t_all[frames] - t_all[frames[0]], truth, z
 
 
-def scene_for(friction: float, contact_noise: bool = True) -> Scene:
+def scene_for(friction: float, contact_noise: bool = True,
+              estimate: tuple[str, ...] = ("restitution",), held_model: str | None = None
+              ) -> Scene:
     return Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, friction=friction,
-                 estimator=EstimatorSettings(estimate=("restitution",),
-                                             contact_noise=contact_noise), **BALL)
+                 estimator=EstimatorSettings(estimate=estimate, contact_noise=contact_noise,
+                                             held_model=held_model), **BALL)
 
 
 def run_throw(throw: int, models, scene: Scene, t_all, p_all, seed_offset: int) -> dict:
@@ -107,19 +109,26 @@ def main(argv=None) -> int:
                         help="the scene's ball.friction (0: the frictionless bounce)")
     parser.add_argument("--seed-offset", type=int, default=0,
                         help="noise seeds 1000 + throw + 100 x this (0: the issue's table)")
+    parser.add_argument("--estimate", default="restitution",
+                        help="the parameters estimated, comma-separated")
+    parser.add_argument("--held-model", default=None, choices=HELD_MODELS,
+                        help="cut each throw into flight, floor and held segments first")
     parser.add_argument("--one-intensity", action="store_true",
                         help="contact_noise = false: one process noise for flight and floor")
     args = parser.parse_args(argv)
     models = args.models.split(",")
     t_all, p_all = load()
     print(f"mocap hand throws at 60 Hz, 1 cm noise, 10% outliers (seed offset "
-          f"{args.seed_offset}); scene: restitution 0.4 (estimated), friction {args.friction}, "
+          f"{args.seed_offset}); scene: restitution 0.4, friction {args.friction}, estimated: "
+          f"{args.estimate}, "
           f"g 9.81, contact_noise {not args.one_intensity}; RMS in mm against the mocap")
     print("| throw | samples | " + " | ".join(models) + " | tuned RTS | better / RTS |")
     print("| --- | --- | " + " | ".join("---" for _ in models) + " | --- | --- |")
     ratios, notes = [], []
     for throw in parse_throws(args.throws):
-        row = run_throw(throw, models, scene_for(args.friction, not args.one_intensity),
+        scene = scene_for(args.friction, not args.one_intensity, tuple(args.estimate.split(",")),
+                          args.held_model)
+        row = run_throw(throw, models, scene,
                         t_all, p_all, args.seed_offset)
         best = np.nanmin([row[m][0] for m in models])
         ratios.append(best / row["rts"])

@@ -123,15 +123,15 @@ def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene:
     observations as they are (model none)."""
     rows = np.flatnonzero((row_time >= span[0]) & (row_time <= span[1]))
     sub = obs.subset(rows)
-    # In the hand, no robust kernel and no gate: its pushes are the held model's large
-    # residuals, not outliers, and down-weighted or gated out they left cv extrapolating
-    # through a fast swing (168 mm off at the end of one). The wild points the
-    # segmentation found (`wild`, rows of `obs`) are left out instead.
-    # A physics segment the physics failed on is a free motion still: there the fallback
-    # keeps the scene's robust kernel and gate.
+    # In the hand, no gate: its pushes are the held model's large residuals against a
+    # process noise fitted mostly to the ball at rest, and gated out they left cv
+    # extrapolating through a fast swing (168 mm off at the end of one). The robust kernel
+    # stays, and the wild points the segmentation found (`wild`, rows of `obs`) are left
+    # out. A physics segment the physics failed on is a free motion still: there the
+    # fallback keeps the scene's gate too.
     plain = replace(scene.estimator, estimate=(), detect=(), contact_noise=False,
                     held_model=None)
-    held = replace(scene, estimator=replace(plain, kernel="none", gate_sigmas=1e9))
+    held = replace(scene, estimator=replace(plain, gate_sigmas=1e9))
     settings = replace(scene.estimator, held_model=None)
     if kind == "floor":  # no hand in it, by construction: no impulses to look for
         settings = replace(settings, detect_impulses=False)

@@ -15,10 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fgphys.estimate.noise import MAD_TO_SIGMA
+
 WINDOW_TIMES = 15  # the fewest observed times in each acceleration fit
 HELD_SHARE_OF_G = 0.5  # how far from free fall (in |g|) a held ball's acceleration is at least
 FLOOR_BAND_RADII = 0.25  # the floor's band: a real ball deforms, a real floor is uneven
 KINDS = ("flight", "floor", "held")
+MIN_RUN_TIMES = 5  # the fewest observed times a segment has
 GAP_STEPS = 3.0  # a tracking gap: more than this many median steps between observed times
 
 
@@ -64,14 +67,16 @@ def _labelled(t_s, p_world, g, floor: Floor | None, sigma_m: float, window: int)
     """(kind, first, last) runs of one piece: all held where it is shorter than a window."""
     if len(t_s) < window:
         return [(2, 0, len(t_s) - 1)]
-    a_world, sd_a = window_accelerations(t_s, p_world, sigma_m, window)
+    a_world, sd_a, p_fit = window_fits(t_s, p_world, sigma_m, window)
     off = np.linalg.norm(a_world - g, axis=1) - 3.0 * sd_a
     labels = np.where(off <= HELD_SHARE_OF_G * np.linalg.norm(g), 0, 2)
     if floor is not None:
-        height = p_world @ floor.up
-        labels[(labels == 2) & (np.abs(height - floor.contact_height_m) <= floor.band_m)] = 1
+        # on the floor where the observation is (an impact's few frames, which a window
+        # smooths away) or the window's fitted position is (one outlier is no hop off it)
+        near = lambda p: np.abs(p @ floor.up - floor.contact_height_m) <= floor.band_m  # noqa: E731
+        labels[(labels == 2) & (near(p_world) | near(p_fit))] = 1
     runs = _cleaned(_runs(labels), window)
-    return _released_and_caught(runs, t_s, p_world, g, sigma_m, window)
+    return _without_crumbs(_released_and_caught(runs, t_s, p_world, g, sigma_m, window))
 
 
 def _pieces(t_s, p_world, g, sigma_m: float, w: int) -> list[tuple[int, int]]:
@@ -105,9 +110,16 @@ def window_times(t_s: np.ndarray, sigma_m: float, tolerance: float) -> int:
 
 def window_accelerations(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float,
                          w: int = WINDOW_TIMES) -> tuple[np.ndarray, np.ndarray]:
-    """(n, dim) accelerations and (n,) their standard errors: a quadratic in time fitted by
-    least squares to the `w` observed times around each, without the gross outliers
-    (`gross_outliers`); the standard error from the fit's residuals."""
+    """(n, dim) accelerations and (n,) their standard errors (see `window_fits`)."""
+    return window_fits(t_s, p_world, sigma_m, w)[:2]
+
+
+def window_fits(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float, w: int = WINDOW_TIMES
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(n, dim) accelerations, (n,) their standard errors and (n, dim) positions: a
+    quadratic in time fitted by least squares to the `w` observed times around each,
+    without the gross outliers (`gross_outliers`); the standard error from the fit's
+    residuals."""
     index = _window_starts(t_s, w)[:, None] + np.arange(w)[None, :]
     dt = t_s[index] - t_s[:, None]
     design = np.stack([np.ones_like(dt), dt, 0.5 * dt ** 2], axis=2)  # (n, w, 3)
@@ -117,19 +129,26 @@ def window_accelerations(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float,
     inverse = np.linalg.pinv(normal)  # pinv: a window may have lost a few points
     coef = inverse @ np.einsum("nwi,nw,nwd->nid", design, keep, y)
     residual = y - design @ coef
-    dof = np.maximum(keep.sum(axis=1) - 3.0, 1.0) * y.shape[2]
-    s2 = (keep[:, :, None] * residual ** 2).sum(axis=(1, 2)) / dof
-    return coef[:, 2, :], np.sqrt(np.maximum(inverse[:, 2, 2] * s2, 0.0))
+    # the residuals' scale robustly (their median absolute value), so that one outlier the
+    # screen let through does not take the test's power over a whole window
+    kept = np.where(keep[:, :, None] > 0, np.abs(residual), np.nan).reshape(len(t_s), -1)
+    dof = np.maximum(keep.sum(axis=1) - 3.0, 1.0) / np.maximum(keep.sum(axis=1), 1.0)
+    s2 = (MAD_TO_SIGMA * np.nanmedian(kept, axis=1)) ** 2 / dof
+    return coef[:, 2, :], np.sqrt(np.maximum(inverse[:, 2, 2] * s2, 0.0)), coef[:, 0, :]
 
 
 def gross_outliers(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float) -> np.ndarray:
     """Where an observation is more than 10 sigma from the quadratic through its two
-    neighbours on each side, and further than they are from theirs: an isolated wild
-    point, not a hand's push (smooth, so its neighbours predict it)."""
+    neighbours on each side (the four nearest on one side at the ends), and further than
+    they are from theirs: an isolated wild point, not a hand's push (smooth, so its
+    neighbours predict it)."""
     n = len(t_s)
     miss = np.zeros(n)
-    for k in range(2, n - 2):
-        near = np.array([k - 2, k - 1, k + 1, k + 2])
+    if n < 5:
+        return np.zeros(n, dtype=bool)
+    for k in range(n):
+        lo = min(max(k - 2, 0), n - 5)
+        near = np.array([i for i in range(lo, lo + 5) if i != k])
         dt = t_s[near] - t_s[k]
         design = np.column_stack([np.ones(4), dt, dt ** 2])
         coef = np.linalg.lstsq(design, p_world[near], rcond=None)[0]
@@ -286,9 +305,24 @@ def _cleaned(runs, shortest: int) -> list[tuple[int, int, int]]:
             runs = _merged(runs)
     # a flight that is not a hop between two contacts must be long enough to tell from a
     # hand moving the ball at nearly free fall
-    runs = [(2 if b - a + 1 < (2 * shortest if label == 0 else shortest) else label, a, b)
-            for label, a, b in runs]
-    return _merged(runs)
+    return _merged([(2 if b - a + 1 < (2 * shortest if label == 0 else shortest) else label,
+                     a, b) for label, a, b in runs])
+
+
+def _without_crumbs(runs) -> list[tuple[int, int, int]]:
+    """A run of fewer than MIN_RUN_TIMES is no segment any model can be solved on (one
+    outlier among three times, or a window's noise): it joins its longer neighbour."""
+    runs = list(runs)
+    while len(runs) > 1:
+        lengths = [b - a + 1 for _, a, b in runs]
+        k = int(np.argmin(lengths))
+        if lengths[k] >= MIN_RUN_TIMES:
+            break
+        nearest = k - 1 if k == len(runs) - 1 or (k > 0 and lengths[k - 1] >= lengths[k + 1]) \
+            else k + 1
+        runs[k] = (runs[nearest][0],) + runs[k][1:]
+        runs = _merged(runs)
+    return runs
 
 
 def _sandwich(runs, k: int) -> int | None:

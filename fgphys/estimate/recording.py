@@ -23,6 +23,11 @@ from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene
 
 
+# below any real sensor's noise: exact (synthetic) positions would otherwise make every
+# round-off a wild point and every window's test infinitely strict
+SIGMA_FLOOR_M = 1e-6
+
+
 @dataclass(frozen=True)
 class SegmentEstimate:
     kind: str  # flight, floor or held (fgphys.estimate.segmentation.KINDS)
@@ -68,11 +73,15 @@ def smooth_recording(obs: Observations, scene: Scene, model_name: str,
     p_seen = np.full((len(times), obs.dim), np.nan)
     have = first_seen.chosen_row >= 0
     p_seen[have] = obs.p_world[first_seen.chosen_row[have]]
-    sigma = scene.estimator.obs_sigma or third_difference_sigma(times[have], p_seen[have])
-    floor = _floor(scene, model, sigma or 0.0)
-    segments = find_segments(times, p_seen, np.asarray(scene.gravity), floor, sigma or 0.0)
+    if not np.any(np.asarray(scene.gravity) != 0.0):
+        raise InputError("estimator.held_model: without gravity nothing tells a flight "
+                         "from a hand")
+    sigma = max(scene.estimator.obs_sigma or third_difference_sigma(times[have], p_seen[have])
+                or 0.0, SIGMA_FLOOR_M)
+    floor = _floor(scene, model, sigma)
+    segments = find_segments(times, p_seen, np.asarray(scene.gravity), floor, sigma)
     seen = np.flatnonzero(have)
-    wild = first_seen.chosen_row[seen[gross_outliers(times[seen], p_seen[seen], sigma or 0.0)]]
+    wild = first_seen.chosen_row[seen[gross_outliers(times[seen], p_seen[seen], sigma)]]
     pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances, wild),
                     times, seg)
               for seg, span in zip(segments, _spans(segments))]

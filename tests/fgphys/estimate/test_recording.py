@@ -71,10 +71,20 @@ def test_held_model_none_keeps_the_hand_observations_as_they_are():
     np.testing.assert_array_equal(result.p_world[:n], rec.p_obs[:n])
 
 
-def test_a_model_without_physics_cannot_cut_a_recording():
+def test_a_model_without_physics_or_a_world_without_gravity_cannot_cut_a_recording():
     rec = throw_recording(seed=9, sigma_m=SIGMA, rate_hz=60.0)
     with pytest.raises(InputError, match="no physics"):
         smooth(_obs(rec), _scene(), "cv")
+    weightless = dataclasses.replace(_scene(), gravity=(0.0, 0.0, 0.0))
+    with pytest.raises(InputError, match="without gravity"):
+        smooth(_obs(rec), weightless, "ballistic")
+
+
+def test_exact_positions_are_cut_at_the_exact_release():
+    rec = throw_recording(seed=7, sigma_m=0.0, rate_hz=100.0)
+    result = smooth(_obs(rec), _scene(), "bounce-local")
+    assert [s.kind for s in result.segments] == ["held", "flight", "floor", "held"]
+    assert result.segments[1].t_start_s == pytest.approx(rec.t_s[rec.release])
 
 
 def test_an_unknown_held_model_is_refused_in_the_scene():

@@ -14,7 +14,7 @@ import numpy as np
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.models import make_model
 from fgphys.estimate.noise import third_difference_sigma
-from fgphys.estimate.physical import ParameterEstimate
+from fgphys.estimate.physical import CONTACT_ONLY, ParameterEstimate
 from fgphys.estimate.positions import best_observation, smooth_positions
 from fgphys.estimate.result import SmootherResult
 from fgphys.estimate.segmentation import (FLOOR_BAND_RADII, WINDOW_TIMES, Floor, Segment,
@@ -82,7 +82,8 @@ def smooth_recording(obs: Observations, scene: Scene, model_name: str,
     segments = find_segments(times, p_seen, np.asarray(scene.gravity), floor, sigma)
     seen = np.flatnonzero(have)
     wild = first_seen.chosen_row[seen[gross_outliers(times[seen], p_seen[seen], sigma)]]
-    pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances, wild),
+    pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances, wild,
+                           floor is not None and _near_floor(p_seen[span[0]:span[1] + 1], floor)),
                     times, seg)
               for seg, span in zip(segments, _spans(segments))]
     return _joined(model_name, times, segments, pieces, p_seen, floor)
@@ -125,7 +126,7 @@ def _core(piece, times, seg: Segment):
 
 
 def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene: Scene,
-           model_name: str, covariances: bool, wild: np.ndarray
+           model_name: str, covariances: bool, wild: np.ndarray, touches_floor: bool
            ) -> tuple[SmootherResult, np.ndarray, str | None]:
     """(the estimate over `span`, its observations' rows in `obs`, why its model failed):
     the physics on a flight or floor segment, else the fallback; the fallback, else the
@@ -136,7 +137,8 @@ def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene:
     # process noise fitted mostly to the ball at rest, and gated out they left cv
     # extrapolating through a fast swing (168 mm off at the end of one). The robust kernel
     # stays, and the wild points the segmentation found (`wild`, rows of `obs`) are left
-    # out. A physics segment the physics failed on is a free motion still: there the
+    # out, of every segment (an outlier at a segment's first time was kept by its solve,
+    # 1.8 m off). A physics segment the physics failed on is a free motion still: there the
     # fallback keeps the scene's gate too.
     plain = replace(scene.estimator, estimate=(), detect=(), contact_noise=False,
                     held_model=None)
@@ -144,13 +146,18 @@ def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene:
     settings = replace(scene.estimator, held_model=None)
     if kind == "floor":  # no hand in it, by construction: no impulses to look for
         settings = replace(settings, detect_impulses=False)
+    elif not touches_floor:
+        # a flight that never comes near the floor says nothing of it (a floor height
+        # estimated from a flight's arrival alone came out at -0.9 m)
+        settings = replace(settings, estimate=tuple(p for p in settings.estimate
+                                                    if p not in CONTACT_ONLY))
     left_out = np.isin(rows, wild)
-    hand = _without(sub, left_out)
+    clean = _without(sub, left_out)
     if kind == "held":
-        tries = [(held, scene.estimator.held_model, hand, left_out)]
+        tries = [(held, scene.estimator.held_model, clean, left_out)]
     else:
-        tries = [(replace(scene, estimator=settings), model_name, sub, None),
-                 (replace(scene, estimator=plain), scene.estimator.held_model, sub, None)]
+        tries = [(replace(scene, estimator=settings), model_name, clean, left_out),
+                 (replace(scene, estimator=plain), scene.estimator.held_model, clean, left_out)]
     failed = None
     for here, name, data, out in tries:
         try:
@@ -158,7 +165,7 @@ def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene:
                 rows, failed
         except (EstimationError, InputError) as error:
             failed = f"{name}: {error}" if failed is None else f"{failed}; {name}: {error}"
-    return _rejected(best_observation(hand, "none"), hand, left_out), rows, failed
+    return _rejected(best_observation(clean, "none"), clean, left_out), rows, failed
 
 
 def _without(obs: Observations, rows: np.ndarray) -> Observations:
@@ -230,6 +237,11 @@ def _landing(result: SmootherResult, floor: Floor | None, nxt: Segment | None, t
     if len(seen) and abs(after[seen[0]] @ floor.up - floor.contact_height_m) <= floor.band_m:
         return float(times[nxt.first + seen[0]])
     return None
+
+
+def _near_floor(p_world: np.ndarray, floor: Floor) -> bool:
+    seen = p_world[~np.isnan(p_world[:, 0])]
+    return bool(np.any(np.abs(seen @ floor.up - floor.contact_height_m) <= floor.band_m))
 
 
 def _padded(cov: np.ndarray, size: int) -> np.ndarray:

@@ -117,23 +117,28 @@ def window_accelerations(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float,
 def window_fits(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float, w: int = WINDOW_TIMES
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(n, dim) accelerations, (n,) their standard errors and (n, dim) positions: a
-    quadratic in time fitted by least squares to the `w` observed times around each,
-    without the gross outliers (`gross_outliers`); the standard error from the fit's
-    residuals."""
+    quadratic in time fitted to the `w` observed times around each, without the gross
+    outliers (`gross_outliers`), by least squares reweighted with Huber's weights; the
+    standard error from the fit's robust residual scale."""
     index = _window_starts(t_s, w)[:, None] + np.arange(w)[None, :]
     dt = t_s[index] - t_s[:, None]
     design = np.stack([np.ones_like(dt), dt, 0.5 * dt ** 2], axis=2)  # (n, w, 3)
     y = p_world[index]  # (n, w, dim)
     keep = (~gross_outliers(t_s, p_world, sigma_m))[index].astype(float)
-    normal = np.einsum("nwi,nw,nwj->nij", design, keep, design)
-    inverse = np.linalg.pinv(normal)  # pinv: a window may have lost a few points
-    coef = inverse @ np.einsum("nwi,nw,nwd->nid", design, keep, y)
-    residual = y - design @ coef
-    # the residuals' scale robustly (their median absolute value), so that one outlier the
-    # screen let through does not take the test's power over a whole window
-    kept = np.where(keep[:, :, None] > 0, np.abs(residual), np.nan).reshape(len(t_s), -1)
-    dof = np.maximum(keep.sum(axis=1) - 3.0, 1.0) / np.maximum(keep.sum(axis=1), 1.0)
-    s2 = (MAD_TO_SIGMA * np.nanmedian(kept, axis=1)) ** 2 / dof
+    weight = keep
+    for _ in range(3):  # Huber's weights at 3 robust sigmas: an outlier the screen missed
+        normal = np.einsum("nwi,nw,nwj->nij", design, weight, design)
+        inverse = np.linalg.pinv(normal)  # pinv: a window may have lost a few points
+        coef = inverse @ np.einsum("nwi,nw,nwd->nid", design, weight, y)
+        residual = y - design @ coef
+        # the residuals' scale robustly (their median absolute value), so that one outlier
+        # does not take the test's power over a whole window
+        kept = np.where(keep[:, :, None] > 0, np.abs(residual), np.nan).reshape(len(t_s), -1)
+        dof = np.maximum(keep.sum(axis=1) - 3.0, 1.0) / np.maximum(keep.sum(axis=1), 1.0)
+        s2 = (MAD_TO_SIGMA * np.nanmedian(kept, axis=1)) ** 2 / dof
+        limit = 3.0 * np.sqrt(s2 * y.shape[2])[:, None]
+        norm = np.linalg.norm(residual, axis=2)
+        weight = keep * np.minimum(1.0, limit / np.maximum(norm, 1e-300))
     return coef[:, 2, :], np.sqrt(np.maximum(inverse[:, 2, 2] * s2, 0.0)), coef[:, 0, :]
 
 

@@ -1,13 +1,15 @@
 """A long recording cut into what the physics can smooth and what it cannot: a ball in
 free flight, a ball on the floor (low hops, rolling, at rest) and a ball in a hand, which
-throws, catches and carries it with forces no model of ours knows. Each observed time's
-acceleration is fitted, with its standard error, by a quadratic over the observed times
-around it (a robust refit drops an outlier); a time is in flight where that acceleration
-is within half of gravity's magnitude of free fall (3 standard errors given), on the floor
+throws, catches and carries it with forces no model of ours knows. The recording is cut at
+the tracking gaps no free fall bridges. Each observed time's acceleration is fitted, with
+its standard error, by a quadratic over the observed times around it (isolated wild points
+left out, the rest reweighted robustly); a time is in flight where that acceleration is
+within half of gravity's magnitude of free fall (3 standard errors given), on the floor
 where the ball's centre is within its band of the contact height, and held otherwise: a
 hand that holds the ball still is a full g from free fall. Short runs are noise (a soft
 ball rings for a few frames after its release; a window over a bounce is neither flight nor
-floor) and join their neighbours."""
+floor) and join their neighbours; each flight's ends next to a hold are then placed where
+the hand lets go or takes the ball."""
 
 from __future__ import annotations
 

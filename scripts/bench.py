@@ -23,6 +23,9 @@ Keys (also printed as a table):
   spinning ball with drag estimated) smoothed from the pixels of one calibrated camera
   (2 px noise), over the same flight smoothed from 3D points (5 mm), bounce-global, the
   fastest of several runs of each.
+- recording_scaling_2x: the real hand-throws recording (21 s at 300 Hz, cut into flight,
+  floor and held segments by `held_model`) twice over, end to end, over it once (2:
+  linear), the single run timed before and after the double; recording_whole_s, its time.
 - detect_fps_640x480: colour-histogram detection on one core, frames per second, beside a
   plain cvtColor + calcBackProject loop over the same frames.
 """
@@ -360,6 +363,37 @@ def monocular_flight(repeats: int):
             "monocular_flight_rms_m": errors["pixels"], "points_flight_rms_m": errors["points"]}
 
 
+def recording_scaling():
+    """The real hand-throws recording (6,282 frames at 300 Hz, cut into segments by
+    `held_model`) twice over, end to end a second apart, over it once (timed before and
+    after the double)."""
+    from fgphys.io.observations import read_observations
+    from fgphys.io.scene import load_scene
+
+    root = Path(__file__).resolve().parents[1]
+    data = root.parent / "shared" / "data" / "real" / "mocap-hand-throws.csv"
+    if not data.exists():
+        return {"recording_scaling_2x": None}
+    scene = load_scene(root / "examples" / "mocap-hand-throws.toml")
+    once = read_observations(data, scene)
+    shift = once.t_s[-1] - once.t_s[0] + 1.0
+    twice = Observations(t_s=np.concatenate([once.t_s, once.t_s + shift]),
+                         p_world=np.concatenate([once.p_world, once.p_world]),
+                         score=np.concatenate([once.score, once.score]))
+
+    def timed(o):
+        start = time.perf_counter()
+        result = smooth(o, scene, "bounce-local")
+        return time.perf_counter() - start, result
+
+    before, result = timed(once)
+    twice_s, _ = timed(twice)
+    after, _ = timed(once)
+    once_s = 0.5 * (before + after)
+    return {"recording_scaling_2x": twice_s / once_s, "recording_whole_s": once_s,
+            "recording_segments": len(result.segments)}
+
+
 def detection(repeats: int):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_detect import measure  # the front end's own benchmark
@@ -379,6 +413,7 @@ def main(argv=None) -> int:
                       ("bullet in the estimator", lambda: bullet_efficiency(2 if args.quick else 6)),
                       ("stream", lambda: stream_steps(600 if args.quick else 3000)),
                       ("monocular flight", lambda: monocular_flight(2 if args.quick else 5)),
+                      ("a whole recording", recording_scaling),
                       ("detection", lambda: detection(2 if args.quick else 5))):
         print(f"... {what}", file=sys.stderr, flush=True)
         results.update(run())

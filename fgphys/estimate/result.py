@@ -5,11 +5,15 @@ the estimated physical parameters, the dynamics breaks, and for poses the orient
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fgphys.estimate.physical import ParameterEstimate
 from fgphys.estimate.ransac import RansacResult
+
+if TYPE_CHECKING:  # recording builds on this module
+    from fgphys.estimate.recording import SegmentEstimate
 
 
 @dataclass(frozen=True)
@@ -48,4 +52,4 @@ class SmootherResult:
     uv_px: tuple[tuple[str | None, np.ndarray], ...] = ()
     # with `[estimator] held_model`: the recording's flight, floor and held segments, each
     # a fgphys.estimate.recording.SegmentEstimate; empty otherwise
-    segments: tuple = ()
+    segments: tuple[SegmentEstimate, ...] = ()

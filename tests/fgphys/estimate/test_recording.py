@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from fgphys.errors import InputError
+from fgphys.estimate.models import MODELS
 from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene, parse_scene
@@ -158,3 +159,20 @@ def test_a_2d_recording_is_cut_the_same_way():
     result = smooth(obs, scene, "bounce-local")
     assert [s.kind for s in result.segments] == ["held", "flight", "floor", "held"]
     assert result.segments[1].landing_s == pytest.approx(rec.t_s[rec.landing], abs=0.02)
+
+
+@pytest.mark.parametrize("model", [name for name, spec in MODELS.items() if spec.physical])
+def test_every_physical_model_smooths_the_flight_between_the_holds(model):
+    rec = throw_recording(seed=7, sigma_m=SIGMA, rate_hz=100.0)
+    result = smooth(_obs(rec), _scene(), model)
+    kinds = [s.kind for s in result.segments]
+    # without a floor (ballistic) the roll is no motion of the model's: held
+    expected = ["held", "flight", "floor", "held"] if MODELS[model].floor else \
+        ["held", "flight", "held"]
+    assert kinds == expected
+    assert result.segments[1].model == model
+    flight = slice(rec.release + 3, rec.landing - 3)
+    err = np.linalg.norm(result.p_world[flight] - rec.p_true[flight], axis=1)
+    # the raw error's RMS is sqrt(3) sigma; a physical trajectory through ~85 times is far
+    # below it (as above: half of it is a loose bound)
+    assert np.sqrt(np.mean(err ** 2)) < 0.5 * np.sqrt(3.0) * SIGMA

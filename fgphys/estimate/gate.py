@@ -56,14 +56,8 @@ def covariances(solve: Solve, marginals) -> np.ndarray | None:
     if solve.segments:
         return np.concatenate([_segment_covariances(solve, marginals, i, rollout)
                                for i, (_, rollout) in enumerate(solve.segments)])
-    try:
-        return np.array([marginals.marginalCovariance(graphs.state_key(k))
-                         for k in range(len(solve.states))])
-    except RuntimeError:
-        # the factorisation can hold and one state's marginal still be too poorly
-        # conditioned to invert (a ball at rest on the floor, 0.1 mm of noise): as without
-        # marginals
-        return None
+    return np.array([marginals.marginalCovariance(graphs.state_key(k))
+                     for k in range(len(solve.states))])
 
 
 def theta_covariance(marginals) -> np.ndarray | None:

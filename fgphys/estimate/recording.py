@@ -68,24 +68,25 @@ def smooth_recording(obs: Observations, scene: Scene, model_name: str,
     if not model.spec.physical:
         raise InputError(f"estimator.held_model: model '{model_name}' has no physics to "
                          "tell a flight from a hand; give ballistic, a bounce or a bullet model")
+    if not np.any(np.asarray(scene.gravity) != 0.0):
+        raise InputError("estimator.held_model: without gravity nothing tells a flight "
+                         "from a hand")
     times, row_time = obs.times()
     first_seen = best_observation(obs, "none")
     p_seen = np.full((len(times), obs.dim), np.nan)
     have = first_seen.chosen_row >= 0
     p_seen[have] = obs.p_world[first_seen.chosen_row[have]]
-    if not np.any(np.asarray(scene.gravity) != 0.0):
-        raise InputError("estimator.held_model: without gravity nothing tells a flight "
-                         "from a hand")
     sigma = max(scene.estimator.obs_sigma or third_difference_sigma(times[have], p_seen[have])
                 or 0.0, SIGMA_FLOOR_M)
     floor = _floor(scene, model, sigma)
     segments = find_segments(times, p_seen, np.asarray(scene.gravity), floor, sigma)
     seen = np.flatnonzero(have)
     wild = first_seen.chosen_row[seen[gross_outliers(times[seen], p_seen[seen], sigma)]]
+    spans = _spans(segments)
+    touches = [floor is not None and bool(floor.near(p_seen[a:b + 1]).any()) for a, b in spans]
     pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances, wild,
-                           floor is not None and _near_floor(p_seen[span[0]:span[1] + 1], floor)),
-                    times, seg)
-              for seg, span in zip(segments, _spans(segments))]
+                           touch), times, seg)
+              for seg, span, touch in zip(segments, spans, touches)]
     return _joined(model_name, times, segments, pieces, p_seen, floor)
 
 
@@ -154,15 +155,15 @@ def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene:
     left_out = np.isin(rows, wild)
     clean = _without(sub, left_out)
     if kind == "held":
-        tries = [(held, scene.estimator.held_model, clean, left_out)]
+        tries = [(held, scene.estimator.held_model)]
     else:
-        tries = [(replace(scene, estimator=settings), model_name, clean, left_out),
-                 (replace(scene, estimator=plain), scene.estimator.held_model, clean, left_out)]
+        tries = [(replace(scene, estimator=settings), model_name),
+                 (replace(scene, estimator=plain), scene.estimator.held_model)]
     failed = None
-    for here, name, data, out in tries:
+    for here, name in tries:
         try:
-            return _rejected(smooth_positions(data, here, name, covariances), data, out), \
-                rows, failed
+            result = smooth_positions(clean, here, name, covariances)
+            return _rejected(result, clean, left_out), rows, failed
         except (EstimationError, InputError) as error:
             failed = f"{name}: {error}" if failed is None else f"{failed}; {name}: {error}"
     return _rejected(best_observation(clean, "none"), clean, left_out), rows, failed
@@ -179,7 +180,7 @@ def _without(obs: Observations, rows: np.ndarray) -> Observations:
 
 def _rejected(result: SmootherResult, obs: Observations, left_out) -> SmootherResult:
     """Times whose only observation `_without` left out are rejected (0), not unobserved."""
-    if left_out is None or not left_out.any():
+    if not left_out.any():
         return result
     _, row_time = obs.times()
     inlier = result.inlier.copy()
@@ -225,23 +226,18 @@ def _landing(result: SmootherResult, floor: Floor | None, nxt: Segment | None, t
     """A flight's first contact (SegmentEstimate.landing_s), or None."""
     if floor is None:
         return None
-    height = result.p_world @ floor.up
-    apex = int(np.argmax(height))  # a release may start near the floor: after the apex
-    near = np.flatnonzero(height[apex:] - floor.contact_height_m <= floor.band_m)
+    above = floor.above(result.p_world)
+    apex = int(np.argmax(above))  # a release may start near the floor: after the apex
+    near = np.flatnonzero(above[apex:] <= floor.band_m)
     if len(near):
         return float(result.t_s[apex + near[0]])
     if nxt is None:
         return None
     after = p_seen[nxt.first:nxt.last + 1]
     seen = np.flatnonzero(~np.isnan(after[:, 0]))
-    if len(seen) and abs(after[seen[0]] @ floor.up - floor.contact_height_m) <= floor.band_m:
+    if len(seen) and floor.near(after[seen[0]]):
         return float(times[nxt.first + seen[0]])
     return None
-
-
-def _near_floor(p_world: np.ndarray, floor: Floor) -> bool:
-    seen = p_world[~np.isnan(p_world[:, 0])]
-    return bool(np.any(np.abs(seen @ floor.up - floor.contact_height_m) <= floor.band_m))
 
 
 def _padded(cov: np.ndarray, size: int) -> np.ndarray:

@@ -40,6 +40,14 @@ class Floor:
     contact_height_m: float  # the ball's centre at rest on the floor, along `up`
     band_m: float  # the centre within this of the contact height is on the floor
 
+    def above(self, p_world: np.ndarray) -> np.ndarray:
+        """How far each position's centre is above its contact height (m)."""
+        return p_world @ self.up - self.contact_height_m
+
+    def near(self, p_world: np.ndarray) -> np.ndarray:
+        """Which positions are within the floor's band (NaN ones are not)."""
+        return np.abs(self.above(p_world)) <= self.band_m
+
 
 def find_segments(t_s: np.ndarray, p_world: np.ndarray, gravity: np.ndarray,
                   floor: Floor | None, sigma_m: float) -> tuple[Segment, ...]:
@@ -69,16 +77,16 @@ def _labelled(t_s, p_world, g, floor: Floor | None, sigma_m: float, window: int)
     """(kind, first, last) runs of one piece: all held where it is shorter than a window."""
     if len(t_s) < window:
         return [(2, 0, len(t_s) - 1)]
-    a_world, sd_a, p_fit = window_fits(t_s, p_world, sigma_m, window)
+    wild = gross_outliers(t_s, p_world, sigma_m)
+    a_world, sd_a, p_fit = window_fits(t_s, p_world, sigma_m, window, wild)
     off = np.linalg.norm(a_world - g, axis=1) - 3.0 * sd_a
     labels = np.where(off <= HELD_SHARE_OF_G * np.linalg.norm(g), 0, 2)
     if floor is not None:
         # on the floor where the observation is (an impact's few frames, which a window
         # smooths away) or the window's fitted position is (one outlier is no hop off it)
-        near = lambda p: np.abs(p @ floor.up - floor.contact_height_m) <= floor.band_m  # noqa: E731
-        labels[(labels == 2) & (near(p_world) | near(p_fit))] = 1
+        labels[(labels == 2) & (floor.near(p_world) | floor.near(p_fit))] = 1
     runs = _cleaned(_runs(labels), window)
-    return _without_crumbs(_released_and_caught(runs, t_s, p_world, g, sigma_m, window))
+    return _without_crumbs(_released_and_caught(runs, t_s, p_world, g, sigma_m, window, wild))
 
 
 def _pieces(t_s, p_world, g, sigma_m: float, w: int) -> list[tuple[int, int]]:
@@ -110,23 +118,19 @@ def window_times(t_s: np.ndarray, sigma_m: float, tolerance: float) -> int:
     return w + 1 - w % 2
 
 
-def window_accelerations(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float,
-                         w: int = WINDOW_TIMES) -> tuple[np.ndarray, np.ndarray]:
-    """(n, dim) accelerations and (n,) their standard errors (see `window_fits`)."""
-    return window_fits(t_s, p_world, sigma_m, w)[:2]
-
-
-def window_fits(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float, w: int = WINDOW_TIMES
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def window_fits(t_s: np.ndarray, p_world: np.ndarray, sigma_m: float, w: int = WINDOW_TIMES,
+                wild: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(n, dim) accelerations, (n,) their standard errors and (n, dim) positions: a
     quadratic in time fitted to the `w` observed times around each, without the gross
-    outliers (`gross_outliers`), by least squares reweighted with Huber's weights; the
-    standard error from the fit's robust residual scale."""
+    outliers (`wild`, else `gross_outliers`), by least squares reweighted with Huber's
+    weights; the standard error from the fit's robust residual scale."""
     index = _window_starts(t_s, w)[:, None] + np.arange(w)[None, :]
     dt = t_s[index] - t_s[:, None]
     design = np.stack([np.ones_like(dt), dt, 0.5 * dt ** 2], axis=2)  # (n, w, 3)
     y = p_world[index]  # (n, w, dim)
-    keep = (~gross_outliers(t_s, p_world, sigma_m))[index].astype(float)
+    if wild is None:
+        wild = gross_outliers(t_s, p_world, sigma_m)
+    keep = (~wild)[index].astype(float)
     weight = keep
     for _ in range(3):  # Huber's weights at 3 robust sigmas: an outlier the screen missed
         normal = np.einsum("nwi,nw,nwj->nij", design, weight, design)
@@ -190,7 +194,7 @@ def _weighted_fit(design, y, keep):
     return coef, y - design @ coef
 
 
-def _released_and_caught(runs, t_s, p_world, g, sigma_m: float, w: int):
+def _released_and_caught(runs, t_s, p_world, g, sigma_m: float, w: int, wild: np.ndarray):
     """Each flight's ends next to a hold moved to where the hand lets go (or takes it): a
     window's acceleration lags a release (the hand's push at the window's edge still pulls
     the fit), so the labels start a flight a few times late and end it a few early.
@@ -205,7 +209,7 @@ def _released_and_caught(runs, t_s, p_world, g, sigma_m: float, w: int):
     (On raw motion capture the change point is worse: a soft ball rings for some frames
     after its release, which a quadratic fits better than free fall.)"""
     runs = [list(run) for run in runs]
-    keep = ~gross_outliers(t_s, p_world, sigma_m)
+    keep = ~wild
     step = float(np.median(np.diff(t_s)))
     tolerance = HELD_SHARE_OF_G * np.linalg.norm(g)
     walk = 0.5 * tolerance * (3.0 * step) ** 2 > 3.4 * sigma_m
@@ -272,8 +276,7 @@ def _free_fall(t_s, p_world, g, first: int, last: int):
     dt = t_s[first:last + 1] - t0
     y = p_world[first:last + 1] - 0.5 * np.outer(dt ** 2, g)
     design = np.column_stack([np.ones_like(dt), dt])
-    ok = ~np.isnan(y[:, 0])
-    coef = np.linalg.lstsq(design[ok], y[ok], rcond=None)[0]
+    coef = np.linalg.lstsq(design, y, rcond=None)[0]
     return t0, coef[0], coef[1]
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fgphys.estimate.segmentation import (HELD_SHARE_OF_G, Floor, _cleaned, find_segments,
-                                          gross_outliers, window_accelerations, window_times)
+                                          gross_outliers, window_fits, window_times)
 from tests.fgphys.estimate.recording_case import G, RADIUS, throw_recording
 
 
@@ -55,7 +55,7 @@ def test_window_acceleration_of_free_fall_is_gravity_within_its_standard_error()
     t = np.arange(0.0, 1.0, 0.01)
     sigma = 0.001
     p = np.array([0.0, 0.0, 2.0]) + np.outer(t, [1.0, 0.5, 3.0]) + 0.5 * np.outer(t ** 2, G)
-    a, sd = window_accelerations(t, p + rng.normal(0.0, sigma, p.shape), sigma)
+    a, sd, _ = window_fits(t, p + rng.normal(0.0, sigma, p.shape), sigma)
     z = np.linalg.norm(a - G, axis=1) / sd
     # |a - g| / sd is chi with 3 degrees of freedom: its 0.999 quantile is 4.03
     assert np.mean(z < 4.03) > 0.98

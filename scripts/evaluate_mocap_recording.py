@@ -27,6 +27,7 @@ import argparse
 import resource
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -34,20 +35,20 @@ from scipy.signal import savgol_filter
 
 from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations, read_observations
-from fgphys.io.scene import parse_scene
+from fgphys.io.scene import load_scene
 from fgphys.io.settings import HELD_MODELS
 from fgphys.study.baselines import tuned_cv_rts
+from fgphys.study.synthetic import with_outliers
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "mocap-hand-throws.csv"
 RATE_HZ = 300.0
 G = np.array([0.0, 0.0, -9.81])
 CONTACT_M = 0.0447  # the README's: the centre at rest on the floor
-SCENE = {"world": {"gravity": list(G), "floor_height": 0.0},
-         "ball": {"radius": CONTACT_M, "mass": 0.1, "restitution": 0.4},
-         "estimator": {"estimate": ["restitution", "floor_height"], "held_model": "cv"}}
+# the user's scene: the measured radius and floor, restitution guessed and estimated
+SCENE = Path(__file__).resolve().parents[1] / "examples" / "mocap-hand-throws.toml"
 FLOOR_BAND_M = 0.02  # the README's rolling heights are 41-45 mm
-APEX_ABOVE_M = 1.0
-DECIMATE, NOISE_M, OUTLIER_RATE = 5, 0.01, 0.10  # the sensor view: 60 Hz, 1 cm, 10%  # a throw's flight goes above this; the hand's motion does not
+APEX_ABOVE_M = 1.0  # a throw's flight goes above this; the hand's motion does not
+DECIMATE, NOISE_M, OUTLIER_RATE = 5, 0.01, 0.10  # the sensor view: 60 Hz, 1 cm, 10%
 
 
 def reference(t_s: np.ndarray, p: np.ndarray) -> list[dict]:
@@ -90,11 +91,8 @@ def sensor_view(t_s: np.ndarray, p: np.ndarray, seed: int) -> tuple[np.ndarray, 
     frames = np.arange(0, len(t_s), DECIMATE)
     frames = frames[~np.isnan(p[frames, 0])]
     truth = p[frames]
-    rng = np.random.default_rng(seed)
-    z = truth + rng.normal(0.0, NOISE_M, truth.shape)
-    k = int(round(OUTLIER_RATE * len(frames)))
-    rows = np.sort(rng.choice(len(frames), k, replace=False))
-    z[rows] = rng.uniform(np.nanmin(p, axis=0) - 0.5, np.nanmax(p, axis=0) + 0.5, (k, 3))
+    z = with_outliers(truth, np.random.default_rng(seed), NOISE_M, OUTLIER_RATE,
+                      np.nanmin(p, axis=0) - 0.5, np.nanmax(p, axis=0) + 0.5, sorted_rows=True)
     return frames, z
 
 
@@ -169,8 +167,8 @@ def main() -> int:
     args = parser.parse_args()
     data = np.genfromtxt(DATA, delimiter=",", skip_header=1)
     t_s, p = data[:, 0], data[:, 1:4]
-    table = dict(SCENE, estimator=dict(SCENE["estimator"], held_model=args.held_model))
-    scene = parse_scene(table, "evaluate_mocap_recording")
+    scene = load_scene(SCENE)
+    scene = replace(scene, estimator=replace(scene.estimator, held_model=args.held_model))
     if args.sensor:
         frames, z = sensor_view(t_s, p, args.seed)
         obs = Observations(t_s=t_s[frames], p_world=z, score=np.ones(len(frames)))

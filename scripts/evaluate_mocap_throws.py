@@ -37,6 +37,7 @@ from fgphys.io.scene import Scene
 from fgphys.io.settings import HELD_MODELS, EstimatorSettings
 from fgphys.study.baselines import first_candidate, tuned_cv_rts
 from fgphys.study.metrics import rms
+from fgphys.study.synthetic import with_outliers
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "mocap-hand-throws.csv"
 CUTS = {1: (50, 591), 2: (1029, 1467), 3: (2219, 2678), 4: (3154, 3524), 5: (4625, 4888),
@@ -61,10 +62,8 @@ def sensor_view(throw: int, t_all, p_all, seed_offset: int = 0):
     frames = frames[~np.isnan(p_all[frames, 0])]
     truth = p_all[frames]
     rng = np.random.default_rng(1000 + throw + 100 * seed_offset)
-    z = truth + rng.normal(0.0, NOISE_M, truth.shape)
-    k = int(round(OUTLIER_RATE * len(frames)))
-    rows = np.sort(rng.choice(len(frames), k, replace=False))
-    z[rows] = rng.uniform(truth.min(axis=0) - 0.5, truth.max(axis=0) + 0.5, (k, 3))
+    z = with_outliers(truth, rng, NOISE_M, OUTLIER_RATE, truth.min(axis=0) - 0.5,
+                      truth.max(axis=0) + 0.5, sorted_rows=True)
     return t_all[frames] - t_all[frames[0]], truth, z
 
 
@@ -125,11 +124,10 @@ def main(argv=None) -> int:
     print("| throw | samples | " + " | ".join(models) + " | tuned RTS | better / RTS |")
     print("| --- | --- | " + " | ".join("---" for _ in models) + " | --- | --- |")
     ratios, notes = [], []
+    scene = scene_for(args.friction, not args.one_intensity, tuple(args.estimate.split(",")),
+                      args.held_model)
     for throw in parse_throws(args.throws):
-        scene = scene_for(args.friction, not args.one_intensity, tuple(args.estimate.split(",")),
-                          args.held_model)
-        row = run_throw(throw, models, scene,
-                        t_all, p_all, args.seed_offset)
+        row = run_throw(throw, models, scene, t_all, p_all, args.seed_offset)
         best = np.nanmin([row[m][0] for m in models])
         ratios.append(best / row["rts"])
         cells = " | ".join(f"{1000 * row[m][0]:.1f}" for m in models)

@@ -32,6 +32,7 @@ from fgphys.io.scene import Scene  # noqa: E402
 from fgphys.io.settings import EstimatorSettings  # noqa: E402
 from fgphys.study.baselines import tuned_cv_rts  # noqa: E402
 from fgphys.study.metrics import rms  # noqa: E402
+from fgphys.study.synthetic import with_outliers  # noqa: E402
 
 NOISE_M = 0.01
 OUTLIER_RATE = 0.10
@@ -39,13 +40,8 @@ ESTIMATE = ("spin", "drag", "restitution", "friction", "magnus")
 
 
 def corrupt(name: str, p_true: np.ndarray) -> np.ndarray:
-    rng = np.random.default_rng(20240 + int(name))
-    z = p_true + rng.normal(0.0, NOISE_M, p_true.shape)
-    k = int(round(OUTLIER_RATE * len(p_true)))
-    rows = rng.choice(len(p_true), k, replace=False)
-    low, high = p_true.min(axis=0) - 0.5, p_true.max(axis=0) + 0.5
-    z[rows] = rng.uniform(low, high, (k, 3))
-    return z
+    return with_outliers(p_true, np.random.default_rng(20240 + int(name)), NOISE_M,
+                         OUTLIER_RATE, p_true.min(axis=0) - 0.5, p_true.max(axis=0) + 0.5)
 
 
 def run_flight(job) -> dict:

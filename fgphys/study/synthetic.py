@@ -155,6 +155,20 @@ def observe(truth: Trajectory, rng: np.random.Generator, sigma: float,
     return Observations(truth.t_s.copy(), z, np.ones(n)), outlier
 
 
+def with_outliers(p_true: np.ndarray, rng: np.random.Generator, sigma_m: float,
+                  outlier_rate: float, low, high, sorted_rows: bool = False) -> np.ndarray:
+    """A real recording as a sensor would see it: Gaussian noise per axis, and exactly
+    round(outlier_rate n) rows (drawn without replacement, in increasing order where
+    `sorted_rows`) replaced by points uniform over [low, high)."""
+    z = p_true + rng.normal(0.0, sigma_m, p_true.shape)
+    k = int(round(outlier_rate * len(p_true)))
+    rows = rng.choice(len(p_true), k, replace=False)
+    if sorted_rows:
+        rows = np.sort(rows)
+    z[rows] = rng.uniform(low, high, (k, p_true.shape[1]))
+    return z
+
+
 def observe_pixels(truth: Trajectory, cameras, rng: np.random.Generator, sigma_px: float,
                    outlier_rate: float = 0.0, which: np.ndarray | None = None
                    ) -> tuple[Observations, np.ndarray]:

@@ -9,7 +9,7 @@ import pytest
 
 from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import read_observations
-from fgphys.io.scene import parse_scene
+from fgphys.io.scene import load_scene
 from tests.fgphys.helpers import load_script, real_recording
 
 SCRIPT = Path(__file__).resolve().parents[3] / "scripts" / "evaluate_mocap_recording.py"
@@ -21,7 +21,7 @@ def test_the_whole_recording_finds_its_releases_and_landings(monkeypatch):
     path = real_recording("mocap-hand-throws.csv")
     data = np.genfromtxt(path, delimiter=",", skip_header=1)
     t_s, p = data[:, 0], data[:, 1:4]
-    scene = parse_scene(study.SCENE, "test")
+    scene = load_scene(study.SCENE)
     result = smooth(read_observations(path, scene), scene, "bounce-local")
     starts, ends = study.boundaries(result.segments, result.t_s[result.inlier == result.inlier])
     throws = study.reference(t_s, p)

@@ -254,18 +254,15 @@ def _split_cost(t_s, p_world, keep, g, b: int, w: int, flight_after: bool) -> fl
     before = np.arange(max(0, b - w), b)
     after = np.arange(b, min(len(t_s), b + w))
     free, hand = (after, before) if flight_after else (before, after)
-    return _rss(t_s, p_world, keep, free, g) + _rss(t_s, p_world, keep, hand, None)
+    return _rss(t_s, p_world, free[keep[free]], g) + _rss(t_s, p_world, hand[keep[hand]], None)
 
 
-def _rss(t_s, p_world, keep, index, g) -> float:
-    index = index[keep[index]]
+def _rss(t_s, p_world, index, g) -> float:
+    """Least squares of free fall under `g` through the times `index`, or of a quadratic
+    (any constant acceleration) where `g` is None."""
     dt = t_s[index] - t_s[index[0]]
-    y = p_world[index]
-    if g is None:
-        design = np.column_stack([np.ones_like(dt), dt, dt ** 2])
-    else:
-        y = y - 0.5 * np.outer(dt ** 2, g)
-        design = np.column_stack([np.ones_like(dt), dt])
+    y = p_world[index] if g is None else p_world[index] - 0.5 * np.outer(dt ** 2, g)
+    design = np.column_stack([np.ones_like(dt), dt] + ([dt ** 2] if g is None else []))
     residual = y - design @ np.linalg.lstsq(design, y, rcond=None)[0]
     return float(np.sum(residual ** 2))
 
@@ -281,6 +278,7 @@ def _free_fall(t_s, p_world, g, first: int, last: int):
 
 
 def _miss(fit, t: float, p: np.ndarray, g) -> float:
+    """The largest per-axis distance of `p` (at `t`) from the free fall `fit`."""
     t0, p0, v0 = fit
     dt = t - t0
     return float(np.max(np.abs(p - (p0 + v0 * dt + 0.5 * g * dt ** 2))))

@@ -196,7 +196,7 @@ def solve(task: Task) -> Outcome:
         scene = decode_scene(task.scene, task.scene_source)
         obs = decode_observations(task.observations, scene, task.file)
         observed = len(np.unique(obs.t_s[obs.observed]))
-        result = smooth(obs, scene, task.model)
+        result = smooth(obs, scene, task.model, covariances=True)  # EST.csv's sd columns
         return Outcome("", estimate_csv(result), observed, int(np.sum(result.inlier == 1.0)),
                        time.perf_counter() - start, code_digest())
     except (InputError, EstimationError) as exc:

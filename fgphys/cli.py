@@ -139,7 +139,7 @@ def _smooth(args) -> int:
     check_output_path(args.out)
     rrd = _rrd_path(args)
     obs = read_observations(args.observations, scene)
-    result = smooth(obs, scene, args.model, covariances=rrd is not None)
+    result = smooth(obs, scene, args.model, covariances=True)  # EST.csv's sd columns
     if rrd:
         from fgphys.rerun_log import RunLog
 
@@ -274,7 +274,7 @@ def _track(args) -> int:
     rrd = _rrd_path(args)
     bar = ProgressBar(f"{Path(args.video).name}: detecting")
     try:
-        result = track(args.video, scene, args.model, progress=bar, covariances=rrd is not None,
+        result = track(args.video, scene, args.model, progress=bar, covariances=True,
                        source=args.config)
     finally:
         bar.close()
@@ -284,7 +284,8 @@ def _track(args) -> int:
         with RunLog(rrd, scene.dim, focus=(args.model,)) as log:
             log.log_track(args.video, result)
     estimate = result.estimate
-    write_track_estimate(args.out, range(result.detections.n_frames), result.uv_px, estimate)
+    write_track_estimate(args.out, range(result.detections.n_frames), result.uv_px,
+                         result.sd_uv_px, estimate)
     _write_params(args, estimate, scene)
     _print_notes(result.notes + estimate.notes)
     detected = int((estimate.inlier == estimate.inlier).sum())

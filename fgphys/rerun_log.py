@@ -199,8 +199,8 @@ class RunLog:
                     centers=[result.p_world[k]], half_sizes=[ORIENTATION_BOX_M],
                     quaternions=[rr.Quaternion(xyzw=[x, y, z, w])], colors=[color]))
             if result.covariance is not None:
-                self.rec.log(f"{base}/uncertainty",
-                             self._uncertainty(result.p_world[k], result.covariance[k], color))
+                self._log_uncertainty(f"{base}/uncertainty", result.p_world[k],
+                                      result.covariance[k], color)
         self.rec.reset_time()
 
     def _log_costs(self, name: str, result, color) -> None:
@@ -250,8 +250,8 @@ class RunLog:
         self._at(k, estimate.t_s)
         self.rec.log(f"{base}/position", self._points(estimate.p_world, colors=color, radii=0.05))
         if estimate.covariance is not None:
-            self.rec.log(f"{base}/uncertainty",
-                         self._uncertainty(estimate.p_world, estimate.covariance, color))
+            self._log_uncertainty(f"{base}/uncertainty", estimate.p_world, estimate.covariance,
+                                  color)
         taken = np.zeros(len(candidates), dtype=bool)
         if estimate.inlier and estimate.chosen is not None:
             taken[estimate.chosen] = True
@@ -299,15 +299,21 @@ class RunLog:
             self.rec.log(f"video/{name}/position", rr.Ellipses2D(
                 centers=[result.uv_px[k] + half], half_sizes=[[radius, radius]], colors=color))
             if estimate.covariance is not None:
-                cov_px = _pixel_covariance(result, estimate.p_world[k], estimate.covariance[k])
-                self.rec.log(f"video/{name}/uncertainty",
-                             self._uncertainty(result.uv_px[k] + half, cov_px, color, 2))
+                self._log_uncertainty(f"video/{name}/uncertainty", result.uv_px[k] + half,
+                                      result.pixel_covariance(k), color, 2)
         self.rec.reset_time()
 
-    def _uncertainty(self, center, covariance, color, dim: int | None = None):
-        """Two-sigma ellipsoid (3D) or ellipse (2D) of the position part of a covariance."""
+    def _log_uncertainty(self, entity: str, center, covariance, color, dim: int | None = None):
+        """The two-sigma ellipsoid (3D) or ellipse (2D) of the position part of a covariance;
+        nothing where it is not known (a recording's segment left as observed)."""
         d = dim or self.dim
-        values, vectors = np.linalg.eigh(np.asarray(covariance, dtype=float)[:d, :d])
+        block = np.asarray(covariance, dtype=float)[:d, :d]
+        if np.all(np.isfinite(block)):
+            self.rec.log(entity, self._uncertainty(center, block, color, d))
+
+    def _uncertainty(self, center, covariance, color, dim: int):
+        d = dim
+        values, vectors = np.linalg.eigh(covariance)
         half = 2.0 * np.sqrt(np.maximum(values, 0.0))
         if d == 3:
             if np.linalg.det(vectors) < 0:
@@ -360,16 +366,6 @@ def optional_log(path, dim: int, focus: tuple[str, ...] = (), connect: str | Non
         return
     with RunLog(path or None, dim, focus, connect=connect) as log:
         yield log
-
-
-def _pixel_covariance(result, p_world, covariance) -> np.ndarray:
-    """A tracked position's covariance in pixels: through the planar camera's scale (v
-    down), or the pinhole camera's projection."""
-    if result.pinhole is not None:
-        J = result.pinhole.project_with_jacobian(np.asarray(p_world, dtype=float))[1]
-        return J @ covariance[:3, :3] @ J.T
-    scale = np.diag([result.camera.px_per_m, -result.camera.px_per_m])
-    return scale @ covariance[:2, :2] @ scale.T
 
 
 def _camera_entity(name) -> str:

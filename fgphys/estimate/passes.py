@@ -30,6 +30,10 @@ class Fit:
     end: Start  # where the solve ended: a solve with more parameters free begins here
 
 
+NO_COVARIANCES = ("no standard deviations: GTSAM found the linearised system too poorly "
+                  "conditioned to invert")
+
+
 def refine(problem: Problem, seeder: Problem, want_covariances: bool,
            start: Start | None = None) -> Fit:
     """The passes from `start`, or from RANSAC's seed of `seeder` (the same problem, or
@@ -72,6 +76,8 @@ def refine(problem: Problem, seeder: Problem, want_covariances: bool,
                               "consistent with any one trajectory; too few to estimate it")
     result = _result(problem, start.states, chosen, rows, noise, fit, passes, start.seed,
                      cov if want_covariances else None)
+    if want_covariances and cov is None:
+        result = replace(result, notes=result.notes + (NO_COVARIANCES,))
     theta_cov = None if fit.theta is None else theta_covariance(marg)
     return Fit(result, fit.theta, theta_cov, replace(start, rows=rows, noise=noise))
 

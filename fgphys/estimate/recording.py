@@ -204,9 +204,9 @@ def _joined(model_name: str, times, segments, pieces, p_seen, floor) -> Smoother
     chosen = np.concatenate([np.where(r.chosen_row >= 0, rows[np.maximum(r.chosen_row, 0)], -1)
                              for r, rows, _ in pieces])
     covariance = None
-    if all(r.covariance is not None for r in results):
-        size = max(r.covariance.shape[1] for r in results)
-        covariance = np.concatenate([_padded(r.covariance, size) for r in results])
+    if any(r.covariance is not None for r in results):  # NaN where a segment has none
+        size = max(r.covariance.shape[1] for r in results if r.covariance is not None)
+        covariance = np.concatenate([_padded(r.covariance, size, len(r.t_s)) for r in results])
     sigmas = [s.obs_sigma for s in described if s.kind != "held" and not s.failed]
     notes = tuple(s.describe() for s in described)
     notes += tuple(f"segment t {s.t_start_s:.4g} s: {note}"
@@ -240,10 +240,12 @@ def _landing(result: SmootherResult, floor: Floor | None, nxt: Segment | None, t
     return None
 
 
-def _padded(cov: np.ndarray, size: int) -> np.ndarray:
-    """A fallback's position-only covariances padded to the physics' state size (NaN)."""
-    if cov.shape[1] == size:
+def _padded(cov: np.ndarray | None, size: int, count: int) -> np.ndarray:
+    """A fallback's position-only covariances padded to the physics' state size, NaN; all
+    NaN for a segment without any (the observations as they are)."""
+    if cov is not None and cov.shape[1] == size:
         return cov
-    out = np.full((cov.shape[0], size, size), np.nan)
-    out[:, :cov.shape[1], :cov.shape[2]] = cov
+    out = np.full((count, size, size), np.nan)
+    if cov is not None:
+        out[:, :cov.shape[1], :cov.shape[2]] = cov
     return out

@@ -53,3 +53,14 @@ class SmootherResult:
     # with `[estimator] held_model`: the recording's flight, floor and held segments, each
     # a fgphys.estimate.recording.SegmentEstimate; empty otherwise
     segments: tuple[SegmentEstimate, ...] = ()
+
+    @property
+    def sd_world(self) -> np.ndarray:
+        """(T, dim) the positions' marginal standard deviations, in the positions' unit; NaN
+        where there are no covariances (not asked for, `none`, or GTSAM could not invert)."""
+        dim = self.p_world.shape[1]
+        if self.covariance is None:
+            return np.full((len(self.t_s), dim), np.nan)
+        variances = np.diagonal(self.covariance, axis1=1, axis2=2)[:, :dim]
+        # a fallback's padded rows are NaN already; a tiny negative from round-off is 0
+        return np.sqrt(np.clip(variances, 0.0, None))

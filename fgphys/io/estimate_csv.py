@@ -1,9 +1,10 @@
 """The estimate CSV (`EST.csv`): one row per distinct input time, `t`, position, velocity,
 orientation `qw,qx,qy,qz` and spin `wx,wy,wz` (world frame, rad/s) when orientation was
 observed, and `inlier` (1 used, 0 rejected, empty where nothing was observed), written
-atomically: whole from a batch result, or row by row (EstimateRowWriter) from a stream, whose
-rows also carry the positions' standard deviations; from live input, each row flushed as it
-is made (LiveRowWriter)."""
+atomically: whole from a batch result, or row by row (EstimateRowWriter) from a stream; from
+live input, each row flushed as it is made (LiveRowWriter). The positions' marginal standard
+deviations `sd_x,sd_y[,sd_z]` follow them on every row (empty where there are none: model
+`none`, or GTSAM could not invert the system)."""
 
 from __future__ import annotations
 
@@ -21,28 +22,30 @@ SPIN = ("wx", "wy", "wz")
 
 
 def estimate_header(dim: int, orientation: bool = False, spin: bool = False) -> list[str]:
-    """The columns: `qw,qx,qy,qz` where orientation was observed, the spin `wx,wy,wz` with
-    it or where the model tracks the spin (a bounce with friction)."""
+    """The columns: the positions' standard deviations `sd_x,sd_y[,sd_z]` after them,
+    `qw,qx,qy,qz` where orientation was observed, the spin `wx,wy,wz` with it or where the
+    model tracks the spin (a bounce with friction)."""
     pose = [*QUAT, *SPIN] if orientation else [*SPIN] if spin else []
-    return ["t", *AXES[:dim], *("v" + a for a in AXES[:dim]), *pose, "inlier"]
+    return ["t", *AXES[:dim], *(f"sd_{a}" for a in AXES[:dim]), *("v" + a for a in AXES[:dim]),
+            *pose, "inlier"]
 
 
-def estimate_row(t_s, p_world, v_world, inlier: bool | None, q_world=None,
+def estimate_row(t_s, p_world, sd_world, v_world, inlier: bool | None, q_world=None,
                  w_world=None) -> list[str]:
     pose = [format_number(c) for c in (*(() if q_world is None else q_world),
                                         *(() if w_world is None else w_world))]
     return [format_number(t_s), *(format_number(x) for x in p_world),
-            *(format_number(v) for v in v_world), *pose,
+            *(format_number(s) for s in sd_world), *(format_number(v) for v in v_world), *pose,
             "" if inlier is None else str(int(inlier))]
 
 
 def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
     flags = [None if math.isnan(f) else bool(f) for f in result.inlier]
     q_world, w_world = result.q_world, result.w_world
-    rows = [estimate_row(t, p, v, f, None if q_world is None else q_world[k],
+    rows = [estimate_row(t, p, sd, v, f, None if q_world is None else q_world[k],
                          None if w_world is None else w_world[k])
-            for k, (t, p, v, f) in enumerate(zip(result.t_s, result.p_world, result.v_world,
-                                                  flags))]
+            for k, (t, p, sd, v, f) in enumerate(zip(result.t_s, result.p_world, result.sd_world,
+                                                      result.v_world, flags))]
     header = estimate_header(result.p_world.shape[1], q_world is not None, w_world is not None)
     if result.uv_px:  # from pixels: the estimate seen by each camera, after the flags
         header += pixel_columns([name for name, _ in result.uv_px])
@@ -67,25 +70,16 @@ def write_estimate(path: str | Path, result) -> None:
     write_text_atomic(path, estimate_csv(result))
 
 
-def write_track_estimate(path: str | Path, frame: np.ndarray, uv_px: np.ndarray, result) -> None:
-    """`track`'s EST.csv: `frame,t,u,v` (the estimate in pixels), then the world columns."""
+def write_track_estimate(path: str | Path, frame: np.ndarray, uv_px: np.ndarray,
+                         sd_uv_px: np.ndarray, result) -> None:
+    """`track`'s EST.csv: `frame,t,u,v,sd_u,sd_v` (the estimate in pixels), then the world
+    columns."""
     header, rows = estimate_rows(result)
-    pixels = [[str(int(k)), *(format_number(c) for c in uv)] for k, uv in zip(frame, uv_px)]
-    write_text_atomic(path, csv_text(["frame", header[0], "u", "v", *header[1:]],
+    pixels = [[str(int(k)), *(format_number(c) for c in (*uv, *sd))]
+              for k, uv, sd in zip(frame, uv_px, sd_uv_px)]
+    write_text_atomic(path, csv_text(["frame", header[0], "u", "v", "sd_u", "sd_v", *header[1:]],
                                      [[p[0], row[0], *p[1:], *row[1:]]
                                       for p, row in zip(pixels, rows)]))
-
-
-def stream_header(dim: int) -> list[str]:
-    """`stream`'s columns: the positions' standard deviations `sd_x,sd_y[,sd_z]` after them."""
-    header = estimate_header(dim)
-    return header[:1 + dim] + [f"sd_{a}" for a in AXES[:dim]] + header[1 + dim:]
-
-
-def stream_row(t_s, p_world, sd_world, v_world, inlier: bool | None) -> list[str]:
-    row = estimate_row(t_s, p_world, v_world, inlier)
-    dim = len(p_world)
-    return row[:1 + dim] + [format_number(s) for s in sd_world] + row[1 + dim:]
 
 
 class _StreamRows:
@@ -94,10 +88,10 @@ class _StreamRows:
     def _start(self, handle: TextIO, dim: int) -> None:
         self._handle = handle
         self._writer = csv.writer(handle, lineterminator="\n")
-        self._writer.writerow(stream_header(dim))
+        self._writer.writerow(estimate_header(dim))
 
     def write(self, t_s, p_world, sd_world, v_world, inlier: bool | None) -> None:
-        self._writer.writerow(stream_row(t_s, p_world, sd_world, v_world, inlier))
+        self._writer.writerow(estimate_row(t_s, p_world, sd_world, v_world, inlier))
 
 
 class EstimateRowWriter(_StreamRows):

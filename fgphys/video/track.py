@@ -54,6 +54,25 @@ class TrackResult:
     notes: tuple[str, ...] = ()  # what was derived rather than given (e.g. the scale)
     pinhole: PinholeCamera | None = None  # a calibrated perspective camera's
 
+    def pixel_covariance(self, k: int) -> np.ndarray:
+        """Frame k's position covariance in pixels (2, 2): through the planar camera's scale
+        (v down), or the pinhole camera's projection Jacobian; NaN without covariances."""
+        covariance = self.estimate.covariance
+        if covariance is None:
+            return np.full((2, 2), np.nan)
+        if self.pinhole is not None:
+            J = self.pinhole.project_with_jacobian(np.asarray(self.estimate.p_world[k],
+                                                              dtype=float))[1]
+            return J @ covariance[k, :3, :3] @ J.T
+        scale = np.diag([self.camera.px_per_m, -self.camera.px_per_m])
+        return scale @ covariance[k, :2, :2] @ scale.T
+
+    @property
+    def sd_uv_px(self) -> np.ndarray:
+        """(n_frames, 2) the estimate's standard deviations in pixels, NaN without covariances."""
+        return np.array([np.sqrt(np.clip(np.diagonal(self.pixel_covariance(k)), 0.0, None))
+                         for k in range(len(self.uv_px))]).reshape(-1, 2)
+
 
 def open_video(path: str | Path) -> cv2.VideoCapture:
     """An OpenCV capture of `path`, at its first frame; InputError if the file is missing,

@@ -80,7 +80,8 @@ def test_every_csv_smoothed_as_smooth_would_and_the_bad_ones_reported(reference,
     for name in GOOD:  # byte for byte what `fgphys smooth` writes, with the file's own scene
         own = base / "in" / name.replace(".csv", ".toml")
         scene = load_scene(own if own.exists() else config)
-        result = smooth(read_observations(base / "in" / name, scene.dim), scene, MODEL)
+        result = smooth(read_observations(base / "in" / name, scene.dim), scene, MODEL,
+                        covariances=True)
         write_estimate(tmp_path / name, result)
         stem = name.removesuffix(".csv")
         assert (base / "out" / f"{stem}.est.csv").read_bytes() == (tmp_path / name).read_bytes()

@@ -30,9 +30,15 @@ def test_smooth_round_trip(files, model):
                "--out", out)
     assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader(open(out)))
-    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "inlier"]
+    assert list(rows[0]) == ["t", "x", "y", "z", "sd_x", "sd_y", "sd_z", "vx", "vy", "vz",
+                             "inlier"]
     assert len(rows) == 31 and rows[-1]["inlier"] == ""
     estimate = np.array([[float(r[a]) for a in "xyz"] for r in rows[:30]])
+    if model == "none":  # the observations as they are: no uncertainty to give
+        assert {r[f"sd_{a}"] for r in rows for a in "xyz"} == {""}
+    else:  # every row's, the extrapolated last one's wider than the last observed one's
+        sd = np.array([[float(r[f"sd_{a}"]) for a in "xyz"] for r in rows])
+        assert np.all(sd > 0.0) and np.all(sd[-1] > sd[29])
     if model.startswith("bounce"):
         assert np.sqrt(np.mean(np.sum((estimate - truth.p_world) ** 2, 1))) < 0.1
         flags = np.array([int(r["inlier"]) for r in rows[:30]])
@@ -291,13 +297,18 @@ def test_track_round_trip(rendered, tmp_path):
         outputs.append(out.read_bytes())
     assert outputs[0] == outputs[1]  # same video and scene, same bytes
     rows = list(csv.DictReader(open(tmp_path / "est0.csv")))
-    assert list(rows[0]) == ["frame", "t", "u", "v", "x", "y", "vx", "vy", "inlier"]
+    assert list(rows[0]) == ["frame", "t", "u", "v", "sd_u", "sd_v", "x", "y", "sd_x", "sd_y",
+                             "vx", "vy", "inlier"]
     assert [int(r["frame"]) for r in rows] == list(range(30))  # every frame, hidden ones too
     assert {r["inlier"] for r in rows} <= {"0", "1", ""} and "" in {r["inlier"] for r in rows}
     uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
     assert np.sqrt(np.mean(np.sum((uv - seq.truth.uv_px) ** 2, axis=1))) < 4.0
     xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
     np.testing.assert_allclose(uv, np.column_stack([200 * xy[:, 0], 480 - 200 * xy[:, 1]]))
+    sd_uv = np.array([[float(r["sd_u"]), float(r["sd_v"])] for r in rows])
+    sd_xy = np.array([[float(r["sd_x"]), float(r["sd_y"])] for r in rows])
+    np.testing.assert_allclose(sd_uv, 200 * sd_xy)  # the scale, 200 px/m
+    assert np.all(sd_uv > 0.0)
     assert (tmp_path / "run0.rrd").stat().st_size > 10_000
     assert not list(tmp_path.glob(".*.tmp"))
     assert "bounce-local: 30 frames" in done.stderr
@@ -382,7 +393,8 @@ def test_smooth_poses_round_trip(pose_files, model):
                "--out", out)
     assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader(open(out)))
-    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz",
+    assert list(rows[0]) == ["t", "x", "y", "z", "sd_x", "sd_y", "sd_z", "vx", "vy", "vz",
+                             "qw", "qx", "qy", "qz",
                              "wx", "wy", "wz", "inlier"]
     assert len(rows) == 41 and rows[-1]["inlier"] == "" and rows[-1]["qw"] != ""
     q = np.array([[float(r[c]) for c in ("qw", "qx", "qy", "qz")] for r in rows[:40]])

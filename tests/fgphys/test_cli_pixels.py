@@ -43,7 +43,8 @@ def test_one_camera_gives_the_library_estimate_and_its_reprojection(tmp_path):
                "--model", "bounce-global", "--out", tmp_path / "est.csv")
     assert done.returncode == 0, done.stderr
     header, rows = _read(tmp_path / "est.csv")
-    assert header == ["t", "x", "y", "z", "vx", "vy", "vz", "inlier", "u", "v"]
+    assert header == ["t", "x", "y", "z", "sd_x", "sd_y", "sd_z", "vx", "vy", "vz",
+                      "inlier", "u", "v"]
     p = np.array([[float(r[a]) for a in "xyz"] for r in rows])
     uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
     expected = smooth(obs, scene, "bounce-global")

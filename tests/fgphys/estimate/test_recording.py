@@ -107,7 +107,7 @@ def test_the_command_line_says_the_segments(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "segment flight t" in done.stderr and "segment held t 0-" in done.stderr
     rows = (tmp_path / "est.csv").read_text().splitlines()
-    assert rows[0] == "t,x,y,z,vx,vy,vz,inlier" and len(rows) == len(rec.t_s) + 1
+    assert rows[0] == "t,x,y,z,sd_x,sd_y,sd_z,vx,vy,vz,inlier" and len(rows) == len(rec.t_s) + 1
     bad = tmp_path / "bad.toml"
     bad.write_text(scene.read_text().replace('"cv"', '"kalman"'))
     done = run("smooth", obs, "--config", bad, "--model", "bounce-local",

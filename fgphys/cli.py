@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import fgphys
@@ -265,10 +266,13 @@ def _track(args) -> int:
     from fgphys.io.estimate_csv import write_track_estimate
     from fgphys.io.scene import load_scene
     from fgphys.progress import ProgressBar
-    from fgphys.video.track import check_track_scene, track
+    from fgphys.video.track import check_track_scene, scale_estimated, track
 
     scene = load_scene(args.config)
     check_track_scene(scene, args.config)
+    if scale_estimated(scene, args.model):  # as track will: the scale is the scene's to find
+        scene = replace(scene, estimator=replace(
+            scene.estimator, estimate=(*scene.estimator.estimate, "px_per_m")))
     _check_params_out(args, scene)
     check_output_path(args.out)
     rrd = _rrd_path(args)

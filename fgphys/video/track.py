@@ -19,6 +19,7 @@ from factors.native import native_stderr_silenced
 from factors.projection import PinholeCamera
 from fgphys.errors import InputError
 from fgphys.estimate.measurement import pinhole_camera
+from fgphys.estimate.models import MODELS
 from fgphys.estimate.result import SmootherResult
 from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
@@ -154,10 +155,21 @@ def detect_video(path: str | Path, first_bbox, bbox_frame: int = 0,
                       np.asarray(rows_score, dtype=float), count, size, video_fps, model)
 
 
-def planar_camera(scene: Scene, detections: Detections,
+def scale_estimated(scene: Scene, model_name: str) -> bool:
+    """Whether `track` estimates a planar camera's scale: where the scene gives no
+    `px_per_m` and the model has gravity, whose known size in m/s^2 fixes pixels per metre."""
+    table = scene.camera
+    if table is None or table.pinhole or table.px_per_m is not None:
+        return False
+    spec = MODELS.get(model_name)  # the physical models are those with gravity
+    return spec is not None and spec.physical and bool(np.any(np.asarray(scene.gravity) != 0.0))
+
+
+def planar_camera(scene: Scene, detections: Detections, estimated: bool = False,
                   source: str = "scene") -> tuple[PlanarCamera, tuple[str, ...]]:
     """The scene's camera, with the video's frame rate and, where `px_per_m` is missing, the
-    scale from the ball's apparent radius; and notes saying what was derived."""
+    scale from the ball's apparent radius (the start of its estimate from gravity where
+    `estimated`); and notes saying what was derived."""
     table = scene.camera
     notes = []
     fps = table.fps or detections.video_fps
@@ -166,9 +178,10 @@ def planar_camera(scene: Scene, detections: Detections,
     px_per_m = table.px_per_m
     if px_per_m is None:
         px_per_m = scale_from_ball(detections.model.radius_px, scene.radius, source)
-        notes.append(f"camera.px_per_m not given: {px_per_m:.4g} px/m from the ball's apparent "
-                     f"radius ({detections.model.radius_px:.3g} px) and ball.radius "
-                     f"({scene.radius:g} m)")
+        size = (f"{px_per_m:.4g} px/m from the ball's apparent radius "
+                f"({detections.model.radius_px:.3g} px) and ball.radius ({scene.radius:g} m)")
+        notes.append(f"camera.px_per_m not given: estimated from gravity, starting at {size}"
+                     if estimated else f"camera.px_per_m not given: {size}")
     return PlanarCamera(px_per_m, table.origin_px, fps), tuple(notes)
 
 
@@ -182,12 +195,16 @@ def to_observations(detections: Detections, camera: PlanarCamera) -> Observation
     return Observations(t_s, camera.to_world(detections.uv_px), weight, detections.frame.copy())
 
 
-def video_scene(scene: Scene, camera: PlanarCamera, radius_px: float) -> Scene:
+def video_scene(scene: Scene, camera: PlanarCamera, radius_px: float,
+                estimate_scale: bool = False) -> Scene:
     """The scene as the smoother should see a video: where the scene gives no RANSAC
     threshold, RANSAC_THRESHOLD_RADII ball radii (a detection off by more is not on the
     ball); with `dynamics_noise = "paper"`, the paper's weights from the camera wherever
-    the scene gives no k1 or k2."""
+    the scene gives no k1 or k2; `px_per_m` among the estimated parameters where
+    `estimate_scale`."""
     settings = scene.estimator
+    if estimate_scale and "px_per_m" not in settings.estimate:
+        settings = replace(settings, estimate=(*settings.estimate, "px_per_m"))
     if settings.ransac_threshold is None:
         settings = replace(settings, ransac_threshold=RANSAC_THRESHOLD_RADII * radius_px
                            / camera.px_per_m)
@@ -227,12 +244,13 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     if scene.camera.pinhole:
         return _track_in_3d(video, scene, detections, model_name, covariances, seed_model,
                             source)
-    camera, notes = planar_camera(scene, detections, source)
+    estimate_scale = scale_estimated(scene, model_name)
+    camera, notes = planar_camera(scene, detections, estimate_scale, source)
     obs = to_observations(detections, camera)
     if not obs.observed.any():
         raise InputError("the ball was not found in any frame", str(video))
-    estimate = smooth(obs, video_scene(scene, camera, detections.model.radius_px), model_name,
-                      covariances, seed_model)
+    estimate = smooth(obs, video_scene(scene, camera, detections.model.radius_px,
+                                       estimate_scale), model_name, covariances, seed_model)
     scale = {p.name: p.value[0] for p in estimate.parameters}.get("px_per_m")
     if scale is not None:  # the estimate is in metres of the estimated scale
         camera = replace(camera, px_per_m=scale)

@@ -148,7 +148,10 @@ def test_real_throw_is_a_parabola_with_its_apex_near_frame_26():
     flight = np.arange(22, 32)  # free flight (the README of shared/data/real)
     detected = result.estimate.chosen_row[flight]
     assert np.all(detected >= 0)  # the ball is found in every frame of its flight
-    z_v = result.camera.to_px(result.observations.p_world[detected])[:, 1]
+    # and every one is an inlier: the scale, not given, is estimated from gravity
+    assert np.all(result.estimate.inlier[flight] == 1.0)
+    assert any("estimated from gravity" in note for note in result.notes)
+    z_v = result.detections.uv_px[detected][:, 1]
     a, b, c = np.polyfit(flight, z_v, 2)
     apex = -b / (2 * a)
     assert 25.5 < apex < 27.5
@@ -191,3 +194,19 @@ def test_any_container_opencv_reads(rendered, tmp_path):
     mp4, mjpg = (track(path, scene, "bounce-global") for path in (seq.video, avi))
     assert mjpg.detections.n_frames == 40
     assert np.max(np.abs(mjpg.uv_px - mp4.uv_px)) < 1.0
+
+
+def test_without_px_per_m_a_physical_model_estimates_the_scale_from_gravity(rendered):
+    seq = rendered("b", frames=40)
+    scene = load_scene(seq.scene)
+    scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, px_per_m=None))
+    result = track(seq.video, scene, "bounce-global")
+    (scale,) = [p for p in result.estimate.parameters if p.name == "px_per_m"]
+    # the rendered truth is 200 px/m: within 4 of the estimate's own sigmas
+    assert abs(scale.value[0] - 200.0) < 4.0 * scale.sigma[0], scale
+    assert result.camera.px_per_m == scale.value[0]
+    assert "estimated from gravity" in result.notes[0]
+    # a model without gravity cannot: it keeps the ball's ratio, and says so
+    plain = track(seq.video, scene, "cv")
+    assert plain.estimate.parameters == () and "estimated" not in plain.notes[0]
+    assert plain.camera.px_per_m == pytest.approx(200.0, rel=0.08)

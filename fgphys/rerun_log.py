@@ -266,7 +266,7 @@ class RunLog:
     def log_track(self, video_path, result) -> None:
         """A tracked video: the world view of its observations and estimate, and in pixels
         a subsample of its frames with every frame's candidates and the estimate drawn."""
-        from fgphys.video.track import frames
+        from fgphys.video.reading import frames
 
         obs, estimate, camera = result.observations, result.estimate, result.camera
         self.video = True
@@ -287,7 +287,7 @@ class RunLog:
                                                             media_type="image/jpeg"))
         uv_obs = (obs.uv_px if camera is None else camera.to_px(obs.p_world)) + half
         _, row_time = obs.times()
-        radius = result.detections.model.radius_px
+        radius = result.detections.radius_px
         for k in range(n_frames):
             self._at(k, estimate.t_s[k])
             rows = np.flatnonzero((row_time == k) & obs.observed)

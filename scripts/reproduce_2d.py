@@ -37,7 +37,8 @@ from fgphys.study.render import PAPER_SEQUENCES, paper_sequence, render_sequence
 from fgphys.io.scene import load_scene
 from fgphys.errors import EstimationError
 from fgphys.estimate.smoother import smooth
-from fgphys.video.track import check_track_scene, detect_video, planar_camera, to_observations, video_scene
+from fgphys.video.reading import detect_video
+from fgphys.video.track import check_track_scene, planar_camera, to_observations, video_scene
 
 MODELS = ("none", "cd", "cv", "bounce-local", "bounce-global", "bullet-local", "bullet-global")
 DETECTING_MODELS = ("bounce-global", "bullet-global")  # the ones `detect` applies to
@@ -81,11 +82,11 @@ def main(argv=None) -> int:
     for name in PAPER_SEQUENCES:
         seq = render_sequence(paper_sequence(name, args.seed), out / "videos")
         scene = load_scene(seq.scene)
-        bbox, bbox_frame = check_track_scene(scene, str(seq.scene))
-        detections = detect_video(seq.video, bbox, bbox_frame)
+        check_track_scene(scene, str(seq.scene))
+        detections = detect_video(seq.video, scene.track.first_bbox, scene.track.bbox_frame)
         camera, _ = planar_camera(scene, detections)
         obs = to_observations(detections, camera)
-        scene = video_scene(scene, camera, detections.model.radius_px)
+        scene = video_scene(scene, camera, detections.radius_px)
         paper = replace(scene, estimator=replace(scene.estimator, detect=()))
         for figure, seed_model in (("fig4", None), ("fig5", SEED_MODEL)):
             for model in MODELS:
@@ -187,12 +188,12 @@ def _fig6_frame(seq) -> int:
 
 
 def _fig6(path: Path, name: str, seq, detections, outcomes: dict) -> None:
-    from fgphys.video.track import frames
+    from fgphys.video.reading import frames
 
     k = _fig6_frame(seq)
     frame = next(f for j, f in enumerate(frames(seq.video)) if j == k)
     label = seq.truth.uv_px[k]
-    r = detections.model.radius_px
+    r = detections.radius_px
     width, height = CROP_PX
     x0 = int(np.clip(label[0] - width / 2, 0, frame.shape[1] - width))
     y0 = int(np.clip(label[1] - height / 2, 0, frame.shape[0] - height))

@@ -6,7 +6,8 @@ frame the ball's colours are back-projected, the back-projection summed over a b
 window, and the densest windows (non-maximum suppression over a ball's radius) proposed;
 each proposal moves to the centroid of the back-projection under it (mean shift) and is
 scored by the Bhattacharyya distance between the histogram of the ball-sized disc there
-and the model, score = 1 - distance; the best-scored proposals are the candidates."""
+and the model, score = 1 - distance, and, given the frame's foreground mask, by how much of
+it moves; the best-scored proposals are the candidates."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import cv2
 import numpy as np
 
 from fgphys.errors import InputError
+from fgphys.video.motion import moving_fraction
 
 H_RANGE = (0, 180)  # OpenCV's 8-bit hue
 S_RANGE = (0, 256)
@@ -206,8 +208,11 @@ def _backproject(hsv: np.ndarray, lut: np.ndarray) -> np.ndarray:
     return cv2.calcBackProject([hsv], [0, 1], lut, [*H_RANGE, *S_RANGE], 1)
 
 
-def detect(frame_bgr: np.ndarray, model: BallModel) -> Candidates:
-    """Candidate ball positions in one frame, best score first."""
+def detect(frame_bgr: np.ndarray, model: BallModel, moving: np.ndarray | None = None,
+           static_floor: float = 0.5) -> Candidates:
+    """Candidate ball positions in one frame, best score first. With `moving`, the frame's
+    foreground mask (fgphys.video.motion), each match's score is scaled by static_floor +
+    (1 - static_floor) times the fraction of its disc that moves."""
     s = model.settings
     hsv = _hs(frame_bgr)
     bp = _backproject(hsv, model.backprojection)
@@ -241,6 +246,9 @@ def detect(frame_bgr: np.ndarray, model: BallModel) -> Candidates:
     # The density proposes, the match decides: a big ball-coloured blob has the densest
     # windows of all, but a window on the ball itself matches the model best.
     scores = np.asarray(scores, dtype=float)
+    if moving is not None and len(scores):
+        fraction = moving_fraction(moving, np.asarray(uv, dtype=float), r)
+        scores = scores * (static_floor + (1.0 - static_floor) * fraction)
     order = np.argsort(-scores, kind="stable")
     if len(order):
         floor = max(s.min_score, s.relative_score * scores[order[0]])

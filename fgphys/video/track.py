@@ -1,23 +1,18 @@
-"""The video front end: a video file in, a trajectory out. Frames are read with OpenCV
-(any container and codec its FFmpeg decodes), the ball's colour model is learnt from the
-scene's `[track] first_bbox`, every frame's candidates are found (`fgphys.video.detect`), mapped
-to metres by the planar camera and smoothed by the chosen model; every frame, detected or
-not, gets an estimate. Frames stream through one at a time and are not kept (only those
-before the model's frame, when the box is not on the first), so a long video costs its
-detections' memory, not its frames'."""
+"""The video front end: a video file in, a trajectory out. The ball's colour model is learnt
+from the scene's `[track] first_bbox`, or, where there is none, from the frame where the
+physics finds it among the moving blobs; every frame's candidates are found
+(fgphys.video.reading), mapped to metres by the planar camera (or kept as a pinhole camera's
+pixels) and smoothed by the chosen model; every frame, detected or not, gets an estimate."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterator
 
-import cv2
 import numpy as np
 
-from factors.native import native_stderr_silenced
 from factors.projection import PinholeCamera
-from fgphys.errors import InputError
+from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.measurement import pinhole_camera
 from fgphys.estimate.models import MODELS
 from fgphys.estimate.result import SmootherResult
@@ -25,24 +20,14 @@ from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
 from fgphys.io.scene import CameraSettings, Scene
 from fgphys.video.camera import PlanarCamera, scale_from_ball
-from fgphys.video.detect import BallModel, DetectorSettings, detect, learn_ball, match_weights
+from fgphys.video.detect import DetectorSettings, match_weights
+from fgphys.video.motion import MotionSettings
+from fgphys.video.reading import Detections, Progress, detect_video, motion_video
 
 # The paper's Table I(g) threshold was 40 px; in ball radii it holds at any resolution.
 RANSAC_THRESHOLD_RADII = 2.0
-Progress = Callable[[int, int], None]  # (frames done, frames expected; 0 if unknown)
-
-
-@dataclass(frozen=True)
-class Detections:
-    """Every frame's candidates, as rows: frames without any have one row of NaNs."""
-
-    frame: np.ndarray  # (N,) frame index of each row, non-decreasing
-    uv_px: np.ndarray  # (N, 2) pixels; NaN where the frame has no candidate
-    score: np.ndarray  # (N,) in (0, 1]; 1 on the NaN rows
-    n_frames: int
-    frame_size: tuple[int, int]  # (width, height)
-    video_fps: float  # what the file says; 0 if it says nothing
-    model: BallModel
+MIN_FOUND_FRAMES = 5  # a ball found by motion is seen moving along one trajectory this often
+BOX_MARGIN_RADII = 1.4  # a found ball's box reaches this far from its centre
 
 
 @dataclass(frozen=True)
@@ -75,86 +60,6 @@ class TrackResult:
                          for k in range(len(self.uv_px))]).reshape(-1, 2)
 
 
-def open_video(path: str | Path) -> cv2.VideoCapture:
-    """An OpenCV capture of `path`, at its first frame; InputError if the file is missing,
-    empty or not something OpenCV can decode a frame of."""
-    path = str(path)
-    if not Path(path).is_file():
-        raise InputError("no such file", path)
-    with native_stderr_silenced():
-        probe = cv2.VideoCapture(path)
-        try:
-            readable = probe.isOpened() and probe.read()[0]
-        finally:
-            probe.release()
-        if not readable:
-            raise InputError("cannot read a frame: not a video OpenCV can decode (or empty)", path)
-        return cv2.VideoCapture(path)
-
-
-def frames(path: str | Path) -> Iterator[np.ndarray]:
-    """The video's frames (BGR, uint8) in order."""
-    capture = open_video(path)
-    try:
-        while True:
-            with native_stderr_silenced():
-                ok, frame = capture.read()
-            if not ok:
-                return
-            yield frame
-    finally:
-        capture.release()
-
-
-def detect_video(path: str | Path, first_bbox, bbox_frame: int = 0,
-                 settings: DetectorSettings = DetectorSettings(), progress: Progress | None = None,
-                 source: str = "scene") -> Detections:
-    """The ball's model from `first_bbox` in frame `bbox_frame`, then every frame's
-    candidates. Frames before the model's frame are kept aside until it is learnt (only
-    those: a box on frame 0, the usual case, keeps nothing)."""
-    capture = open_video(path)
-    expected = max(int(capture.get(cv2.CAP_PROP_FRAME_COUNT)), 0)
-    video_fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
-    capture.release()
-    model = None
-    early: list[np.ndarray] = []
-    rows_frame, rows_uv, rows_score = [], [], []
-    size = (0, 0)
-
-    def add(k: int, frame: np.ndarray) -> None:
-        found = detect(frame, model)
-        if len(found):
-            rows_frame.extend([k] * len(found))
-            rows_uv.extend(found.uv_px)
-            rows_score.extend(found.score)
-        else:
-            rows_frame.append(k)
-            rows_uv.append((np.nan, np.nan))
-            rows_score.append(1.0)
-
-    count = 0
-    for k, frame in enumerate(frames(path)):
-        count = k + 1
-        size = (frame.shape[1], frame.shape[0])
-        if model is None:
-            if k < bbox_frame:
-                early.append(frame)
-                continue
-            model = learn_ball(frame, first_bbox, settings, source)
-            for j, kept in enumerate(early):
-                add(j, kept)
-            early = []
-        add(k, frame)
-        if progress is not None:
-            progress(count, expected)
-    if model is None:
-        raise InputError(f"track.bbox_frame: {bbox_frame} is beyond the video's {count} frames",
-                         source)
-    return Detections(np.asarray(rows_frame, dtype=np.int64),
-                      np.asarray(rows_uv, dtype=float).reshape(-1, 2),
-                      np.asarray(rows_score, dtype=float), count, size, video_fps, model)
-
-
 def scale_estimated(scene: Scene, model_name: str) -> bool:
     """Whether `track` estimates a planar camera's scale: where the scene gives no
     `px_per_m` and the model has gravity, whose known size in m/s^2 fixes pixels per metre."""
@@ -177,9 +82,9 @@ def planar_camera(scene: Scene, detections: Detections, estimated: bool = False,
         raise InputError("camera.fps: the video does not say its frame rate; set it", source)
     px_per_m = table.px_per_m
     if px_per_m is None:
-        px_per_m = scale_from_ball(detections.model.radius_px, scene.radius, source)
+        px_per_m = scale_from_ball(detections.radius_px, scene.radius, source)
         size = (f"{px_per_m:.4g} px/m from the ball's apparent radius "
-                f"({detections.model.radius_px:.3g} px) and ball.radius ({scene.radius:g} m)")
+                f"({detections.radius_px:.3g} px) and ball.radius ({scene.radius:g} m)")
         notes.append(f"camera.px_per_m not given: estimated from gravity, starting at {size}"
                      if estimated else f"camera.px_per_m not given: {size}")
     return PlanarCamera(px_per_m, table.origin_px, fps), tuple(notes)
@@ -216,10 +121,9 @@ def video_scene(scene: Scene, camera: PlanarCamera, radius_px: float,
                    camera=replace(scene.camera or CameraSettings(), px_per_m=camera.px_per_m))
 
 
-def check_track_scene(scene: Scene, source: str = "scene") -> tuple[tuple, int]:
+def check_track_scene(scene: Scene, source: str = "scene") -> None:
     """What `track` needs of a scene beyond what every scene has: a planar camera with its
-    origin in a 2D world, or a pinhole camera in a 3D one; a box. Returns the box and the
-    frame it is drawn on."""
+    origin in a 2D world, or a pinhole camera in a 3D one."""
     if scene.camera is None:
         raise InputError("a video needs a [camera] table (kind = \"planar\", origin_px, "
                          "and px_per_m or a ball radius; or kind = \"pinhole\")", source)
@@ -229,18 +133,62 @@ def check_track_scene(scene: Scene, source: str = "scene") -> tuple[tuple, int]:
                              "world.gravity needs 2 numbers (gravity along -y)", source)
         if scene.camera.origin_px is None:
             raise InputError("camera.origin_px: missing (the pixel of the world origin)", source)
-    if scene.track.first_bbox is None:
-        raise InputError("track.first_bbox: missing (the ball's box [x, y, w, h] in pixels)",
-                         source)
-    return scene.track.first_bbox, scene.track.bbox_frame
 
 
 def track(video: str | Path, scene: Scene, model_name: str, progress: Progress | None = None,
           seed_model: str | None = None, covariances: bool = False,
-          settings: DetectorSettings = DetectorSettings(), source: str = "scene") -> TrackResult:
-    """The whole pipeline: detections, camera, observations, smoothing, pixels back."""
-    bbox, bbox_frame = check_track_scene(scene, source)
-    detections = detect_video(video, bbox, bbox_frame, settings, progress, source)
+          settings: DetectorSettings = DetectorSettings(), source: str = "scene",
+          motion: MotionSettings | None = MotionSettings()) -> TrackResult:
+    """The whole pipeline: the ball found (from the scene's box, or where there is none
+    by motion and physics), its candidates in every frame, camera, observations,
+    smoothing, pixels back."""
+    check_track_scene(scene, source)
+    bbox, bbox_frame, found = scene.track.first_bbox, scene.track.bbox_frame, ()
+    if bbox is None:
+        bbox, bbox_frame, found = find_ball(video, scene, model_name, progress, source,
+                                            motion or MotionSettings())
+    detections = detect_video(video, bbox, bbox_frame, settings, progress, source, motion)
+    result = tracked(video, scene, detections, model_name, covariances, seed_model, source)
+    return replace(result, notes=found + result.notes)
+
+
+def find_ball(video, scene: Scene, model_name: str, progress: Progress | None, source: str,
+              motion: MotionSettings = MotionSettings()) -> tuple[tuple, int, tuple[str]]:
+    """A box around the ball, the frame it is on and a note saying so, where the scene
+    gives none: the moving ball-sized blobs of every frame (fgphys.video.motion) smoothed
+    by the physics (RANSAC picks the blobs one trajectory explains; a model without
+    physics searches with `ballistic`), the box around the best-filled inlier."""
+    moving = motion_video(video, motion, progress)
+    if not np.isfinite(moving.uv_px[:, 0]).any():
+        raise InputError("track.first_bbox not given, and nothing ball-sized moves in the "
+                         "video: draw the box", str(video))
+    search = model_name if MODELS[model_name].physical else "ballistic"
+    # the ball may be in view for a few frames of many in which other things move
+    wide = replace(scene, estimator=replace(scene.estimator, ransac_min_inliers=MIN_FOUND_FRAMES))
+    try:
+        result = tracked(video, wide, moving, search, False, None, source)
+    except (EstimationError, InputError) as error:
+        raise InputError(f"track.first_bbox not given, and no moving blob follows a "
+                         f"physical trajectory ({error}): draw the box", str(video)) from None
+    chosen = result.estimate.chosen_row[result.estimate.inlier == 1.0]
+    if len(chosen) < MIN_FOUND_FRAMES:
+        raise InputError(f"track.first_bbox not given, and only {len(chosen)} frames' moving "
+                         "blobs follow one physical trajectory: draw the box", str(video))
+    best = chosen[np.argmax(moving.score[chosen])]  # the roundest: least blurred, least hidden
+    radius = float(np.median(moving.row_radius_px[chosen]))
+    (u, v), reach = moving.uv_px[best], BOX_MARGIN_RADII * radius
+    width, height = moving.frame_size
+    x0, y0 = max(int(u - reach), 0), max(int(v - reach), 0)
+    box = (x0, y0, min(int(u + reach) + 1, width) - x0, min(int(v + reach) + 1, height) - y0)
+    frame = int(moving.frame[best])
+    return box, frame, (f"track.first_bbox not given: the ball found moving in {len(chosen)} "
+                        f"frames, its colours learnt from [{', '.join(map(str, box))}] on frame "
+                        f"{frame} ({radius:.3g} px radius)",)
+
+
+def tracked(video, scene: Scene, detections: Detections, model_name: str, covariances: bool,
+            seed_model: str | None, source: str) -> TrackResult:
+    """The detections smoothed: through the planar camera, or as a pinhole camera's pixels."""
     if scene.camera.pinhole:
         return _track_in_3d(video, scene, detections, model_name, covariances, seed_model,
                             source)
@@ -249,8 +197,8 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     obs = to_observations(detections, camera)
     if not obs.observed.any():
         raise InputError("the ball was not found in any frame", str(video))
-    estimate = smooth(obs, video_scene(scene, camera, detections.model.radius_px,
-                                       estimate_scale), model_name, covariances, seed_model)
+    estimate = smooth(obs, video_scene(scene, camera, detections.radius_px, estimate_scale),
+                      model_name, covariances, seed_model)
     scale = {p.name: p.value[0] for p in estimate.parameters}.get("px_per_m")
     if scale is not None:  # the estimate is in metres of the estimated scale
         camera = replace(camera, px_per_m=scale)
@@ -275,7 +223,7 @@ def _track_in_3d(video, scene: Scene, detections: Detections, model_name: str, c
     settings = scene.estimator
     if settings.ransac_threshold is None:  # in pixels, as the observations are
         settings = replace(settings, ransac_threshold=RANSAC_THRESHOLD_RADII
-                           * detections.model.radius_px)
+                           * detections.radius_px)
     estimate = smooth(obs, replace(scene, estimator=settings), model_name, covariances,
                       seed_model)
     (_, uv_px), = estimate.uv_px

@@ -327,7 +327,6 @@ px_per_m = 200.0
 
 
 @pytest.mark.parametrize("scene_text, args, message", [
-    (TRACK_SCENE, (), "track.first_bbox: missing"),
     (TRACK_SCENE + "[track]\nfirst_bbox = [620, 100, 60, 60]\n", (), "not inside the 640x480 frame"),
     (TRACK_SCENE + "[track]\nfirst_bbox = [300, 430, 40, 40]\n", (), "nothing in the box stands out"),
     (TRACK_SCENE + "[track]\nfirst_bbox = [10, 10, 40]\n", (), "track.first_bbox: expected"),
@@ -354,6 +353,24 @@ def test_track_bad_input_exits_2_with_one_line(rendered, tmp_path, scene_text, a
     assert code == 2 and message in err.getvalue(), err.getvalue()
     assert len(err.getvalue().strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_track_without_a_box_on_a_still_video_exits_2_with_one_line(rendered, tmp_path):
+    import cv2
+
+    _, scene = _track_files(rendered, tmp_path, TRACK_SCENE)  # no first_bbox: find the ball
+    video = tmp_path / "still.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480))
+    still = np.full((480, 640, 3), 90, np.uint8)
+    cv2.circle(still, (320, 240), 20, (50, 190, 70), -1)  # a ball that never moves
+    for _ in range(30):
+        writer.write(still)
+    writer.release()
+    out = tmp_path / "est.csv"
+    done = run("track", video, "--config", scene, "--model", "bounce-local", "--out", out)
+    assert done.returncode == 2, done.stderr
+    assert "nothing ball-sized moves in the video: draw the box" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
 @pytest.mark.parametrize("content", [b"", b"\x00\x01not a video at all" * 100],

@@ -67,7 +67,6 @@ def test_bad_camera_tables(table, message):
 @pytest.mark.parametrize("table, message", [
     ("", "needs a \\[camera\\] table"),
     ('[camera]\nkind = "planar"', "camera.origin_px: missing"),
-    ("[camera]\norigin_px = [0, 0]", "track.first_bbox: missing"),
 ])
 def test_what_track_needs_of_a_scene(table, message):
     scene = decode_scene(f"[world]\ngravity = [0.0, -9.81]\n{table}\n".encode(), "scene.toml")

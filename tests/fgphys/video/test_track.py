@@ -13,7 +13,8 @@ from fgphys.study.baselines import first_candidate, tuned_cv_rts
 from fgphys.errors import InputError
 from fgphys.io.scene import load_scene
 from fgphys.study.render import paper_sequence
-from fgphys.video.track import detect_video, planar_camera, to_observations, track
+from fgphys.video.reading import detect_video
+from fgphys.video.track import planar_camera, to_observations, track
 from tests.fgphys.conftest import HOLDOUT_SEED
 from tests.fgphys.helpers import real_recording
 
@@ -182,7 +183,7 @@ def test_video_scene_thresholds_in_ball_radii_and_the_papers_weights_from_the_ca
 def test_any_container_opencv_reads(rendered, tmp_path):
     import cv2
 
-    from fgphys.video.track import frames
+    from fgphys.video.reading import frames
 
     seq = rendered("b", frames=40)
     avi = tmp_path / "clip.avi"

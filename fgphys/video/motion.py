@@ -1,0 +1,114 @@
+"""What moves in a video: OpenCV's MOG2 background subtractor gives each frame a foreground
+mask, and its ball-sized blobs are candidate balls (`blobs`), found without any model of the
+ball's colour. Where a colour model exists (fgphys.video.detect), the mask weighs its
+candidates instead (`moving_fraction`): a static ball-coloured shape (a logo, a painted
+ball) is background within a few frames and loses to the ball that moves. A ball at rest
+joins the background too, after MOG2's history; its colour match then carries it alone."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MotionSettings:
+    history: int = 120  # frames MOG2 averages its background over (4 s at 30 fps)
+    var_threshold: float = 25.0  # squared Mahalanobis distance to the background: 5 sigmas
+    # a blob's radius (half its smaller axis, blur stretching the other): bounds in pixels
+    # where the ball's size is not known, and the factor around it where it is
+    min_radius_px: float = 2.5
+    max_radius_px: float = 40.0
+    radius_factor: float = 2.0
+    max_candidates: int = 8  # per frame, the most ball-like blobs
+    # a blob this size is sure to be more than sensor noise or a flicker (see `blobs`)
+    sure_radius_px: float = 4.0
+    # a candidate's colour score is scaled by floor + (1 - floor) * its moving fraction
+    static_floor: float = 0.5
+
+
+@dataclass(frozen=True)
+class Blobs:
+    """One frame's moving blobs, most ball-like first."""
+
+    uv_px: np.ndarray  # (k, 2) centroids
+    radius_px: np.ndarray  # (k,) half the smaller principal axis
+    score: np.ndarray  # (k,) in (0, 1]: how much of the blob's ellipse it fills
+
+    def __len__(self) -> int:
+        return len(self.score)
+
+
+class MotionDetector:
+    """The foreground mask of each frame in turn (a frame's mask depends on those before)."""
+
+    def __init__(self, settings: MotionSettings = MotionSettings()):
+        self.settings = settings
+        self._subtractor = cv2.createBackgroundSubtractorMOG2(
+            history=settings.history, varThreshold=settings.var_threshold, detectShadows=False)
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+
+    def mask(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """uint8 0/255: what differs from the background learnt so far. Opened by 3 px:
+        sensor noise and compression speckle are single pixels, a ball is not."""
+        raw = self._subtractor.apply(frame_bgr)
+        return cv2.morphologyEx(raw, cv2.MORPH_OPEN, self._kernel)
+
+
+def blobs(mask: np.ndarray, settings: MotionSettings = MotionSettings(),
+          radius_px: float | None = None) -> Blobs:
+    """The mask's connected regions whose size fits a ball (`radius_px` within
+    `radius_factor` where it is known), scored by how well they fill the ellipse of their
+    second moments (a disc or a blur streak fills it, a person's silhouette does not) and
+    by their size (1 - exp(-(r / sure_radius_px)^2): a speck is less surely a ball)."""
+    low, high = settings.min_radius_px, settings.max_radius_px
+    if radius_px is not None:
+        low = max(low, radius_px / settings.radius_factor)
+        high = radius_px * settings.radius_factor
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    found = []
+    for label in range(1, count):
+        area = int(stats[label, cv2.CC_STAT_AREA])
+        # the ellipse's smaller axis is at least a ball's, and a streak is at most about
+        # eight radii long: an area test before the moments saves most of the work
+        if area < math.pi * low * low * 0.5 or area > 8.0 * math.pi * high * high:
+            continue
+        x, y, w, h = stats[label, :4]
+        moments = cv2.moments((labels[y:y + h, x:x + w] == label).astype(np.uint8),
+                              binaryImage=True)
+        mu20, mu02, mu11 = (moments[k] / moments["m00"] for k in ("mu20", "mu02", "mu11"))
+        spread = math.sqrt(0.25 * (mu20 - mu02) ** 2 + mu11 ** 2)
+        small, large = 0.5 * (mu20 + mu02) - spread, 0.5 * (mu20 + mu02) + spread
+        r_small, r_large = 2.0 * math.sqrt(max(small, 0.0)), 2.0 * math.sqrt(max(large, 0.0))
+        if not low <= r_small <= high or r_large > 4.0 * max(r_small, 1.0) + r_small:
+            continue
+        fill = min(area / (math.pi * max(r_small * r_large, 1e-9)), 1.0)
+        # a speck fills its ellipse as well as a ball does: the smaller, the less sure
+        sure = 1.0 - math.exp(-(r_small / settings.sure_radius_px) ** 2)
+        found.append((x + moments["m10"] / moments["m00"], y + moments["m01"] / moments["m00"],
+                      r_small, fill * sure))
+    found.sort(key=lambda b: -b[3])
+    found = found[:settings.max_candidates]
+    table = np.asarray(found, dtype=float).reshape(-1, 4)
+    return Blobs(table[:, :2], table[:, 2], table[:, 3])
+
+
+def moving_fraction(mask: np.ndarray, uv_px: np.ndarray, radius_px: float) -> np.ndarray:
+    """(k,) the fraction of each ball-sized disc at `uv_px` (k, 2) that the mask marks moving."""
+    height, width = mask.shape
+    reach = int(math.ceil(radius_px))
+    ys, xs = np.mgrid[-reach:reach + 1, -reach:reach + 1]
+    disc = xs * xs + ys * ys <= radius_px * radius_px
+    out = np.zeros(len(uv_px))
+    for i, (u, v) in enumerate(np.asarray(uv_px, dtype=float).reshape(-1, 2)):
+        cu, cv_ = int(round(u)), int(round(v))
+        x0, y0, x1, y1 = cu - reach, cv_ - reach, cu + reach + 1, cv_ + reach + 1
+        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
+        if cx1 <= cx0 or cy1 <= cy0:
+            continue
+        inside = disc[cy0 - y0:cy1 - y0, cx0 - x0:cx1 - x0]
+        out[i] = float((mask[cy0:cy1, cx0:cx1][inside] > 0).mean())
+    return out

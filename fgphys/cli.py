@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--out", required=True, help="EST.csv to write: frame,t,u,v, then x,y,...")
     track.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
     track.add_argument("--params-out", help="estimated physical parameters (JSON)")
+    track.add_argument("--candidates-png", help="FILE.png: a contact sheet of what the detector "
+                       "saw (candidates, the chosen one, the estimate) in the frames it rejected "
+                       "and a spread of the others")
     track.set_defaults(run=_track)
 
     batch = sub.add_parser("smooth-batch", help="batch-smooth every *.csv of a folder, on "
@@ -275,6 +278,8 @@ def _track(args) -> int:
             scene.estimator, estimate=(*scene.estimator.estimate, "px_per_m")))
     _check_params_out(args, scene)
     check_output_path(args.out)
+    if args.candidates_png is not None:
+        check_output_path(args.candidates_png)
     rrd = _rrd_path(args)
     bar = ProgressBar(f"{Path(args.video).name}: detecting")
     try:
@@ -290,6 +295,10 @@ def _track(args) -> int:
     estimate = result.estimate
     write_track_estimate(args.out, range(result.detections.n_frames), result.uv_px,
                          result.sd_uv_px, estimate)
+    if args.candidates_png is not None:
+        from fgphys.video.contact_sheet import write_contact_sheet
+
+        write_contact_sheet(args.candidates_png, args.video, result)
     _write_params(args, estimate, scene)
     _print_notes(result.notes + estimate.notes)
     detected = int((estimate.inlier == estimate.inlier).sum())
@@ -299,6 +308,8 @@ def _track(args) -> int:
              else f", sigma {estimate.obs_sigma * px:.3g} px")
     print(f"{args.model}: {result.detections.n_frames} frames, {detected} with a detection, "
           f"{inliers} inliers{noise} -> {args.out}", file=sys.stderr)
+    if args.candidates_png is not None:
+        print(f"what the detector saw: {args.candidates_png}", file=sys.stderr)
     _print_breaks(estimate)
     _print_log(rrd)
     return 0

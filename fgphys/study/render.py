@@ -331,15 +331,20 @@ def render_sequence(spec: SequenceSpec, out_dir: str | Path) -> RenderedSequence
     finally:
         writer.release()
     truth = Truth(np.array(t_s), np.array(p_world), np.array(uv_px), np.array(visible))
-    labels = out_dir / f"{spec.name}.labels.csv"
-    lines = [",".join(LABEL_HEADER)]
-    for k in range(spec.frames):
-        lines.append(",".join([str(k)] + [repr(float(x)) for x in (
-            truth.t_s[k], *truth.uv_px[k], *truth.p_world[k], round(truth.visible[k], 4))]))
-    labels.write_text("\n".join(lines) + "\n")
+    labels = write_labels(out_dir / f"{spec.name}.labels.csv", truth)
     scene = out_dir / f"{spec.name}.toml"
     scene.write_text(scene_toml(spec))
     return RenderedSequence(video, scene, labels, truth)
+
+
+def write_labels(path: Path, truth: Truth) -> Path:
+    """The labels CSV (LABEL_HEADER), a row per frame."""
+    lines = [",".join(LABEL_HEADER)]
+    for k in range(len(truth.t_s)):
+        lines.append(",".join([str(k)] + [repr(float(x)) for x in (
+            truth.t_s[k], *truth.uv_px[k], *truth.p_world[k], round(truth.visible[k], 4))]))
+    path.write_text("\n".join(lines) + "\n")
+    return path
 
 
 def read_labels(path: str | Path) -> Truth:

@@ -141,16 +141,21 @@ def _centre_weights(h: int, w: int) -> np.ndarray:
 def learn_ball(frame_bgr: np.ndarray, bbox, settings: DetectorSettings = DetectorSettings(),
                source: str = "scene") -> BallModel:
     """The ball's model from the box (x, y, w, h) around it in `frame_bgr`."""
-    x, y, w, h = check_bbox(bbox, frame_bgr.shape, source)
-    hsv = _hs(frame_bgr)
-    height, width = hsv.shape[:2]
-    box = _weighted_histogram(hsv[y:y + h, x:x + w], _centre_weights(h, w), settings)
-    grow_w, grow_h = (settings.ring_scale - 1.0) * w / 2.0, (settings.ring_scale - 1.0) * h / 2.0
-    ring_mask = np.zeros((height, width), np.uint8)
-    ring_mask[max(int(y - grow_h), 0):min(int(y + h + grow_h), height),
-              max(int(x - grow_w), 0):min(int(x + w + grow_w), width)] = 255
-    ring_mask[y:y + h, x:x + w] = 0
-    ring = _histogram(hsv, settings, ring_mask) if ring_mask.any() else np.zeros_like(box)
+    return learn_ball_in([frame_bgr], [bbox], settings, source)
+
+
+def learn_ball_in(frames_bgr, bboxes, settings: DetectorSettings = DetectorSettings(),
+                  source: str = "scene") -> BallModel:
+    """The ball's model from boxes around it in several frames (the first the one its size
+    and place are measured in): the colours common to the boxes and rarer in their rings
+    are the ball's, so a background that is behind the ball in one frame only (a player)
+    does not become the ball's colour."""
+    boxes = [check_bbox(bbox, frame.shape, source) for frame, bbox in zip(frames_bgr, bboxes)]
+    hsvs = [_hs(frame) for frame in frames_bgr]
+    box = np.mean([_weighted_histogram(hsv[y:y + h, x:x + w], _centre_weights(h, w), settings)
+                   for hsv, (x, y, w, h) in zip(hsvs, boxes)], axis=0)
+    ring = np.mean([_ring_histogram(hsv, bbox, settings) for hsv, bbox in zip(hsvs, boxes)],
+                   axis=0)
     # Colours as common around the box as in it are background inside the box.
     ball_bins = box > settings.foreground_ratio * ring
     if not ball_bins.any():
@@ -158,28 +163,58 @@ def learn_ball(frame_bgr: np.ndarray, bbox, settings: DetectorSettings = Detecto
                          "surroundings; is the ball inside it?", source)
     likely = np.where(ball_bins, box, 0.0)
     lut = (255.0 * likely / likely.max()).astype(np.float32)
-    bp_box = _backproject(np.ascontiguousarray(hsv[y:y + h, x:x + w]), lut)
-    blob = _central_blob(bp_box)
-    if blob is None:
+    blobs = [_ball_pixels(hsv, bbox, lut) for hsv, bbox in zip(hsvs, boxes)]
+    if blobs[0] is None:
         raise InputError("track.first_bbox: no ball-coloured blob inside the box", source)
-    moments = cv2.moments(blob, binaryImage=True)
-    # A uniform disc of radius r has variance r^2/4 along any axis; motion blur stretches
-    # the blob along one axis only, so the smaller principal variance gives the radius.
-    # (The blob's holes, such as a highlight, are filled.)
+    radius, center = _blob_size(blobs[0], boxes[0])
+    # The model proper: the histogram of the ball's own pixels, which every candidate's
+    # window is compared with.
+    histogram = np.mean([_histogram(hsv, settings, mask) for hsv, mask in zip(hsvs, blobs)
+                         if mask is not None], axis=0).astype(np.float32)
+    total = float(histogram.sum())
+    histogram = histogram / total if total > 0 else histogram
+    reach = _window(radius) // 2
+    cu, cv_ = int(round(center[0])), int(round(center[1]))
+    bp = _backproject(hsvs[0], lut)
+    mass = float(bp[max(cv_ - reach, 0):cv_ + reach + 1, max(cu - reach, 0):cu + reach + 1].sum())
+    return BallModel(histogram, lut, radius, center, max(mass, 1.0), settings)
+
+
+def _ring_histogram(hsv: np.ndarray, bbox, settings: DetectorSettings) -> np.ndarray:
+    """The colours of a ring of background around the box: the box grown by ring_scale."""
+    x, y, w, h = bbox
+    height, width = hsv.shape[:2]
+    grow_w, grow_h = (settings.ring_scale - 1.0) * w / 2.0, (settings.ring_scale - 1.0) * h / 2.0
+    ring_mask = np.zeros((height, width), np.uint8)
+    ring_mask[max(int(y - grow_h), 0):min(int(y + h + grow_h), height),
+              max(int(x - grow_w), 0):min(int(x + w + grow_w), width)] = 255
+    ring_mask[y:y + h, x:x + w] = 0
+    if not ring_mask.any():
+        return np.zeros((settings.hue_bins, settings.saturation_bins), np.float32)
+    return _histogram(hsv, settings, ring_mask)
+
+
+def _ball_pixels(hsv: np.ndarray, bbox, lut: np.ndarray) -> np.ndarray | None:
+    """A frame-sized mask of the ball's blob inside the box, or None where there is none."""
+    x, y, w, h = bbox
+    blob = _central_blob(_backproject(np.ascontiguousarray(hsv[y:y + h, x:x + w]), lut))
+    if blob is None:
+        return None
+    mask = np.zeros(hsv.shape[:2], np.uint8)
+    mask[y:y + h, x:x + w] = blob
+    return mask
+
+
+def _blob_size(mask: np.ndarray, bbox) -> tuple[float, tuple[float, float]]:
+    """The ball's radius and centre from its blob. A uniform disc of radius r has variance
+    r^2/4 along any axis; motion blur stretches the blob along one axis only, so the
+    smaller principal variance gives the radius. (The blob's holes, such as a highlight,
+    are filled.)"""
+    moments = cv2.moments(mask, binaryImage=True)
     mu20, mu02, mu11 = (moments[k] / moments["m00"] for k in ("mu20", "mu02", "mu11"))
     smallest = 0.5 * (mu20 + mu02) - math.sqrt(0.25 * (mu20 - mu02) ** 2 + mu11 ** 2)
     radius = max(2.0 * math.sqrt(max(smallest, 0.0)), 1.5)
-    center = (x + moments["m10"] / moments["m00"], y + moments["m01"] / moments["m00"])
-    ball_mask = np.zeros((height, width), np.uint8)
-    ball_mask[y:y + h, x:x + w] = blob
-    # The model proper: the histogram of the ball's own pixels, which every candidate's
-    # window is compared with.
-    histogram = _histogram(hsv, settings, ball_mask).astype(np.float32)
-    reach = _window(radius) // 2
-    cu, cv_ = int(round(center[0])), int(round(center[1]))
-    bp = _backproject(hsv, lut)
-    mass = float(bp[max(cv_ - reach, 0):cv_ + reach + 1, max(cu - reach, 0):cu + reach + 1].sum())
-    return BallModel(histogram, lut, radius, center, max(mass, 1.0), settings)
+    return radius, (moments["m10"] / moments["m00"], moments["m01"] / moments["m00"])
 
 
 def _central_blob(bp: np.ndarray) -> np.ndarray | None:
@@ -209,40 +244,33 @@ def _backproject(hsv: np.ndarray, lut: np.ndarray) -> np.ndarray:
 
 
 def detect(frame_bgr: np.ndarray, model: BallModel, moving: np.ndarray | None = None,
-           static_floor: float = 0.5) -> Candidates:
+           static_floor: float = 0.5, extra_uv_px: np.ndarray | None = None) -> Candidates:
     """Candidate ball positions in one frame, best score first. With `moving`, the frame's
     foreground mask (fgphys.video.motion), each match's score is scaled by static_floor +
-    (1 - static_floor) times the fraction of its disc that moves."""
+    (1 - static_floor) times the fraction of its disc that moves. `extra_uv_px` (k, 2) are
+    more places to propose (the moving ball-sized blobs), scored as the others."""
     s = model.settings
     hsv = _hs(frame_bgr)
     bp = _backproject(hsv, model.backprojection)
     win = _window(model.radius_px)
     density = cv2.boxFilter(bp, cv2.CV_32F, (win, win), normalize=False)
     peaks = _peaks(density, model.radius_px, s.proposals, s.min_mass * model.mass)
-    height, width = bp.shape
     r = model.radius_px
     disc = _disc(r)
-    disc_area = float(np.count_nonzero(disc))
     uv, scores = [], []
-    for u0, v0 in peaks:
-        u, v = _centroid(bp, float(u0), float(v0), r, s.centroid_iterations)
-        u, v = _blob_centroid(bp, u, v, r)
+    proposals = [_blob_centroid(bp, *_centroid(bp, float(u0), float(v0), r,
+                                               s.centroid_iterations), r)
+                 for u0, v0 in peaks]
+    # a moving blob is proposed at its own centroid: a blur streak's whole extent
+    proposals += [(float(u), float(v)) for u, v in
+                  (() if extra_uv_px is None else np.asarray(extra_uv_px).reshape(-1, 2))]
+    for u, v in proposals:
         if any((u - a) ** 2 + (v - b) ** 2 < r ** 2 for a, b in uv):
-            continue  # two peaks converged on one blob
-        patch, mask = _patch(hsv, disc, u, v)
-        if patch is None:
-            continue
-        hist = _histogram(patch, s, mask)
-        distance = cv2.compareHist(model.histogram, hist.astype(np.float32),
-                                   cv2.HISTCMP_BHATTACHARYYA)
-        # Where the disc runs off the frame, its missing part is not known to be ball: as
-        # pixels matching nothing, they scale the Bhattacharyya coefficient by the square
-        # root of the fraction inside (else a ball half out of the frame matches fully,
-        # its centroid half a radius inwards).
-        inside = float(np.count_nonzero(mask)) / disc_area
-        coefficient = (1.0 - float(distance) ** 2) * math.sqrt(inside)
-        uv.append((u, v))
-        scores.append(1.0 - math.sqrt(max(1.0 - coefficient, 0.0)))
+            continue  # two proposals on one blob: the colour model's stays
+        score = _match(hsv, disc, u, v, model)
+        if score is not None:
+            uv.append((u, v))
+            scores.append(score)
     # The density proposes, the match decides: a big ball-coloured blob has the densest
     # windows of all, but a window on the ball itself matches the model best.
     scores = np.asarray(scores, dtype=float)
@@ -254,6 +282,25 @@ def detect(frame_bgr: np.ndarray, model: BallModel, moving: np.ndarray | None = 
         floor = max(s.min_score, s.relative_score * scores[order[0]])
         order = order[scores[order] >= floor][:s.max_candidates]
     return Candidates(np.asarray(uv, dtype=float).reshape(-1, 2)[order], scores[order])
+
+
+def _match(hsv: np.ndarray, disc: np.ndarray, u: float, v: float, model: BallModel
+           ) -> float | None:
+    """1 - the Bhattacharyya distance between the ball-sized disc at (u, v) and the model;
+    None where the disc is wholly off the frame."""
+    patch, mask = _patch(hsv, disc, u, v)
+    if patch is None:
+        return None
+    hist = _histogram(patch, model.settings, mask)
+    distance = cv2.compareHist(model.histogram, hist.astype(np.float32),
+                               cv2.HISTCMP_BHATTACHARYYA)
+    # Where the disc runs off the frame, its missing part is not known to be ball: as
+    # pixels matching nothing, they scale the Bhattacharyya coefficient by the square
+    # root of the fraction inside (else a ball half out of the frame matches fully,
+    # its centroid half a radius inwards).
+    inside = float(np.count_nonzero(mask)) / float(np.count_nonzero(disc))
+    coefficient = (1.0 - float(distance) ** 2) * math.sqrt(inside)
+    return 1.0 - math.sqrt(max(1.0 - coefficient, 0.0))
 
 
 def match_weights(score: np.ndarray, frame: np.ndarray) -> np.ndarray:

@@ -113,23 +113,25 @@ class _Rows:
 
 def detect_video(path: str | Path, first_bbox, bbox_frame: int = 0,
                  settings: DetectorSettings = DetectorSettings(), progress: Progress | None = None,
-                 source: str = "scene", motion: MotionSettings | None = MotionSettings()
-                 ) -> Detections:
-    """The ball's model from `first_bbox` in frame `bbox_frame` (read first where it is
-    not frame 0), then every frame's candidates: the colour matches, their scores weighed
-    by what moves (`motion`; None: colour alone)."""
+                 source: str = "scene", motion: MotionSettings | None = MotionSettings(),
+                 model: BallModel | None = None) -> Detections:
+    """The ball's model (`model`, or from `first_bbox` in frame `bbox_frame`, read first
+    where it is not frame 0), then every frame's candidates: the colour model's proposals
+    and the moving ball-sized blobs, each scored by its colour match weighed by what moves
+    (`motion`; None: colour alone)."""
     expected, video_fps = _header(path)
-    model = learn_ball(_model_frame(path, bbox_frame, source), first_bbox, settings, source)
+    if model is None:
+        model = learn_ball(_model_frame(path, bbox_frame, source), first_bbox, settings, source)
     mover = None if motion is None else MotionDetector(motion)
     rows, count, size = _Rows(), 0, (0, 0)
     for k, frame in enumerate(frames(path)):
         count, size = k + 1, (frame.shape[1], frame.shape[0])
         if mover is None:
             found = detect(frame, model)
-            rows.add(k, found.uv_px, found.score)
-            continue
-        mask = mover.mask(frame)
-        found = detect(frame, model, mask, motion.static_floor)
+        else:
+            mask = mover.mask(frame)
+            found = detect(frame, model, mask, motion.static_floor,
+                           blobs(mask, motion, model.radius_px).uv_px)
         rows.add(k, found.uv_px, found.score)
         if progress is not None:
             progress(count, expected)

@@ -20,13 +20,15 @@ from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
 from fgphys.io.scene import CameraSettings, Scene
 from fgphys.video.camera import PlanarCamera, scale_from_ball
-from fgphys.video.detect import DetectorSettings, match_weights
+from fgphys.video.detect import BallModel, DetectorSettings, learn_ball_in, match_weights
 from fgphys.video.motion import MotionSettings
-from fgphys.video.reading import Detections, Progress, detect_video, motion_video
+from fgphys.video.reading import Detections, Progress, detect_video, frames, motion_video
 
 # The paper's Table I(g) threshold was 40 px; in ball radii it holds at any resolution.
 RANSAC_THRESHOLD_RADII = 2.0
 MIN_FOUND_FRAMES = 5  # a ball found by motion is seen moving along one trajectory this often
+SEARCH_MODEL = "bounce-global"  # what finds it (free flight where the scene has no floor)
+LEARN_FRAMES = 12  # the frames its colours are learnt in, spread over those it was found in
 BOX_MARGIN_RADII = 1.4  # a found ball's box reaches this far from its centre
 
 
@@ -143,30 +145,33 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     by motion and physics), its candidates in every frame, camera, observations,
     smoothing, pixels back."""
     check_track_scene(scene, source)
-    bbox, bbox_frame, found = scene.track.first_bbox, scene.track.bbox_frame, ()
-    if bbox is None:
-        bbox, bbox_frame, found = find_ball(video, scene, model_name, progress, source,
-                                            motion or MotionSettings())
-    detections = detect_video(video, bbox, bbox_frame, settings, progress, source, motion)
+    model, found = None, ()
+    if scene.track.first_bbox is None:
+        model, found = find_ball(video, scene, progress, source, motion or MotionSettings(),
+                                 settings)
+    detections = detect_video(video, scene.track.first_bbox, scene.track.bbox_frame, settings,
+                              progress, source, motion, model)
     result = tracked(video, scene, detections, model_name, covariances, seed_model, source)
     return replace(result, notes=found + result.notes)
 
 
-def find_ball(video, scene: Scene, model_name: str, progress: Progress | None, source: str,
-              motion: MotionSettings = MotionSettings()) -> tuple[tuple, int, tuple[str]]:
-    """A box around the ball, the frame it is on and a note saying so, where the scene
-    gives none: the moving ball-sized blobs of every frame (fgphys.video.motion) smoothed
-    by the physics (RANSAC picks the blobs one trajectory explains; a model without
-    physics searches with `ballistic`), the box around the best-filled inlier."""
+def find_ball(video, scene: Scene, progress: Progress | None, source: str,
+              motion: MotionSettings = MotionSettings(),
+              settings: DetectorSettings = DetectorSettings()) -> tuple[BallModel, tuple[str]]:
+    """The ball's colour model and a note saying where it was found, for a scene without a
+    box: the moving ball-sized blobs of every frame (fgphys.video.motion) smoothed by
+    `bounce-global` (RANSAC picks the blobs one physical trajectory explains: a global
+    model, since a local one's process noise follows a ball on a path no physics makes),
+    the colours learnt in boxes around its inlier blobs (the roundest first, where its size
+    is measured)."""
     moving = motion_video(video, motion, progress)
     if not np.isfinite(moving.uv_px[:, 0]).any():
         raise InputError("track.first_bbox not given, and nothing ball-sized moves in the "
                          "video: draw the box", str(video))
-    search = model_name if MODELS[model_name].physical else "ballistic"
     # the ball may be in view for a few frames of many in which other things move
     wide = replace(scene, estimator=replace(scene.estimator, ransac_min_inliers=MIN_FOUND_FRAMES))
     try:
-        result = tracked(video, wide, moving, search, False, None, source)
+        result = tracked(video, wide, moving, SEARCH_MODEL, False, None, source)
     except (EstimationError, InputError) as error:
         raise InputError(f"track.first_bbox not given, and no moving blob follows a "
                          f"physical trajectory ({error}): draw the box", str(video)) from None
@@ -174,16 +179,26 @@ def find_ball(video, scene: Scene, model_name: str, progress: Progress | None, s
     if len(chosen) < MIN_FOUND_FRAMES:
         raise InputError(f"track.first_bbox not given, and only {len(chosen)} frames' moving "
                          "blobs follow one physical trajectory: draw the box", str(video))
-    best = chosen[np.argmax(moving.score[chosen])]  # the roundest: least blurred, least hidden
     radius = float(np.median(moving.row_radius_px[chosen]))
-    (u, v), reach = moving.uv_px[best], BOX_MARGIN_RADII * radius
-    width, height = moving.frame_size
+    best = chosen[np.argmax(moving.score[chosen])]  # the roundest: least blurred, least hidden
+    rows = [best] + [r for r in chosen[np.unique(np.linspace(0, len(chosen) - 1, LEARN_FRAMES)
+                                                  .round().astype(int))] if r != best]
+    boxes = {int(moving.frame[r]): _box(moving.uv_px[r], radius, moving.frame_size) for r in rows}
+    seen = {k: frame for k, frame in enumerate(frames(video)) if k in boxes}
+    order = [int(moving.frame[r]) for r in rows]
+    model = learn_ball_in([seen[k] for k in order], [boxes[k] for k in order], settings, source)
+    return model, (f"track.first_bbox not given: the ball found moving in {len(chosen)} "
+                   f"frames, its colours learnt in {len(order)} of them ({radius:.3g} px "
+                   f"radius; first box [{', '.join(map(str, boxes[order[0]]))}] on frame "
+                   f"{order[0]})",)
+
+
+def _box(uv_px, radius_px: float, frame_size) -> tuple[int, int, int, int]:
+    """A box BOX_MARGIN_RADII ball radii each side of a centre, inside the frame."""
+    (u, v), reach = uv_px, BOX_MARGIN_RADII * radius_px
+    width, height = frame_size
     x0, y0 = max(int(u - reach), 0), max(int(v - reach), 0)
-    box = (x0, y0, min(int(u + reach) + 1, width) - x0, min(int(v + reach) + 1, height) - y0)
-    frame = int(moving.frame[best])
-    return box, frame, (f"track.first_bbox not given: the ball found moving in {len(chosen)} "
-                        f"frames, its colours learnt from [{', '.join(map(str, box))}] on frame "
-                        f"{frame} ({radius:.3g} px radius)",)
+    return x0, y0, min(int(u + reach) + 1, width) - x0, min(int(v + reach) + 1, height) - y0
 
 
 def tracked(video, scene: Scene, detections: Detections, model_name: str, covariances: bool,

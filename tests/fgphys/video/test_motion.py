@@ -76,10 +76,11 @@ def test_without_a_box_the_ball_is_found_moving_and_tracked_as_with_one(rendered
     seq = rendered("b", frames=40)
     scene = load_scene(seq.scene)
     boxless = dataclasses.replace(scene, track=dataclasses.replace(scene.track, first_bbox=None))
-    box, frame, note = find_ball(seq.video, boxless, "bounce-local", None, "scene")
-    x, y, w, h = box
-    u, v = seq.truth.uv_px[frame]
-    assert x < u < x + w and y < v < y + h and "found moving" in note[0]
+    model, note = find_ball(seq.video, boxless, None, "scene")
+    frame = int(note[0].rsplit("on frame ", 1)[1].rstrip(")"))
+    # measured where the ball is: its centre and size those of the rendered ball
+    assert np.linalg.norm(np.array(model.center_px) - seq.truth.uv_px[frame]) < 1.0, note
+    assert model.radius_px == pytest.approx(20.0, rel=0.15) and "found moving" in note[0]
     with_box = track(seq.video, scene, "bounce-local")
     without = track(seq.video, boxless, "bounce-local")
     gap = np.linalg.norm(without.uv_px - with_box.uv_px, axis=1)

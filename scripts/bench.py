@@ -399,7 +399,9 @@ def detection(repeats: int):
     from bench_detect import measure  # the front end's own benchmark
 
     m = measure(repeats)
-    return {k: float(m[k]) for k in ("detect_fps_640x480", "plain_opencv_fps_640x480")}
+    return {k: float(m[k]) for k in ("detect_fps_640x480", "plain_opencv_fps_640x480",
+                                     "detect_motion_fps_1280x720", "plain_mog2_fps_1280x720",
+                                     "detect_vs_mog2_1280x720")}
 
 
 def main(argv=None) -> int:

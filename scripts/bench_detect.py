@@ -1,7 +1,11 @@
-"""Detection speed at 640x480 on one core: `fgphys.detect.detect` over the frames of a
+"""Detection speed on one core. At 640x480: `fgphys.detect.detect` over the frames of a
 rendered sequence (the paper's (d): blur, glare, a distractor), beside a plain OpenCV loop
 of colour conversion and calcBackProject on the same frames in the same process (the floor
-any colour-histogram detector pays), so the ratio says what the detector adds.
+any colour-histogram detector pays), so the ratio says what the detector adds. At 1280x720
+(a broadcast-like clip, fgphys.study.broadcast): the whole per-frame work of `track`'s
+colour pass (MOG2's mask, its blobs, the colour proposals and their scores) beside a plain
+cvtColor + MOG2 apply loop over the same frames: `detect_vs_mog2_1280x720` is the plain
+loop's time over ours (issue 22 asks for at least 0.5).
 
     python scripts/bench_detect.py [--repeats 5]
 """
@@ -15,8 +19,10 @@ import time
 import cv2
 import numpy as np
 
-from fgphys.video.detect import detect, learn_ball
+from fgphys.study.broadcast import broadcast_frames, broadcast_spec
 from fgphys.study.render import first_bbox, paper_sequence, render_frames
+from fgphys.video.detect import detect, learn_ball
+from fgphys.video.motion import MotionDetector, MotionSettings, blobs
 
 
 def measure(repeats: int = 5) -> dict:
@@ -51,7 +57,42 @@ def measure(repeats: int = 5) -> dict:
             os.sched_setaffinity(0, affinity)
     height, width = frames[0].shape[:2]
     return {"detect_fps_640x480": timings["detect"], "plain_opencv_fps_640x480": timings["plain"],
-            "frames": len(frames), "width": width, "height": height}
+            "frames": len(frames), "width": width, "height": height, **broadcast(repeats)}
+
+
+def broadcast(repeats: int) -> dict:
+    """Frames per second of the colour pass with motion and of a plain cvtColor + MOG2
+    loop at 1280x720, one core (the caller pins it)."""
+    spec = broadcast_spec(1, frames=30)
+    frames = [frame for frame, _ in broadcast_frames(spec)]
+    model = learn_ball(frames[0], first_bbox(spec.ball))
+    motion = MotionSettings()
+
+    def ours():
+        mover = MotionDetector(motion)
+        for frame in frames:
+            mask = mover.mask(frame)
+            detect(frame, model, mask, motion.static_floor, blobs(mask, motion, model.radius_px).uv_px)
+
+    def plain():
+        subtractor = cv2.createBackgroundSubtractorMOG2()
+        for frame in frames:
+            cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
+            subtractor.apply(frame)
+
+    best = {}
+    for name, work in (("ours", ours), ("plain", plain)):
+        work()  # warm
+        best[name] = min(_timed(work) for _ in range(repeats))
+    return {"detect_motion_fps_1280x720": len(frames) / best["ours"],
+            "plain_mog2_fps_1280x720": len(frames) / best["plain"],
+            "detect_vs_mog2_1280x720": best["plain"] / best["ours"]}
+
+
+def _timed(work) -> float:
+    start = time.perf_counter()
+    work()
+    return time.perf_counter() - start
 
 
 def main(argv=None) -> int:
@@ -63,6 +104,9 @@ def main(argv=None) -> int:
     print(f"detect                      {m['detect_fps_640x480']:7.0f} frames/s")
     print(f"cvtColor + calcBackProject  {m['plain_opencv_fps_640x480']:7.0f} frames/s  "
           f"(detect takes {m['plain_opencv_fps_640x480'] / m['detect_fps_640x480']:.2f}x its time)")
+    print(f"1280x720, colour and motion  {m['detect_motion_fps_1280x720']:7.0f} frames/s")
+    print(f"cvtColor + MOG2 apply        {m['plain_mog2_fps_1280x720']:7.0f} frames/s  "
+          f"(ratio {m['detect_vs_mog2_1280x720']:.2f}; issue 22 asks for at least 0.5)")
     return 0
 
 

@@ -92,8 +92,8 @@ def make_model(name: str, scene: Scene) -> ModelChoice:
     detectable = tuple(p for p in scene.estimator.detect if p not in scene.estimator.estimate)
     if spec.simulator:
         detectable = tuple(p for p in detectable if p in BULLET_DETECTABLE)
-    if scene.floor_height is None:  # nothing to tilt
-        detectable = tuple(p for p in detectable if p != "floor_tilt")
+    if scene.floor_height is None or not spec.floor:  # nothing to tilt or bounce on
+        detectable = tuple(p for p in detectable if p not in ("floor_tilt", "restitution"))
     if spec.parametrisation != "global" or not detectable:
         return choice
     twin = None

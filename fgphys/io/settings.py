@@ -15,7 +15,8 @@ PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
 # any other point is a tilt and a height; the tilt is tested with the height free on both
 # sides, so that a floor merely a little higher or lower (or a detector's bias at the
 # bounces) is not taken for a tilt.
-DETECTABLE = {"drag": ((), ("drag",)), "floor_tilt": (("floor_height",), ("floor_tilt",))}
+DETECTABLE = {"restitution": ((), ("restitution",)), "drag": ((), ("drag",)),
+              "floor_tilt": (("floor_height",), ("floor_tilt",))}
 HELD_MODELS = ("none", "cd", "cv")  # the model-free models (fgphys.estimate.models)
 POSE_COSTS = ("geodesic", "paper")  # as factors.rotation.POSE_COSTS
 
@@ -63,7 +64,7 @@ class EstimatorSettings:
     # what the scene may have wrong: a global model tests whether freeing each of these
     # (DETECTABLE) explains the data significantly better, and if so estimates it
     # (fgphys.estimate.smoother); those in `estimate` are estimated anyway
-    detect: tuple[str, ...] = ("drag", "floor_tilt")
+    detect: tuple[str, ...] = ("restitution", "drag", "floor_tilt")
     # physical parameters to estimate (PARAMETERS, see fgphys.estimate.physical), each with a prior: the
     # configured value, and a standard deviation from `prior_sigma` (a table by name) or
     # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)

@@ -15,9 +15,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fgphys.study.render import (BLUR_SAMPLES, Distractor, RenderedSequence, SequenceSpec, Truth,
-                                 _background, _ball_layer, _front_mask_and_layer, scene_toml,
-                                 simulate_truth, write_labels)
+from fgphys.study.render import (Distractor, RenderedSequence, SequenceSpec, Truth,
+                                 background_image, draw_ball, exposures, front_layer,
+                                 scene_toml, write_labels)
 
 WIDTH, HEIGHT, FPS = 1280, 720, 25.0
 JPEG_QUALITY = 70
@@ -87,36 +87,13 @@ def _draw_players(frame: np.ndarray, players, t_s: float) -> None:
                    cv2.LINE_AA)
 
 
-def _draw_ball(frame: np.ndarray, spec: SequenceSpec, centers: np.ndarray) -> None:
-    """The ball averaged over its sub-frame positions (motion blur) into `frame`."""
-    pad = int(math.ceil(spec.radius_px)) + 2
-    x0 = max(int(np.floor(centers[:, 0].min())) - pad, 0)
-    y0 = max(int(np.floor(centers[:, 1].min())) - pad, 0)
-    x1 = min(int(np.ceil(centers[:, 0].max())) + pad, spec.width)
-    y1 = min(int(np.ceil(centers[:, 1].max())) + pad, spec.height)
-    if x1 <= x0 or y1 <= y0:
-        return
-    patch = frame[y0:y1, x0:x1]
-    mixed = np.zeros_like(patch)
-    for c in centers:
-        color, alpha = _ball_layer(spec, c, x0, y0, x1 - x0, y1 - y0)
-        mixed += patch * (1 - alpha[..., None]) + color * alpha[..., None]
-    frame[y0:y1, x0:x1] = mixed / len(centers)
-
-
 def broadcast_frames(spec: BroadcastSpec):
     """Yield (frame BGR uint8, (t_s, p_world, uv_px, visible)) for each frame."""
     ball = spec.ball
     rng = np.random.default_rng(ball.seed)
-    background = _background(ball, rng).astype(np.float32)
-    logo, logo_alpha = _front_mask_and_layer(ball, rng)
-    offsets = np.linspace(-0.5, 0.5, BLUR_SAMPLES) * ball.exposure / ball.fps
-    t_frames = np.arange(ball.frames) / ball.fps
-    times = (t_frames[:, None] + offsets[None, :]).ravel()
-    order = np.argsort(times, kind="stable")
-    positions = np.empty((len(times), 2))
-    positions[order] = simulate_truth(ball, np.maximum(times[order], 0.0))
-    positions = positions.reshape(ball.frames, len(offsets), 2)
+    background = background_image(ball, rng).astype(np.float32)
+    logo, logo_alpha = front_layer(ball, rng)
+    t_frames, offsets, positions = exposures(ball)
     (cu, cv_), circle, omega = spec.second_ball
     mid = len(offsets) // 2
     for k, t in enumerate(t_frames):
@@ -125,13 +102,13 @@ def broadcast_frames(spec: BroadcastSpec):
         frame = frame * (1 - a) + logo * a  # the logo is painted on the court: behind all
         _draw_players(frame, spec.players, float(t))
         angles = omega * (t + offsets)
-        _draw_ball(frame, ball, np.column_stack([cu + circle * np.cos(angles),
+        draw_ball(frame, ball, np.column_stack([cu + circle * np.cos(angles),
                                                  cv_ + circle * np.sin(angles)]))
         centers = ball.camera.to_px(positions[k])
         seen = k not in spec.hidden and 0 <= centers[mid, 0] < ball.width \
             and 0 <= centers[mid, 1] < ball.height
         if k not in spec.hidden:
-            _draw_ball(frame, ball, centers)
+            draw_ball(frame, ball, centers)
         frame += np.float32(ball.noise_sigma) * rng.standard_normal(frame.shape, dtype=np.float32)
         image = np.clip(np.round(frame), 0, 255).astype(np.uint8)
         _, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality])

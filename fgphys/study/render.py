@@ -172,7 +172,7 @@ def _first_root(a, b, c, h):
 
 
 # -- drawing --------------------------------------------------------------------------
-def _background(spec: SequenceSpec, rng: np.random.Generator) -> np.ndarray:
+def background_image(spec: SequenceSpec, rng: np.random.Generator) -> np.ndarray:
     """A wall with a soft vertical gradient, blotchy texture and a few coloured panels,
     over a floor along the (tilted) floor line."""
     h, w = spec.height, spec.width
@@ -200,7 +200,7 @@ def _background(spec: SequenceSpec, rng: np.random.Generator) -> np.ndarray:
     return image * (1.0 - alpha) + floor_bgr * alpha
 
 
-def _ball_layer(spec: SequenceSpec, center_px: np.ndarray, x0: int, y0: int, pw: int, ph: int):
+def ball_layer(spec: SequenceSpec, center_px: np.ndarray, x0: int, y0: int, pw: int, ph: int):
     """Colour and coverage of the ball over the patch [x0, x0+pw) x [y0, y0+ph): a sphere
     lit from the upper left, with a specular highlight when the spec has glare."""
     r = spec.radius_px
@@ -223,7 +223,7 @@ def _ball_layer(spec: SequenceSpec, center_px: np.ndarray, x0: int, y0: int, pw:
     return np.clip(color, 0, 255), alpha
 
 
-def _front_mask_and_layer(spec: SequenceSpec, rng: np.random.Generator):
+def front_layer(spec: SequenceSpec, rng: np.random.Generator):
     """What stands in front of the ball: its colour image and coverage (occluders and
     distractors, the latter with a little texture so they are not flat)."""
     h, w = spec.height, spec.width
@@ -246,13 +246,10 @@ def _front_mask_and_layer(spec: SequenceSpec, rng: np.random.Generator):
     return layer, mask.astype(np.float32) / 255.0
 
 
-def render_frames(spec: SequenceSpec):
-    """Yield (frame BGR uint8, label) for each frame; label = (t_s, p_world, uv_px, visible)."""
-    rng = np.random.default_rng(spec.seed)
-    background = _background(spec, rng).astype(np.float32)
-    front, front_alpha = _front_mask_and_layer(spec, rng)
-    camera = spec.camera
-    r = spec.radius_px
+def exposures(spec: SequenceSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frame times, the sub-frame offsets the shutter is open over (BLUR_SAMPLES of
+    them, or one where there is no exposure) and the ball's centres then,
+    (frames, offsets, 2) in the world."""
     offsets = (np.linspace(-0.5, 0.5, BLUR_SAMPLES) * spec.exposure / spec.fps
                if spec.exposure > 0 else np.zeros(1))
     t_frames = np.arange(spec.frames) / spec.fps
@@ -260,25 +257,45 @@ def render_frames(spec: SequenceSpec):
     order = np.argsort(times, kind="stable")
     positions = np.empty((len(times), 2))
     positions[order] = simulate_truth(spec, np.maximum(times[order], 0.0))
-    positions = positions.reshape(spec.frames, len(offsets), 2)
+    return t_frames, offsets, positions.reshape(spec.frames, len(offsets), 2)
+
+
+def draw_ball(frame: np.ndarray, spec: SequenceSpec, centers: np.ndarray):
+    """The ball averaged over its sub-frame positions `centers` (motion blur) into `frame`
+    (float); the patch it was drawn in (x0, y0, x1, y1), or None where it is off the frame."""
+    pad = int(math.ceil(spec.radius_px)) + 2
+    x0 = max(int(np.floor(centers[:, 0].min())) - pad, 0)
+    y0 = max(int(np.floor(centers[:, 1].min())) - pad, 0)
+    x1 = min(int(np.ceil(centers[:, 0].max())) + pad, spec.width)
+    y1 = min(int(np.ceil(centers[:, 1].max())) + pad, spec.height)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    patch = frame[y0:y1, x0:x1]
+    mixed = np.zeros_like(patch)
+    for c in centers:
+        color, alpha = ball_layer(spec, c, x0, y0, x1 - x0, y1 - y0)
+        mixed += patch * (1 - alpha[..., None]) + color * alpha[..., None]
+    frame[y0:y1, x0:x1] = mixed / len(centers)
+    return x0, y0, x1, y1
+
+
+def render_frames(spec: SequenceSpec):
+    """Yield (frame BGR uint8, label) for each frame; label = (t_s, p_world, uv_px, visible)."""
+    rng = np.random.default_rng(spec.seed)
+    background = background_image(spec, rng).astype(np.float32)
+    front, front_alpha = front_layer(spec, rng)
+    camera = spec.camera
+    r = spec.radius_px
+    t_frames, offsets, positions = exposures(spec)
     mid = len(offsets) // 2
     for k in range(spec.frames):
         centers = camera.to_px(positions[k])
         frame = background.copy()
-        pad = int(math.ceil(r)) + 2
-        x0 = max(int(np.floor(centers[:, 0].min())) - pad, 0)
-        y0 = max(int(np.floor(centers[:, 1].min())) - pad, 0)
-        x1 = min(int(np.ceil(centers[:, 0].max())) + pad, spec.width)
-        y1 = min(int(np.ceil(centers[:, 1].max())) + pad, spec.height)
+        box = draw_ball(frame, spec, centers)
         visible = 0.0
-        if x1 > x0 and y1 > y0:
-            patch = frame[y0:y1, x0:x1]
-            mixed = np.zeros_like(patch)
-            for c in centers:
-                color, alpha = _ball_layer(spec, c, x0, y0, x1 - x0, y1 - y0)
-                mixed += patch * (1 - alpha[..., None]) + color * alpha[..., None]
-            frame[y0:y1, x0:x1] = mixed / len(centers)
-            _, alpha = _ball_layer(spec, centers[mid], x0, y0, x1 - x0, y1 - y0)
+        if box is not None:
+            x0, y0, x1, y1 = box
+            _, alpha = ball_layer(spec, centers[mid], x0, y0, x1 - x0, y1 - y0)
             seen = alpha * (1.0 - front_alpha[y0:y1, x0:x1])
             visible = float(seen.sum() / (math.pi * r * r))
         a = front_alpha[..., None]

@@ -297,7 +297,8 @@ def test_a_find_that_a_later_one_explains_is_dropped(seed, monkeypatch):
     monkeypatch.setattr(selection, "_likelihood_ratio", recorded)
     scene, truth, obs = _tilted_roll(seed)
     found = smooth(obs, scene, "bounce-global")
-    assert tests[0] == (("drag",), True)  # the forward pass did take drag
+    # the restitution is the scene's (tested first, not taken); the forward pass did take drag
+    assert tests[:2] == [(("restitution",), False), (("drag",), True)]
     assert tests[-1] == (("floor_height", "floor_tilt", "drag"), False)
     by_name = {p.name: p for p in found.parameters}
     assert set(by_name) == {"floor_height", "floor_tilt"}

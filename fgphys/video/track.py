@@ -168,6 +168,8 @@ def find_ball(video, scene: Scene, progress: Progress | None, source: str,
     if not np.isfinite(moving.uv_px[:, 0]).any():
         raise InputError("track.first_bbox not given, and nothing ball-sized moves in the "
                          "video: draw the box", str(video))
+    if not scene.camera.pinhole and scene.camera.px_per_m is None:
+        scale_from_ball(moving.radius_px, scene.radius, source)  # the scene's error, as is
     # the ball may be in view for a few frames of many in which other things move
     wide = replace(scene, estimator=replace(scene.estimator, ransac_min_inliers=MIN_FOUND_FRAMES))
     try:

@@ -337,6 +337,8 @@ px_per_m = 200.0
     (TRACK_SCENE.replace('"planar"', '"pinhole"') + "[track]\nfirst_bbox = [1, 1, 9, 9]\n", (),
      "unknown key 'camera.origin_px'"),  # a planar camera's keys on a pinhole one
     (TRACK_SCENE.replace("[0.0, -9.81]", "[0.0, 0.0, -9.81]"), (), "world.gravity needs 2"),
+    (TRACK_SCENE.replace("radius = 0.1\n", "").replace("px_per_m = 200.0\n", ""), (),
+     "camera.px_per_m is missing and so is ball.radius"),  # no box either: found, not scaled
     (None, ("--model", "kalman"), "unknown model 'kalman'"),
     (None, ("--params-out", "p.json"), "--params-out"),
 ])

@@ -56,6 +56,29 @@ first_bbox = [{int(u0) - 15}, {int(v0) - 15}, 30, 30]
     return scene, truth, camera
 
 
+def _bound(scene, truth, camera) -> float:
+    """The Cramer-Rao bound on the RMS 3D error of bounce-global from the rendered pixels."""
+    anchor = np.r_[truth.p_world[0], truth.v_world[0]]
+    exact = make_model("bounce-global", scene).dynamics
+    return float(np.sqrt(global_crb_mse(exact, anchor, truth.t_s, np.ones(len(truth.t_s), bool),
+                                        ROUNDING_PX, measure=Pixels((camera,)),
+                                        which=np.zeros(len(truth.t_s), dtype=int))))
+
+
+def test_without_a_box_the_ball_is_found_moving_in_perspective_too(tmp_path):
+    scene, truth, camera = _render(tmp_path)
+    text = (tmp_path / "scene.toml").read_text()
+    (tmp_path / "scene.toml").write_text(text[:text.index("[track]")])
+    done = run("track", tmp_path / "clip.mp4", "--config", tmp_path / "scene.toml", "--model",
+               "bounce-global", "--out", tmp_path / "est.csv")
+    assert done.returncode == 0, done.stderr
+    assert "track.first_bbox not given: the ball found moving" in done.stderr
+    rows = list(csv.DictReader(open(tmp_path / "est.csv")))
+    p = np.array([[float(r[a]) for a in "xyz"] for r in rows])
+    error = np.sqrt(np.mean(np.sum((p - truth.p_world) ** 2, axis=1)))
+    assert error < 1.5 * _bound(scene, truth, camera), error
+
+
 def test_monocular_video_gives_the_3d_trajectory(tmp_path):
     scene, truth, camera = _render(tmp_path)
     done = run("track", tmp_path / "clip.mp4", "--config", tmp_path / "scene.toml", "--model",
@@ -67,11 +90,7 @@ def test_monocular_video_gives_the_3d_trajectory(tmp_path):
     p = np.array([[float(r[a]) for a in "xyz"] for r in rows])
     uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
     np.testing.assert_allclose(uv, camera.project(p), atol=1e-6)  # u,v is the 3D estimate's
-    anchor = np.r_[truth.p_world[0], truth.v_world[0]]
-    exact = make_model("bounce-global", scene).dynamics
-    bound = np.sqrt(global_crb_mse(exact, anchor, truth.t_s, np.ones(len(truth.t_s), bool),
-                                   ROUNDING_PX, measure=Pixels((camera,)),
-                                   which=np.zeros(len(truth.t_s), dtype=int)))
+    bound = _bound(scene, truth, camera)
     error = np.sqrt(np.mean(np.sum((p - truth.p_world) ** 2, axis=1)))
     # within 1.5x the bound, as for pixels given (the detector adds the codec's blur and
     # its colour model to the rounding; measured: 1.77 mm against a bound of 1.80 mm)

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from fgphys.errors import InputError
-from fgphys.video.motion import moving_fraction
+from fgphys.video.motion import principal_radii
 
 H_RANGE = (0, 180)  # OpenCV's 8-bit hue
 S_RANGE = (0, 256)
@@ -171,8 +171,6 @@ def learn_ball_in(frames_bgr, bboxes, settings: DetectorSettings = DetectorSetti
     # window is compared with.
     histogram = np.mean([_histogram(hsv, settings, mask) for hsv, mask in zip(hsvs, blobs)
                          if mask is not None], axis=0).astype(np.float32)
-    total = float(histogram.sum())
-    histogram = histogram / total if total > 0 else histogram
     reach = _window(radius) // 2
     cu, cv_ = int(round(center[0])), int(round(center[1]))
     bp = _backproject(hsvs[0], lut)
@@ -211,9 +209,7 @@ def _blob_size(mask: np.ndarray, bbox) -> tuple[float, tuple[float, float]]:
     smaller principal variance gives the radius. (The blob's holes, such as a highlight,
     are filled.)"""
     moments = cv2.moments(mask, binaryImage=True)
-    mu20, mu02, mu11 = (moments[k] / moments["m00"] for k in ("mu20", "mu02", "mu11"))
-    smallest = 0.5 * (mu20 + mu02) - math.sqrt(0.25 * (mu20 - mu02) ** 2 + mu11 ** 2)
-    radius = max(2.0 * math.sqrt(max(smallest, 0.0)), 1.5)
+    radius = max(principal_radii(moments)[0], 1.5)
     return radius, (moments["m10"] / moments["m00"], moments["m01"] / moments["m00"])
 
 
@@ -395,6 +391,18 @@ def _disc(r: float) -> np.ndarray:
     reach = int(math.ceil(r))
     ys, xs = np.mgrid[-reach:reach + 1, -reach:reach + 1]
     return ((xs * xs + ys * ys) <= r * r).astype(np.uint8) * 255
+
+
+def moving_fraction(mask: np.ndarray, uv_px: np.ndarray, radius_px: float) -> np.ndarray:
+    """(k,) the fraction of the disc of `radius_px` at each of `uv_px` (k, 2) that the
+    foreground mask (fgphys.video.motion) marks moving; 0 off the frame."""
+    disc = _disc(radius_px)
+    out = np.zeros(len(uv_px))
+    for i, (u, v) in enumerate(np.asarray(uv_px, dtype=float).reshape(-1, 2)):
+        patch, inside = _patch(mask, disc, u, v)
+        if patch is not None:
+            out[i] = float((patch[inside > 0] > 0).mean())
+    return out
 
 
 def _patch(hsv, disc, u, v):

@@ -1,7 +1,7 @@
 """What moves in a video: OpenCV's MOG2 background subtractor gives each frame a foreground
 mask, and its ball-sized blobs are candidate balls (`blobs`), found without any model of the
-ball's colour. Where a colour model exists (fgphys.video.detect), the mask weighs its
-candidates instead (`moving_fraction`): a static ball-coloured shape (a logo, a painted
+ball's colour. Where a colour model exists (fgphys.video.detect), the mask also weighs its
+candidates by how much of each moves: a static ball-coloured shape (a logo, a painted
 ball) is background within a few frames and loses to the ball that moves. A ball at rest
 joins the background too, after MOG2's history; its colour match then carries it alone."""
 
@@ -79,10 +79,7 @@ def blobs(mask: np.ndarray, settings: MotionSettings = MotionSettings(),
         # eight radii long: an area test before the moments' axes saves most of the work
         if area < math.pi * low * low * 0.5 or area > 8.0 * math.pi * high * high:
             continue
-        mu20, mu02, mu11 = (moments[k] / area for k in ("mu20", "mu02", "mu11"))
-        spread = math.sqrt(0.25 * (mu20 - mu02) ** 2 + mu11 ** 2)
-        small, large = 0.5 * (mu20 + mu02) - spread, 0.5 * (mu20 + mu02) + spread
-        r_small, r_large = 2.0 * math.sqrt(max(small, 0.0)), 2.0 * math.sqrt(max(large, 0.0))
+        r_small, r_large = principal_radii(moments)
         if not low <= r_small <= high or r_large > 4.0 * max(r_small, 1.0) + r_small:
             continue
         fill = min(area / (math.pi * max(r_small * r_large, 1e-9)), 1.0)
@@ -95,19 +92,11 @@ def blobs(mask: np.ndarray, settings: MotionSettings = MotionSettings(),
     return Blobs(table[:, :2], table[:, 2], table[:, 3])
 
 
-def moving_fraction(mask: np.ndarray, uv_px: np.ndarray, radius_px: float) -> np.ndarray:
-    """(k,) the fraction of each ball-sized disc at `uv_px` (k, 2) that the mask marks moving."""
-    height, width = mask.shape
-    reach = int(math.ceil(radius_px))
-    ys, xs = np.mgrid[-reach:reach + 1, -reach:reach + 1]
-    disc = xs * xs + ys * ys <= radius_px * radius_px
-    out = np.zeros(len(uv_px))
-    for i, (u, v) in enumerate(np.asarray(uv_px, dtype=float).reshape(-1, 2)):
-        cu, cv_ = int(round(u)), int(round(v))
-        x0, y0, x1, y1 = cu - reach, cv_ - reach, cu + reach + 1, cv_ + reach + 1
-        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
-        if cx1 <= cx0 or cy1 <= cy0:
-            continue
-        inside = disc[cy0 - y0:cy1 - y0, cx0 - x0:cx1 - x0]
-        out[i] = float((mask[cy0:cy1, cx0:cx1][inside] > 0).mean())
-    return out
+def principal_radii(moments: dict) -> tuple[float, float]:
+    """Twice the square roots of a region's principal second moments (cv2.moments): a
+    uniform disc of radius r has variance r^2/4 along any axis, so both are r for a disc;
+    motion blur stretches the larger only."""
+    mu20, mu02, mu11 = (moments[k] / moments["m00"] for k in ("mu20", "mu02", "mu11"))
+    spread = math.sqrt(0.25 * (mu20 - mu02) ** 2 + mu11 ** 2)
+    small, large = 0.5 * (mu20 + mu02) - spread, 0.5 * (mu20 + mu02) + spread
+    return 2.0 * math.sqrt(max(small, 0.0)), 2.0 * math.sqrt(max(large, 0.0))

@@ -11,8 +11,8 @@ import pytest
 
 from fgphys.io.scene import load_scene
 from fgphys.study.render import Distractor, SequenceSpec, first_bbox, render_frames
-from fgphys.video.detect import detect, learn_ball
-from fgphys.video.motion import MotionDetector, MotionSettings, blobs, moving_fraction
+from fgphys.video.detect import detect, learn_ball, moving_fraction
+from fgphys.video.motion import MotionDetector, MotionSettings, blobs
 from fgphys.video.track import find_ball, track
 
 

@@ -53,8 +53,9 @@ class _Test:
 def with_detected(problem: Problem, scene: Scene, seeder: Problem, want_covariances: bool,
                   fit: Fit) -> Detected:
     """The scene and its fit, with each of `problem.model.detectable` (in turn: the
-    restitution, drag, then the floor's tilt and height) estimated as well where freeing it explains the data
-    significantly better than its configured value does; `fit` as it is where none does."""
+    restitution, drag, then the floor's tilt and height) estimated as well where freeing it
+    explains the data significantly better than its configured value does; `fit` as it is
+    where none does."""
     model = base = problem.model
     base_scene, found = scene, []
     for param in base.detectable:

@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     smooth.add_argument("--out", required=True, help="EST.csv to write")
     smooth.add_argument("--rrd", nargs="?", const="", help=RRD_HELP)
     smooth.add_argument("--params-out", help="estimated physical parameters (JSON)")
+    smooth.add_argument("--objects", help="N or auto: rows sharing a time are N objects' "
+                        "detections or clutter (default [track] objects, else 1: "
+                        "alternatives for one ball)")
     smooth.set_defaults(run=_smooth)
 
     _add_stream_parser(sub)
@@ -136,9 +139,13 @@ def _smooth(args) -> int:
     from fgphys.estimate.smoother import smooth
     from fgphys.io.estimate_csv import write_estimate
     from fgphys.io.observations import read_observations
-    from fgphys.io.scene import load_scene
+    from fgphys.io.scene import load_scene, parse_objects
 
     scene = load_scene(args.config)
+    objects = scene.track.objects if args.objects is None else \
+        parse_objects(args.objects, "--objects", "command line")
+    if objects != 1:
+        return _smooth_objects(args, scene, objects)
     _check_params_out(args, scene)
     check_output_path(args.out)
     rrd = _rrd_path(args)
@@ -163,6 +170,36 @@ def _smooth(args) -> int:
     print(f"{args.model}: {len(result.t_s)} times, {inliers} of {observed} observed times "
           f"inliers{noise}{sims}{_spin_note(result, scene)} -> {args.out}", file=sys.stderr)
     _print_breaks(result)
+    _print_log(rrd)
+    return 0
+
+
+def _smooth_objects(args, scene, objects: int | None) -> int:
+    """`smooth --objects N|auto`: the detections associated into objects, each smoothed."""
+    from fgphys.estimate.objects import smooth_objects
+    from fgphys.io.estimate_csv import write_objects_estimate
+    from fgphys.io.observations import read_observations
+
+    if args.params_out:
+        raise InputError("--params-out: one object's parameters; not with --objects")
+    check_output_path(args.out)
+    rrd = _rrd_path(args)
+    obs = read_observations(args.observations, scene)
+    result = smooth_objects(obs, scene, args.model, objects, covariances=True)
+    if rrd:
+        from fgphys.rerun_log import RunLog
+
+        with RunLog(rrd, scene.dim) as log:
+            log.log_observations(obs)
+            log.log_objects(obs, result)
+    write_objects_estimate(args.out, result)
+    for obj in result.objects:
+        est = obj.estimate
+        print(f"object {obj.id}: t {est.t_s[0]:.4g}-{est.t_s[-1]:.4g} s, "
+              f"{int((est.inlier == 1.0).sum())} of {len(obj.rows)} detections inliers",
+              file=sys.stderr)
+    print(f"{args.model}: {len(result.objects)} objects, {len(result.clutter_rows)} detections "
+          f"left as clutter -> {args.out}", file=sys.stderr)
     _print_log(rrd)
     return 0
 

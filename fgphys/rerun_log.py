@@ -52,6 +52,9 @@ ORIENTATION_BOX_M = (0.3, 0.15, 0.05)
 OBS_COLOR = (160, 160, 160)
 INLIER_COLOR = (230, 60, 60)
 OUTLIER_COLOR = (90, 90, 90)
+# several objects: one colour each, by id (cycled past the last)
+OBJECT_COLORS = ((230, 60, 60), (60, 140, 230), (60, 190, 90), (240, 170, 30), (170, 80, 220),
+                 (30, 200, 200), (240, 110, 180), (140, 140, 40))
 MODEL_COLORS = {
     "none": (200, 200, 200), "cd": (255, 170, 0), "cv": (180, 80, 255),
     "ballistic": (0, 200, 255), "bounce-local": (60, 120, 255), "bounce-global": (20, 40, 200),
@@ -152,6 +155,29 @@ class RunLog:
         self._log_states(base, result, color)
         self._log_costs(name, result, color)
         self._log_notes(name, result)
+
+    def log_objects(self, obs, result) -> None:
+        """Several objects (fgphys.estimate.objects): each in its own colour, labelled with
+        its id (its estimate, the detections it took, its position over time); the
+        detections no object took, as clutter."""
+        times = np.unique(obs.t_s)
+        self._seen(result.model)
+        for obj in result.objects:
+            color = OBJECT_COLORS[obj.id % len(OBJECT_COLORS)]
+            base, label = f"world/objects/{obj.id}", f"id {obj.id}"
+            est = obj.estimate
+            self.rec.log(f"{base}/estimate", self._strips([est.p_world], colors=color,
+                                                          labels=[label]), static=True)
+            self.rec.log(f"{base}/detections", self._points(obs.p_world[obj.rows], colors=color,
+                                                            radii=0.004), static=True)
+            for k, t in zip(np.searchsorted(times, est.t_s), est.t_s):
+                self._at(int(k), float(t))
+                p = est.p_world[np.searchsorted(est.t_s, t)]
+                self.rec.log(f"{base}/position", self._points(p, colors=color, radii=0.02,
+                                                              labels=[label]))
+            self.rec.reset_time()
+        self.rec.log("world/objects/clutter", self._points(obs.p_world[result.clutter_rows],
+                                                           colors=OUTLIER_COLOR), static=True)
 
     def _log_observations_used(self, base: str, obs, result) -> None:
         """The inliers and outliers, and RANSAC's sample and hypothesis."""

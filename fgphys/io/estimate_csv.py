@@ -54,6 +54,18 @@ def estimate_rows(result) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def write_objects_estimate(path: str | Path, result) -> None:
+    """Several objects' EST.csv (fgphys.estimate.objects): the columns of one object's with
+    the object's `id` after `t`, one row per time per object alive then, by time and id."""
+    rows = []
+    for obj in result.objects:
+        header, own = estimate_rows(obj.estimate)
+        rows += [(float(obj.estimate.t_s[k]), obj.id, [row[0], str(obj.id), *row[1:]])
+                 for k, row in enumerate(own)]
+    rows.sort(key=lambda r: (r[0], r[1]))
+    write_text_atomic(path, csv_text([header[0], "id", *header[1:]], [r[2] for r in rows]))
+
+
 def pixel_columns(names) -> list[str]:
     """`u,v` for one camera; `u_NAME,v_NAME` for each of several."""
     if len(names) == 1:

@@ -27,10 +27,14 @@ class Box:
 
 @dataclass(frozen=True)
 class TrackSettings:
-    """`[track]`: where the ball is in one frame of a video, if the user says."""
+    """`[track]`: where the ball is in one frame of a video, if the user says; how many
+    objects the observations hold."""
 
     first_bbox: tuple[float, float, float, float] | None = None  # x, y, w, h in pixels
     bbox_frame: int = 0  # the frame the box is drawn on
+    # rows sharing a time are this many objects' detections (or clutter); None: found
+    # ("auto"); 1: they are alternatives for one ball
+    objects: int | None = 1
 
 
 @dataclass(frozen=True)
@@ -86,7 +90,7 @@ _WORLD_KEYS = {"gravity", "floor_height", "floor_tilt", "box"}
 _BALL_KEYS = {"radius", "mass", "restitution", "tangential_restitution", "linear_damping",
               "friction", "drag", "magnus", "spin", "inertia"}
 _BOX_KEYS = {"center", "half_extents", "restitution"}
-_TRACK_KEYS = {"first_bbox", "bbox_frame"}
+_TRACK_KEYS = {"first_bbox", "bbox_frame", "objects"}
 _TOP_KEYS = {"world", "ball", "camera", "cameras", "track", "estimator"}
 
 
@@ -220,7 +224,20 @@ def _track(table: dict, source: str) -> TrackSettings:
     if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
         raise InputError(f"track.bbox_frame: expected a frame index (0 or more), got "
                          f"{frame!r}", source)
-    return TrackSettings(bbox, frame)
+    return TrackSettings(bbox, frame, parse_objects(table.get("objects", 1), "track.objects",
+                                                    source))
+
+
+def parse_objects(value, what: str = "--objects", source: str = "scene") -> int | None:
+    """How many objects: a positive whole number, or "auto" (None: found from the data)."""
+    if isinstance(value, str) and value.strip() == "auto":
+        return None
+    if isinstance(value, str) and value.strip().isdigit():
+        value = int(value.strip())
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InputError(f"{what}: expected a positive whole number or \"auto\", got "
+                         f"{value!r}", source)
+    return value
 
 
 _INT_SETTINGS = {"ransac_iterations", "ransac_min_inliers", "seed", "max_iterations"}

@@ -1,0 +1,58 @@
+"""Tracklets chained into objects with one identity each, across the gaps the frame-to-frame
+step cannot bridge (a ball unseen near its apex, or in a hand): each tracklet's end is
+extrapolated with gravity (fgphys.associate.tracklets.predict) from its last
+join_fit_points points (its flight) and from its last two (a catch) to the first time of
+every tracklet that starts after it, within max_gap_s; ends and starts are paired one to
+one by the Hungarian method on the smaller miss, within join_gate_m plus what the largest
+unmodelled acceleration adds over the gap. The number of
+objects, where given, keeps the chains with the most detections; `auto` keeps those with
+at least min_detections."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from fgphys.associate.tracklets import AssociationSettings, Tracklet, predict
+
+NOT_JOINED = 1e6
+
+
+def chains(tracklets: list[Tracklet], p_world: np.ndarray, gravity: np.ndarray,
+           settings: AssociationSettings = AssociationSettings()) -> list[list[int]]:
+    """Each object's observation rows, in time order; objects in order of first time."""
+    g = np.asarray(gravity, dtype=float)
+    n = len(tracklets)
+    miss = np.full((n, n), np.inf)
+    for i, end in enumerate(tracklets):
+        for j, later in enumerate(tracklets):
+            gap = later.times[0] - end.times[-1]
+            if not 0.0 < gap <= settings.max_gap_s:
+                continue
+            # the flight's fit, or the last two points' where a hand caught it
+            reached = [predict(np.asarray(end.times[-k:]), p_world[end.rows[-k:]],
+                               later.times[0], g) for k in (settings.join_fit_points, 2)]
+            distance = min(float(np.linalg.norm(r - p_world[later.rows[0]])) for r in reached)
+            if distance < settings.join_gate_m + 0.5 * settings.max_accel_m_s2 * gap ** 2:
+                miss[i, j] = distance
+    successor = {}
+    if n:
+        pairs = linear_sum_assignment(np.where(np.isfinite(miss), miss, NOT_JOINED))
+        successor = {int(i): int(j) for i, j in zip(*pairs) if np.isfinite(miss[i, j])}
+    out = []
+    for i in sorted(set(range(n)) - set(successor.values()), key=lambda i: tracklets[i].times[0]):
+        rows = list(tracklets[i].rows)
+        while i in successor:
+            i = successor[i]
+            rows += tracklets[i].rows
+        out.append(rows)
+    return out
+
+
+def kept(objects: list[list[int]], count: int | None, min_detections: int) -> list[list[int]]:
+    """The objects to report: the `count` with the most detections (count given), or those
+    with at least min_detections (count None, `auto`); in order of first detection."""
+    if count is None:
+        return [rows for rows in objects if len(rows) >= min_detections]
+    ranked = sorted(range(len(objects)), key=lambda i: (-len(objects[i]), i))[:count]
+    return [objects[i] for i in sorted(ranked)]

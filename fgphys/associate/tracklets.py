@@ -1,14 +1,14 @@
 """Detections of several objects, without identities, linked frame to frame into tracklets
 by physics. Each tracklet's next position is predicted with gravity known (the points less
 gravity's drift fitted at constant velocity), from its last few points (exact in flight, the
-noise averaged) and from its last two (no lag where a hand pushes it); at each time the detections are assigned to the predictions by the
-Hungarian method on the smaller miss, within the gate (wider by what the largest
-unmodelled acceleration adds over the horizon), established tracklets first, then, among what is left,
-one-point tracklets within a ball's reach (max_speed x the step); a detection left over
-starts a tracklet. A tracklet unmatched for longer than coast_s ends: the identities step
-(fgphys.associate.identities) joins tracklets across longer gaps with the whole flight's
-physics. Clutter seldom gets past two points: a third point must agree with the first two's
-prediction within the gate."""
+noise averaged) or, where that misses, from its last two (no lag where a hand pushes it).
+At each time the detections are assigned to the predictions by the Hungarian method within
+the gate (wider by what the largest unmodelled acceleration adds over the horizon),
+established tracklets first, then, among what is left, one-point tracklets within a ball's
+reach (max_speed x the step); a detection left over starts a tracklet. A tracklet unmatched
+for longer than coast_s ends: the identities step (fgphys.associate.identities) joins
+tracklets across longer gaps with the whole flight's physics. Clutter seldom gets past two
+points: a third point must agree with the first two's prediction within the gate."""
 
 from __future__ import annotations
 
@@ -69,12 +69,12 @@ def link(t_s: np.ndarray, p_world: np.ndarray, gravity: np.ndarray,
         step = 0.0 if previous_t is None else t - previous_t
         previous_t = t
         free = list(rows)
+        active = [i for i in active if t - tracklets[i].times[-1] <= settings.coast_s]
         established = [i for i in active if len(tracklets[i].rows) > 1]
         newborn = [i for i in active if len(tracklets[i].rows) == 1]
         free = _assign(tracklets, established, free, t, p_world, g, settings)
         free = _assign(tracklets, newborn, free, t, p_world, g, settings,
                        reach=settings.max_speed_m_s * max(step, 1e-9))
-        active = [i for i in active if t - tracklets[i].times[-1] <= settings.coast_s]
         for row in free:
             tracklets.append(Tracklet([int(row)], [float(t)]))
             active.append(len(tracklets) - 1)
@@ -97,10 +97,10 @@ def _assign(tracklets, which: list[int], free: list[int], t: float, p_world, g,
             cost[a] = np.linalg.norm(z - p_world[tr.rows[-1]], axis=1)
             gate[a] = reach
             continue
-        misses = [np.linalg.norm(z - predict(np.asarray(tr.times[-k:]), p_world[tr.rows[-k:]],
-                                             t, g), axis=1)
-                  for k in {settings.fit_points, 2}]
-        cost[a] = np.minimum.reduce(misses)
+        flight, push = (np.linalg.norm(z - predict(np.asarray(tr.times[-k:]),
+                                                   p_world[tr.rows[-k:]], t, g), axis=1)
+                        for k in (settings.fit_points, 2))
+        cost[a] = np.where(flight < settings.gate_m, flight, push)
         horizon = t - tr.times[-1]
         gate[a] = settings.gate_m + 0.5 * settings.max_accel_m_s2 * horizon ** 2
     inside = cost < gate

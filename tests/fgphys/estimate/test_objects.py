@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+
+from fgphys.errors import InputError
+from fgphys.estimate.objects import smooth_objects
+from fgphys.io.observations import Observations
+from fgphys.io.scene import Scene, decode_scene, parse_objects
+from tests.fgphys.associate.cases import detections, five_balls
+
+SIGMA_M = 0.005
+
+
+def _scene() -> Scene:
+    return decode_scene(b"[world]\ngravity = [0.0, 0.0, -9.81]\n\n[ball]\nradius = 0.03\n")
+
+
+def test_five_balls_in_clutter_each_within_its_bound():
+    t, truth = five_balls(4)
+    t_s, p, truth_id = detections(t, truth, seed=4, sigma_m=SIGMA_M)
+    obs = Observations(t_s, p, np.ones(len(t_s)))
+    result = smooth_objects(obs, _scene(), "bounce-global", 5)
+    assert [o.id for o in result.objects] == [0, 1, 2, 3, 4]
+    for obj in result.objects:
+        ball = truth_id[obj.rows[0]]
+        assert np.all(truth_id[obj.rows] == ball)
+        k = np.searchsorted(t, obj.estimate.t_s)
+        error = obj.estimate.p_world - truth[k, ball]
+        rms = np.sqrt(np.mean(np.sum(error ** 2, axis=1)))
+        # With gravity known a free flight is a straight line per axis once gravity's drift
+        # is taken out: two coefficients per axis fitted to n detections at sigma, whose
+        # Cramer-Rao bound on the mean squared error over the flight's times is sigma^2 2/n
+        # per axis, 6 sigma^2 / n in all. The error's square is then about chi^2 with 6
+        # degrees of freedom over its mean: twice the bound's root (4x the mean square) is
+        # passed by chance once in 2,000; the raw detections (sqrt(3) sigma) are 5x it.
+        n = len(obj.rows)
+        assert rms < 2.0 * SIGMA_M * np.sqrt(6.0 / n), (ball, rms)
+        assert np.sum(obj.estimate.inlier == 1.0) >= n - 2
+    assert set(truth_id[result.clutter_rows]) <= {-1}
+
+
+def test_auto_finds_the_number():
+    t, truth = five_balls(6)
+    t_s, p, _ = detections(t, truth, seed=6)
+    result = smooth_objects(Observations(t_s, p, np.ones(len(t_s))), _scene(), "cv", None)
+    assert len(result.objects) == 5
+
+
+@pytest.mark.parametrize("value", [0, -1, "x", "2.5", True, 1.5])
+def test_objects_must_be_a_positive_whole_number_or_auto(value):
+    with pytest.raises(InputError):
+        parse_objects(value)
+
+
+def test_objects_parsed():
+    assert parse_objects("auto") is None and parse_objects("3") == 3 and parse_objects(2) == 2

@@ -26,6 +26,9 @@ Keys (also printed as a table):
 - recording_scaling_2x: the real hand-throws recording (21 s at 300 Hz, cut into flight,
   floor and held segments by `held_model`) twice over, end to end, over it once (2:
   linear), the single run timed before and after the double; recording_whole_s, its time.
+- juggling_5_balls_s: the juggling robot's 8 s (fgphys.study.juggling: five balls, 60 Hz,
+  clutter) associated and smoothed, model cv, end to end (the issue's target: under 30 s);
+  juggling_vs_known_ids: that over smoothing the same objects with their true detections.
 - detect_fps_640x480: colour-histogram detection on one core, frames per second, beside a
   plain cvtColor + calcBackProject loop over the same frames.
 """
@@ -394,6 +397,31 @@ def recording_scaling():
             "recording_segments": len(result.segments)}
 
 
+def juggling():
+    """Several objects: the juggling study's detections associated and smoothed, over the
+    same objects smoothed from their true detections (the association's cost)."""
+    from fgphys.estimate.objects import smooth_objects
+    from fgphys.io.scene import load_scene
+    from fgphys.study.juggling import DEFAULT_CSV, load_markers, observations, stitch
+
+    if not DEFAULT_CSV.exists():
+        return {"juggling_5_balls_s": None}
+    scene = load_scene(Path(__file__).resolve().parents[1] / "examples" / "juggling.toml")
+    frame, p = load_markers()
+    obs = observations(stitch(frame, p), frame, p, seed=0)
+    detections = Observations(obs.t_s, obs.p_world, np.ones(len(obs.t_s)))
+    start = time.perf_counter()
+    result = smooth_objects(detections, scene, "cv", 5)
+    whole_s = time.perf_counter() - start
+    start = time.perf_counter()
+    for ball in range(obs.truth.shape[1]):
+        rows = np.flatnonzero(obs.truth_id == ball)
+        smooth(Observations(obs.t_s[rows], obs.p_world[rows], np.ones(len(rows))), scene, "cv")
+    known_s = time.perf_counter() - start
+    return {"juggling_5_balls_s": whole_s, "juggling_vs_known_ids": whole_s / known_s,
+            "juggling_objects": len(result.objects)}
+
+
 def detection(repeats: int):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_detect import measure  # the front end's own benchmark
@@ -416,6 +444,7 @@ def main(argv=None) -> int:
                       ("stream", lambda: stream_steps(600 if args.quick else 3000)),
                       ("monocular flight", lambda: monocular_flight(2 if args.quick else 5)),
                       ("a whole recording", recording_scaling),
+                      ("several objects", juggling),
                       ("detection", lambda: detection(2 if args.quick else 5))):
         print(f"... {what}", file=sys.stderr, flush=True)
         results.update(run())

@@ -11,7 +11,7 @@ from fgphys.errors import InputError
 EXTRAS = {
     "figures": ("matplotlib",),  # plots: fgphys score --plot, the reproduction scripts
     "cluster": ("distributed",),  # smooth-batch --scheduler: a Dask cluster
-    "study": ("filterpy",),  # the studies' peers: scripts/evaluate_stream.py
+    "study": ("filterpy", "stonesoup"),  # the studies' peers: evaluate_stream.py, evaluate_juggling.py
 }
 
 

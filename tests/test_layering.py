@@ -23,11 +23,15 @@ LAYERS = {
     "factors": set(),
     "fgphys.errors": set(),
     "fgphys.io": {"fgphys.errors"},
-    "fgphys.estimate": {"fgphys.errors", "fgphys.io", "factors"},
-    "fgphys.video": {"fgphys.errors", "fgphys.io", "fgphys.estimate", "factors"},
-    "fgphys.study": {"fgphys.errors", "fgphys.io", "fgphys.estimate", "fgphys.video", "factors"},
+    "fgphys.associate": set(),
+    "fgphys.estimate": {"fgphys.errors", "fgphys.io", "fgphys.associate", "factors"},
+    "fgphys.video": {"fgphys.errors", "fgphys.io", "fgphys.associate", "fgphys.estimate",
+                     "factors"},
+    "fgphys.study": {"fgphys.errors", "fgphys.io", "fgphys.associate", "fgphys.estimate",
+                     "fgphys.video", "factors"},
 }
-FRONT = {"fgphys.errors", "fgphys.io", "fgphys.estimate", "fgphys.video", "fgphys.study",
+FRONT = {"fgphys.errors", "fgphys.io", "fgphys.associate", "fgphys.estimate", "fgphys.video",
+         "fgphys.study",
          "fgphys.extras", "fgphys.progress", "fgphys.rerun_log", "fgphys.demo", "fgphys.stream",
          "fgphys.score", "fgphys.batch", "fgphys.cli", "fgphys", "factors"}
 # distributions whose import name differs from their name on PyPI

@@ -23,14 +23,15 @@ from fgphys.io.scene import Scene, rotated
 DEFAULT_PRIOR_SIGMA = {"restitution": 0.3, "drag": 0.5, "floor_height": 0.5,
                        "floor_tilt": 0.1, "px_per_m": 0.3, "gravity_direction": 0.1,
                        "spin": 500.0, "tangential_restitution": 0.2, "friction": 0.3,
-                       "magnus": 0.01}
+                       "magnus": 0.01, "gravity_magnitude": 0.5}
 UNITS = {"restitution": "", "drag": "1/m", "floor_height": "m", "floor_tilt": "rad",
          "px_per_m": "px/m", "gravity_direction": "rad", "spin": "rad/s",
-         "tangential_restitution": "", "friction": "", "magnus": ""}
+         "tangential_restitution": "", "friction": "", "magnus": "", "gravity_magnitude": "m/s^2"}
 # What scene_at clips theta to (px_per_m in units of its configured value)
 # friction is held above zero: at zero a bounce has no friction and the ball no spin state
 BOUNDS = {"restitution": (0.0, 1.5), "tangential_restitution": (0.0, 1.5), "drag": (0.0, np.inf),
-          "px_per_m": (1e-3, np.inf), "friction": (1e-6, np.inf), "magnus": (0.0, np.inf)}
+          "px_per_m": (1e-3, np.inf), "friction": (1e-6, np.inf), "magnus": (0.0, np.inf),
+          "gravity_magnitude": (1e-3, np.inf)}
 _NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt", "tangential_restitution", "friction"}
 # Parameters that only act at a contact: a free-flight step does not depend on them, so it
 # can stay a native linear factor while they are estimated.
@@ -127,6 +128,8 @@ def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, 
         return (scene.friction,)
     if param == "magnus":
         return (scene.magnus,)
+    if param == "gravity_magnitude":
+        return (float(np.linalg.norm(scene.gravity)),)
     return (px_cfg,)
 
 
@@ -162,6 +165,12 @@ def scene_at(scene: Scene, theta: np.ndarray, px_cfg: float | None = None) -> Sc
         # floor_tilt is relative to gravity's direction: the floor turns with it
         angles = tuple(float(a) for a in values["gravity_direction"])
         changes["gravity"] = tuple(rotated(scene.gravity, angles))
+    if "gravity_magnitude" in values:
+        # the acceleration of free flight as measured (a recording's scale, drag's mean
+        # effect), along gravity's direction (turned, if that is estimated too)
+        g = np.asarray(changes.get("gravity", scene.gravity), dtype=float)
+        magnitude = max(float(values["gravity_magnitude"][0]), BOUNDS["gravity_magnitude"][0])
+        changes["gravity"] = tuple(g * (magnitude / np.linalg.norm(g)))
     out = replace(scene, **changes)
     if "px_per_m" in values:
         scale = float(values["px_per_m"][0]) / px_cfg  # observed units per true metre

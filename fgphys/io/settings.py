@@ -9,7 +9,8 @@ KERNELS = ("none", "huber", "cauchy", "tukey", "geman_mcclure", "dcs")
 DYNAMICS_NOISE = ("adaptive", "paper")
 # what `estimate` may name (see fgphys.estimate.physical)
 PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
-              "gravity_direction", "spin", "tangential_restitution", "friction", "magnus")
+              "gravity_direction", "spin", "tangential_restitution", "friction", "magnus",
+              "gravity_magnitude")
 # What `detect` may name: (the parameters freed on both sides of its test, those tested).
 # A tilt turns the floor about the point under the world's origin, so a floor tilted about
 # any other point is a tilt and a height; the tilt is tested with the height free on both

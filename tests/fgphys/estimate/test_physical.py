@@ -174,3 +174,29 @@ def test_camera_scale_and_roll_recovered_from_gravity(seed):
     reach = np.sqrt(np.mean(np.sum(seen ** 2, axis=1)))
     bound = 3.0 * got["px_per_m"][1] / 120.0 * reach + 0.005 / 1.2
     assert np.sqrt(np.mean(np.sum((result.p_world - seen) ** 2, axis=1))) < bound
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_free_flight_acceleration_recovered(seed):
+    """A flight whose measured acceleration is 9.55 m/s^2, 2 degrees off the scene's
+    vertical (a recording's scale and its axes' tilt): gravity_magnitude and
+    gravity_direction give both back within 3 sigma, and the trajectory comes within 1.5x
+    the noise's Cramer-Rao level (9 coefficients, the start's position and velocity and the
+    acceleration, from n points: sigma sqrt(9 / n) in 3D)."""
+    from fgphys.io.scene import Scene, rotated
+
+    rng = np.random.default_rng(seed)
+    tilt = (np.radians(2.0), 0.0)
+    true = Scene(gravity=tuple(np.asarray(rotated((0.0, 0.0, -9.81), tilt)) * 9.55 / 9.81))
+    truth = simulate(true, [0.0, 0.0, 1.0], [0.5, -0.3, 3.5], np.arange(45) / 60.0)
+    obs, _ = observe(truth, rng, 0.005, 0.0)
+    told = Scene(gravity=(0.0, 0.0, -9.81), estimator=EstimatorSettings(
+        estimate=("gravity_magnitude", "gravity_direction")))
+    result = smooth(obs, told, "bounce-global")
+    got = {p.name: (p.value, p.sigma) for p in result.parameters}
+    value, sigma = got["gravity_magnitude"]
+    assert abs(value[0] - 9.55) < 3.0 * sigma[0] and sigma[0] < 0.2
+    angles, sigmas = got["gravity_direction"]
+    assert np.all(np.abs(np.asarray(angles) - tilt) < 3.0 * np.asarray(sigmas))
+    rms = np.sqrt(np.mean(np.sum((result.p_world - truth.p_world) ** 2, axis=1)))
+    assert rms < 1.5 * 0.005 * np.sqrt(9.0 / len(obs.t_s))

@@ -10,7 +10,7 @@ interpolation) are also reported apart. The goal: at most half of Stone Soup's G
 more identity switches.
 
     PYTHONPATH=. python scripts/evaluate_juggling.py [--seed 0] [--models cv,ballistic]
-        [--scene examples/juggling.toml] [--tune]
+        [--scene examples/juggling.toml] [--tune] [--obs-out juggling.csv]
 """
 
 from __future__ import annotations
@@ -35,12 +35,29 @@ def _report(name: str, seconds: float, summary, gap: np.ndarray) -> None:
           f"  gap times {1000 * per_time[gap].mean():6.2f} mm  {seconds:6.1f} s")
 
 
+def _write(path: str, obs) -> None:
+    """The detections as OBS.csv, for `fgphys smooth --objects`, and the truth beside them."""
+    from pathlib import Path
+
+    from fgphys.io.observations import csv_text, format_number
+
+    out = Path(path)
+    out.write_text(csv_text(["t", "x", "y", "z"], [[format_number(v) for v in (t, *p)]
+                                                   for t, p in zip(obs.t_s, obs.p_world)]))
+    rows = [[format_number(t), str(b), *(format_number(v) for v in obs.truth[k, b])]
+            for k, t in enumerate(obs.times) for b in range(obs.truth.shape[1])
+            if np.isfinite(obs.truth[k, b, 0])]
+    out.with_name(out.stem + ".truth.csv").write_text(csv_text(["t", "id", "x", "y", "z"], rows))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--models", default="cv,ballistic")
     parser.add_argument("--scene", default="examples/juggling.toml")
     parser.add_argument("--tune", action="store_true", help="run Stone Soup's whole grid")
+    parser.add_argument("--obs-out", help="also write the prepared detections here (OBS.csv: "
+                        "t,x,y,z) and the truth beside it (<stem>.truth.csv: t,id,x,y,z)")
     args = parser.parse_args()
 
     frame, p = load_markers()
@@ -51,6 +68,8 @@ def main() -> None:
     print(f"{len(obs.t_s)} detections at {len(obs.times)} times, "
           f"{int((obs.truth_id < 0).sum())} of them clutter or ghosts; "
           f"{int(gap.sum())} times with a ball in a mocap gap")
+    if args.obs_out:
+        _write(args.obs_out, obs)
     scene = load_scene(args.scene)
     detections = Observations(obs.t_s, obs.p_world, np.ones(len(obs.t_s)))
     for model in args.models.split(","):

@@ -53,3 +53,24 @@ def test_objects_must_be_a_positive_whole_number_or_auto(value):
 
 def test_objects_parsed():
     assert parse_objects("auto") is None and parse_objects("3") == 3 and parse_objects(2) == 2
+
+
+def test_two_balls_in_2d_and_their_csv(tmp_path):
+    from fgphys.io.estimate_csv import write_objects_estimate
+
+    t = np.arange(60) / 60.0
+    g = np.array([0.0, -9.81])
+    truth = np.stack([np.array(p0) + np.outer(t, v0) + 0.5 * np.outer(t ** 2, g)
+                      for p0, v0 in (([0.0, 1.0], [1.0, 3.0]), ([1.5, 1.0], [-1.0, 3.2]))], axis=1)
+    rng = np.random.default_rng(2)
+    t_s = np.repeat(t, 2)
+    p = truth.reshape(-1, 2) + rng.normal(0.0, SIGMA_M, (len(t_s), 2))
+    scene = decode_scene(b"[world]\ngravity = [0.0, -9.81]\n")
+    result = smooth_objects(Observations(t_s, p, np.ones(len(t_s))), scene, "cv", 2)
+    assert len(result.objects) == 2
+    write_objects_estimate(tmp_path / "est.csv", result)
+    lines = (tmp_path / "est.csv").read_text().splitlines()
+    assert lines[0] == "t,id,x,y,sd_x,sd_y,vx,vy,inlier"
+    assert len(lines) == 1 + 2 * 60
+    # by time, then id: the two objects alternate
+    assert [line.split(",")[1] for line in lines[1:5]] == ["0", "1", "0", "1"]

@@ -130,7 +130,11 @@ def smooth_batch(input_dir: str | Path, config: str | Path, model: str, out_dir:
     if not inputs:
         raise InputError("no *.csv files in the folder", str(input_dir))
     shared = (str(config), read_input_file(config, "a scene file"))
-    make_model(model, decode_scene(shared[1], shared[0]))  # fail once, not once per file
+    scene = decode_scene(shared[1], shared[0])
+    make_model(model, scene)  # fail once, not once per file
+    if scene.track.objects != 1:
+        raise InputError("track.objects: smooth-batch takes one ball per file; several "
+                         "objects: fgphys smooth --objects", shared[0])
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("not a folder", str(out_dir))
     if out_dir.resolve() == input_dir.resolve():
@@ -194,6 +198,9 @@ def solve(task: Task) -> Outcome:
     observed = None
     try:
         scene = decode_scene(task.scene, task.scene_source)
+        if scene.track.objects != 1:
+            raise InputError("track.objects: smooth-batch takes one ball per file",
+                             task.scene_source)
         obs = decode_observations(task.observations, scene, task.file)
         observed = len(np.unique(obs.t_s[obs.observed]))
         result = smooth(obs, scene, task.model, covariances=True)  # EST.csv's sd columns

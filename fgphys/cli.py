@@ -204,6 +204,14 @@ def _smooth_objects(args, scene, objects: int | None) -> int:
     return 0
 
 
+def _one_object(scene, command: str, source) -> None:
+    """Only `smooth` associates several objects: elsewhere `[track] objects` is refused, not
+    ignored."""
+    if scene.track.objects != 1:
+        raise InputError(f"track.objects: fgphys {command} follows one ball; several "
+                         "objects: fgphys smooth", str(source))
+
+
 def _spin_note(result, scene) -> str:
     """For poses: the constant spin fitted and its noise level, in the pose cost's unit."""
     if result.q_world is None or result.rot_sigma is None:
@@ -223,6 +231,7 @@ def _stream(args) -> int:
     from fgphys.stream import stream_live, stream_to_csv
 
     scene = load_scene(args.config)
+    _one_object(scene, "stream", args.config)
     target = sys.stdout if args.out == "-" else args.out
     if target is not sys.stdout:
         check_output_path(args.out)
@@ -309,6 +318,7 @@ def _track(args) -> int:
     from fgphys.video.track import check_track_scene, scale_estimated, track
 
     scene = load_scene(args.config)
+    _one_object(scene, "track", args.config)
     check_track_scene(scene, args.config)
     if scale_estimated(scene, args.model):  # as track will: the scale is the scene's to find
         scene = replace(scene, estimator=replace(

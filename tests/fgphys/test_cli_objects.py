@@ -73,3 +73,20 @@ def test_scene_objects_checked(balls):
     done = run("smooth", tmp / "obs.csv", "--config", tmp / "bad.toml", "--model", "cv",
                "--out", tmp / "est.csv")
     assert done.returncode == 2 and "track.objects" in done.stderr
+
+
+@pytest.mark.parametrize("command", ["stream", "smooth-batch"])
+def test_one_ball_commands_refuse_several_objects(balls, command):
+    tmp, _, _ = balls
+    if command == "stream":
+        args = ("stream", tmp / "obs.csv", "--config", tmp / "five.toml", "--model", "cv",
+                "--lag", "0.5", "--out", tmp / "est.csv")
+    else:
+        (tmp / "in").mkdir()
+        (tmp / "in" / "a.csv").write_text((tmp / "obs.csv").read_text())
+        args = ("smooth-batch", tmp / "in", "--config", tmp / "five.toml", "--model", "cv",
+                "--out-dir", tmp / "out")
+    done = run(*args)
+    assert done.returncode == 2 and "track.objects" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp / "est.csv").exists() and not (tmp / "out").exists()

@@ -198,6 +198,7 @@ def _smooth_objects(args, scene, objects: int | None) -> int:
         print(f"object {obj.id}: t {est.t_s[0]:.4g}-{est.t_s[-1]:.4g} s, "
               f"{int((est.inlier == 1.0).sum())} of {len(obj.rows)} detections inliers",
               file=sys.stderr)
+        _print_notes(tuple(f"object {obj.id}: {note}" for note in est.notes))
     print(f"{args.model}: {len(result.objects)} objects, {len(result.clutter_rows)} detections "
           f"left as clutter -> {args.out}", file=sys.stderr)
     _print_log(rrd)

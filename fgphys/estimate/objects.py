@@ -2,7 +2,8 @@
 different objects' detections or clutter) associated by physics into objects
 (fgphys.associate), and each object smoothed on its own by the chosen model over its life,
 from its first detection to its last (with `[estimator] held_model`, its flights, catches
-and throws as segments, fgphys.estimate.recording). Each object keeps one small integer id,
+and throws as segments, fgphys.estimate.recording), and where it went unseen in free flight
+bridged by that flight (fgphys.estimate.gaps). Each object keeps one small integer id,
 in order of first detection; detections that no object took are clutter."""
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from fgphys.associate.identities import chains, kept
 from fgphys.associate.tracklets import AssociationSettings, link
 from fgphys.errors import EstimationError, InputError
+from fgphys.estimate.gaps import bridged
 from fgphys.estimate.result import SmootherResult
 from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
@@ -55,9 +57,9 @@ def smooth_objects(obs: Observations, scene: Scene, model_name: str, count: int 
     out = []
     for object_id, rows in enumerate(objects):
         rows = np.asarray(rows, dtype=int)
-        out.append(ObjectEstimate(object_id, rows,
-                                  smooth(_life(obs, rows, times), scene, model_name,
-                                         covariances)))
+        life = _life(obs, rows, times)
+        estimate = bridged(life, smooth(life, scene, model_name, covariances), scene)
+        out.append(ObjectEstimate(object_id, rows, estimate))
     taken = np.zeros(len(obs.t_s), dtype=bool)
     for rows in objects:
         taken[rows] = True

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from fgphys.estimate.objects import smooth_objects
+from fgphys.extras import require_for_script
 from fgphys.io.observations import Observations
 from fgphys.io.scene import load_scene
 from fgphys.study.gospa import Track, score_tracks
@@ -59,6 +60,7 @@ def main() -> None:
     parser.add_argument("--obs-out", help="also write the prepared detections here (OBS.csv: "
                         "t,x,y,z) and the truth beside it (<stem>.truth.csv: t,id,x,y,z)")
     args = parser.parse_args()
+    require_for_script("study", "evaluate_juggling.py")  # the peer, before any work
 
     frame, p = load_markers()
     truth = stitch(frame, p)
@@ -79,7 +81,8 @@ def main() -> None:
         tracks = [Track(o.id, o.estimate.t_s, o.estimate.p_world) for o in result.objects]
         _report(f"fgphys {model}", seconds, score_tracks(obs.times, obs.truth, tracks), gap)
 
-    from fgphys.study.stonesoup_peer import BEST_ON_TRUTH, default_grid, run_stonesoup, tune_stonesoup
+    from fgphys.study.stonesoup_peer import (BEST_ON_TRUTH, default_grid, run_stonesoup,
+                                             tune_stonesoup)
 
     if args.tune:
         best, table = tune_stonesoup(obs, obs.times, obs.truth, default_grid())

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.objects import smooth_objects
 from fgphys.extras import require_for_script
 from fgphys.io.observations import Observations
@@ -76,7 +77,11 @@ def main() -> None:
     detections = Observations(obs.t_s, obs.p_world, np.ones(len(obs.t_s)))
     for model in args.models.split(","):
         start = time.perf_counter()
-        result = smooth_objects(detections, scene, model, scene.track.objects)
+        try:
+            result = smooth_objects(detections, scene, model, scene.track.objects)
+        except (InputError, EstimationError) as exc:
+            print(f"fgphys {model:25s} failed: {exc}")
+            continue
         seconds = time.perf_counter() - start
         tracks = [Track(o.id, o.estimate.t_s, o.estimate.p_world) for o in result.objects]
         _report(f"fgphys {model}", seconds, score_tracks(obs.times, obs.truth, tracks), gap)

@@ -2,11 +2,12 @@
 step cannot bridge (a ball unseen near its apex, or in a hand): each tracklet's end is
 extrapolated with gravity (fgphys.associate.tracklets.predict) from its last
 join_fit_points points (its flight) and from its last two (a catch) to the first time of
-every tracklet that starts after it, within max_gap_s; ends and starts are paired one to
-one by the Hungarian method on the smaller miss, within join_gate_m plus what the largest
-unmodelled acceleration adds over the gap. The number of
-objects, where given, keeps the chains with the most detections; `auto` keeps those with
-at least min_detections."""
+every tracklet that starts after it (or up to max_overlap_points before its end: the points
+past that start are dropped, as clutter it took while coasting), within max_gap_s; ends and
+starts are paired one to one by the Hungarian method on the smaller miss, within
+join_gate_m plus what the largest unmodelled acceleration adds over the gap. The number of
+objects, where given, keeps the chains with the most detections; `auto` keeps those with at
+least min_detections."""
 
 from __future__ import annotations
 
@@ -24,27 +25,40 @@ def chains(tracklets: list[Tracklet], p_world: np.ndarray, gravity: np.ndarray,
     g = np.asarray(gravity, dtype=float)
     n = len(tracklets)
     miss = np.full((n, n), np.inf)
+    kept_points = np.zeros((n, n), dtype=int)  # of the ending tracklet, if joined
     for i, end in enumerate(tracklets):
         for j, later in enumerate(tracklets):
-            gap = later.times[0] - end.times[-1]
-            if not 0.0 < gap <= settings.max_gap_s:
+            if i == j:
                 continue
+            # a tracklet that ran on a few points past the other's start (a clutter point
+            # taken while coasting) joins from its last point before that start
+            keep = int(np.searchsorted(end.times, later.times[0]))
+            if len(end.times) - keep > settings.max_overlap_points or \
+                    keep < settings.min_points:
+                continue
+            t_end = np.asarray(end.times[:keep])
+            gap = later.times[0] - t_end[-1]
+            if gap > settings.max_gap_s:
+                continue
+            rows = end.rows[:keep]
             # the flight's fit, or the last two points' where a hand caught it
-            reached = [predict(np.asarray(end.times[-k:]), p_world[end.rows[-k:]],
-                               later.times[0], g) for k in (settings.join_fit_points, 2)]
+            reached = [predict(t_end[-k:], p_world[rows[-k:]], later.times[0], g)
+                       for k in (settings.join_fit_points, 2)]
             distance = min(float(np.linalg.norm(r - p_world[later.rows[0]])) for r in reached)
             if distance < settings.join_gate_m + 0.5 * settings.max_accel_m_s2 * gap ** 2:
-                miss[i, j] = distance
+                miss[i, j], kept_points[i, j] = distance, keep
     successor = {}
     if n:
         pairs = linear_sum_assignment(np.where(np.isfinite(miss), miss, NOT_JOINED))
         successor = {int(i): int(j) for i, j in zip(*pairs) if np.isfinite(miss[i, j])}
     out = []
     for i in sorted(set(range(n)) - set(successor.values()), key=lambda i: tracklets[i].times[0]):
-        rows = list(tracklets[i].rows)
+        rows = []
         while i in successor:
-            i = successor[i]
-            rows += tracklets[i].rows
+            j = successor[i]
+            rows += tracklets[i].rows[:kept_points[i, j]]
+            i = j
+        rows += tracklets[i].rows
         out.append(rows)
     return out
 

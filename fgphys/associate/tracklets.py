@@ -32,6 +32,7 @@ class AssociationSettings:
     join_gate_m: float = 0.15  # identities: a tracklet's extrapolation this close joins
     join_fit_points: int = 12  # identities: the end points the extrapolation is fitted to
     max_gap_s: float = 0.5  # identities: the longest gap a join spans
+    max_overlap_points: int = 2  # identities: an end may run this far past the next start
     min_detections: int = 10  # objects = auto: fewer, and it is clutter
 
 

@@ -77,3 +77,18 @@ def test_clutter_alone_makes_no_tracklet():
     t_s = np.repeat(np.arange(120) / 60.0, 2)
     p = rng.uniform(0.0, 1.0, (len(t_s), 3))
     assert link(t_s, p, G) == []
+
+
+def test_an_end_that_ran_past_the_next_start_is_trimmed_and_joined():
+    t, truth = flights([[0.0, 0.0, 1.0]], [[0.3, 0.0, 3.0]], 1.0)
+    t_s, p, _ = detections(t, truth, seed=7, drop=0.0, clutter_per_frame=0.0)
+    first = Tracklet(list(range(0, 31)), list(t_s[:31]))  # one point past the start below
+    clutter = len(p)
+    p = np.vstack([p, [[5.0, 5.0, 5.0]]])
+    first.rows[-1] = clutter  # its last point a clutter point taken while coasting
+    second = Tracklet(list(range(30, 60)), list(t_s[30:60]))
+    objects = chains([first, second], p, G)
+    assert objects == [list(range(0, 60))]
+    # three points past the start: not one ball
+    longer = Tracklet(list(range(0, 33)), list(t_s[:33]))
+    assert len(chains([longer, second], p, G, AssociationSettings(max_overlap_points=2))) == 2

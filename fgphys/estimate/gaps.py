@@ -41,6 +41,7 @@ def bridged(obs: Observations, result: SmootherResult, scene: Scene) -> Smoother
         return result
     g = np.asarray(scene.gravity, dtype=float)
     p_world, v_world = result.p_world.copy(), result.v_world.copy()
+    covariance = None if result.covariance is None else result.covariance.copy()
     notes = list(result.notes)
     for i in np.flatnonzero(np.diff(t_seen) > MIN_GAP_STEPS * step):
         span = _flight_around(t_seen, p_seen, i, g, sigma)
@@ -48,14 +49,19 @@ def bridged(obs: Observations, result: SmootherResult, scene: Scene) -> Smoother
             continue
         lo, hi = span
         inside = (obs.t_s > t_seen[i]) & (obs.t_s < t_seen[i + 1])
-        flight = _smoothed_flight(obs, seen[lo], seen[hi - 1], scene)
+        flight = _smoothed_flight(obs, seen[lo], seen[hi - 1], scene, covariance is not None)
         if flight is None:
             continue
         at = np.searchsorted(flight.t_s, obs.t_s[inside])
         p_world[inside], v_world[inside] = flight.p_world[at], flight.v_world[at]
+        if covariance is not None:  # the flight's uncertainty, where GTSAM gave one
+            size = covariance.shape[1]
+            covariance[inside] = np.nan if flight.covariance is None else \
+                flight.covariance[at, :size, :size]
         notes.append(f"unseen t {t_seen[i]:.4g}-{t_seen[i + 1]:.4g} s: bridged by the free "
                      f"flight of {hi - lo} detections around it")
-    return replace(result, p_world=p_world, v_world=v_world, notes=tuple(notes))
+    return replace(result, p_world=p_world, v_world=v_world, covariance=covariance,
+                   notes=tuple(notes))
 
 
 def _flight_around(t_s, p_world, i: int, g, sigma: float) -> tuple[int, int] | None:
@@ -86,8 +92,8 @@ def _fits(t_s, p_world, lo: int, hi: int, g, sigma: float) -> bool:
     return bool(near_g and rms <= RMS_OF_NOISE * sigma * np.sqrt(p_world.shape[1]))
 
 
-def _smoothed_flight(obs: Observations, first: int, last: int, scene: Scene
-                     ) -> SmootherResult | None:
+def _smoothed_flight(obs: Observations, first: int, last: int, scene: Scene,
+                     covariances: bool) -> SmootherResult | None:
     """The rows first..last (every time between, seen or not) smoothed as one free flight
     with its acceleration estimated; None where the solve fails or rejects detections."""
     piece = obs.subset(np.arange(first, last + 1))
@@ -95,7 +101,7 @@ def _smoothed_flight(obs: Observations, first: int, last: int, scene: Scene
                        held_model=None, detect=(), detect_impulses=False)
     flight_scene = replace(scene, floor_height=None, estimator=settings)
     try:
-        result = smooth(piece, flight_scene, BRIDGE_MODEL)
+        result = smooth(piece, flight_scene, BRIDGE_MODEL, covariances)
     except (InputError, EstimationError):
         return None
     if np.any(result.inlier[piece.observed] != 1.0):  # one row per time: rows are times

@@ -21,6 +21,7 @@ from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene
 
+
 @dataclass(frozen=True)
 class ObjectEstimate:
     id: int
@@ -51,15 +52,18 @@ def smooth_objects(obs: Observations, scene: Scene, model_name: str, count: int 
                    settings.min_detections)
     if not objects:
         raise EstimationError("objects: no object found (no detections that move together "
-                              "for at least "
-                              f"{settings.min_points} times)")
+                              f"for at least {settings.min_points} times)")
     times = np.unique(obs.t_s)
     out = []
     for object_id, rows in enumerate(objects):
         rows = np.asarray(rows, dtype=int)
         life = _life(obs, rows, times)
-        estimate = bridged(life, smooth(life, scene, model_name, covariances), scene)
-        out.append(ObjectEstimate(object_id, rows, estimate))
+        try:
+            estimate = smooth(life, scene, model_name, covariances)
+        except (InputError, EstimationError) as exc:  # which object, and since when
+            raise type(exc)(f"object {object_id} (t {life.t_s[0]:.4g}-{life.t_s[-1]:.4g} s): "
+                            f"{exc}") from None
+        out.append(ObjectEstimate(object_id, rows, bridged(life, estimate, scene)))
     taken = np.zeros(len(obs.t_s), dtype=bool)
     for rows in objects:
         taken[rows] = True

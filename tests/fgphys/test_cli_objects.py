@@ -39,8 +39,14 @@ def test_objects_estimate_has_an_id_per_object(balls):
         p = np.array([[float(r[a]) for a in "xyz"] for r in mine])
         error = np.linalg.norm(p[:, None, :] - truth[k], axis=2)  # (n, balls)
         assert np.max(np.min(error.mean(axis=0))) < 0.01
-    assert (tmp / "est.rrd").stat().st_size > 0
     assert "5 objects" in done.stderr
+    # the log: each object its own entity (its estimate, detections, position over time)
+    log = run("inspect", tmp / "est.rrd")
+    assert log.returncode == 0
+    for object_id in range(5):
+        for part in ("estimate", "detections", "position"):
+            assert f"/world/objects/{object_id}/{part}" in log.stdout
+    assert "/world/objects/clutter" in log.stdout
 
 
 def test_objects_one_changes_nothing(balls):

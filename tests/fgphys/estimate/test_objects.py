@@ -74,3 +74,20 @@ def test_two_balls_in_2d_and_their_csv(tmp_path):
     assert len(lines) == 1 + 2 * 60
     # by time, then id: the two objects alternate
     assert [line.split(",")[1] for line in lines[1:5]] == ["0", "1", "0", "1"]
+
+
+def test_a_ball_that_enters_late_and_one_that_leaves_early():
+    t, truth = five_balls(9)
+    t_s, p, truth_id = detections(t, truth, seed=9, clutter_per_frame=0.5)
+    late = (truth_id == 1) & (t_s < 0.4)  # ball 1 enters at 0.4 s
+    early = (truth_id == 3) & (t_s > 0.6)  # ball 3 leaves at 0.6 s
+    keep = ~(late | early)
+    t_s, p, truth_id = t_s[keep], p[keep], truth_id[keep]
+    result = smooth_objects(Observations(t_s, p, np.ones(len(t_s))), _scene(), "cv", None)
+    assert len(result.objects) == 5
+    lives = {int(truth_id[o.rows[0]]): (o.estimate.t_s[0], o.estimate.t_s[-1])
+             for o in result.objects}
+    step = 1.0 / 60.0
+    assert lives[1][0] >= 0.4 - 1e-9 and lives[1][0] < 0.4 + 3 * step  # born when it enters
+    assert lives[3][1] <= 0.6 + 1e-9 and lives[3][1] > 0.6 - 3 * step  # dies when it leaves
+    assert lives[0] == (0.0, t[-1]) or lives[0][1] > t[-1] - 3 * step

@@ -170,9 +170,10 @@ class RunLog:
                                                           labels=[label]), static=True)
             self.rec.log(f"{base}/detections", self._points(obs.p_world[obj.rows], colors=color,
                                                             radii=0.004), static=True)
-            for k, t in zip(np.searchsorted(times, est.t_s), est.t_s):
+            # on the run's frame timeline: an object's k-th time is the run's k-th only if
+            # it was there from the start
+            for k, t, p in zip(np.searchsorted(times, est.t_s), est.t_s, est.p_world):
                 self._at(int(k), float(t))
-                p = est.p_world[np.searchsorted(est.t_s, t)]
                 self.rec.log(f"{base}/position", self._points(p, colors=color, radii=0.02,
                                                               labels=[label]))
             self.rec.reset_time()

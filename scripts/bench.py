@@ -28,7 +28,8 @@ Keys (also printed as a table):
   linear), the single run timed before and after the double; recording_whole_s, its time.
 - juggling_5_balls_s: the juggling robot's 8 s (fgphys.study.juggling: five balls, 60 Hz,
   clutter) associated and smoothed, model cv, end to end (the issue's target: under 30 s);
-  juggling_vs_known_ids: that over smoothing the same objects with their true detections.
+  juggling_vs_known_ids: that over smoothing the same objects with their true detections
+  (the fastest of three runs of each, taken in turn).
 - detect_fps_640x480: colour-histogram detection on one core, frames per second, beside a
   plain cvtColor + calcBackProject loop over the same frames.
 """
@@ -410,14 +411,18 @@ def juggling():
     frame, p = load_markers()
     obs = observations(stitch(frame, p), frame, p, seed=0)
     detections = Observations(obs.t_s, obs.p_world, np.ones(len(obs.t_s)))
-    start = time.perf_counter()
-    result = smooth_objects(detections, scene, "cv", 5)
-    whole_s = time.perf_counter() - start
-    start = time.perf_counter()
-    for ball in range(obs.truth.shape[1]):
-        rows = np.flatnonzero(obs.truth_id == ball)
-        smooth(Observations(obs.t_s[rows], obs.p_world[rows], np.ones(len(rows))), scene, "cv")
-    known_s = time.perf_counter() - start
+    known = [Observations(obs.t_s[rows], obs.p_world[rows], np.ones(len(rows)))
+             for rows in (np.flatnonzero(obs.truth_id == b) for b in range(obs.truth.shape[1]))]
+    whole, alone = [], []
+    for _ in range(3):  # taken in turn, the fastest of each
+        start = time.perf_counter()
+        result = smooth_objects(detections, scene, "cv", 5)
+        whole.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        for one in known:
+            smooth(one, scene, "cv")
+        alone.append(time.perf_counter() - start)
+    whole_s, known_s = min(whole), min(alone)
     return {"juggling_5_balls_s": whole_s, "juggling_vs_known_ids": whole_s / known_s,
             "juggling_objects": len(result.objects)}
 

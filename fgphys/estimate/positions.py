@@ -25,11 +25,18 @@ from fgphys.estimate.states import gradient
 from fgphys.estimate.selection import with_detected
 from fgphys.io.observations import Observations, cheapest_per_time
 from fgphys.io.scene import Scene
+from fgphys.io.settings import DETECTABLE
 
 # Beyond this many distinct times a batch solve takes too long to be useful (its passes
 # re-solve the whole graph); the fixed-lag smoother handles any length in constant memory.
 MAX_BATCH_TIMES = 10_000
 NO_FLOOR = "no floor in the scene: free flight"
+# A local model that leaves more than this share of the observed times out may be fighting
+# a wrong scene (a restitution 20% off: it keeps one bounce's flights and rejects the rest):
+# the global twin's tests of what the scene leaves out are then asked, and what they find is
+# used where it lets the local model keep more of the observations.
+RESCUE_BELOW_INLIER_SHARE = 0.8
+RESCUE_MODEL = "bounce-global"  # the analytic global model of the same world
 ONE_INTENSITY = "contact_noise: one process noise for flight and floor, the split failed"
 
 
@@ -74,12 +81,53 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
         problem = Problem.of(obs, model, one, measure)
         result = _estimated(problem, replace(scene, estimator=one), seeder, covariances)
         result = replace(result, notes=result.notes + (f"{ONE_INTENSITY} ({error})",))
+    result = _rescued(obs, scene, model, seeder, covariances, result)
     if model.spec.floor and scene.floor_height is None:
         result = replace(result, notes=result.notes + (NO_FLOOR,))
     if obs.pixels:
         check_in_view(problem, result)
         result = replace(result, uv_px=reprojected(measure, scene, result.p_world))
     return result
+
+
+def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelChoice,
+             covariances: bool, result: SmootherResult) -> SmootherResult:
+    """A local model's result, or, where it left out more than a fifth of the observed times
+    and the global twin finds a parameter the scene has wrong (`[estimator] detect`), the
+    local model's again with the parameter at the twin's estimate, if that keeps more."""
+    observed = np.isfinite(result.inlier)
+    if (model.parametrisation != "local" or not model.spec.floor or scene.floor_height is None
+            or not scene.estimator.detect or not observed.any()
+            or np.mean(result.inlier[observed] == 1.0) >= RESCUE_BELOW_INLIER_SHARE):
+        return result
+    try:
+        twin = smooth_positions(obs, scene, RESCUE_MODEL)
+    except (InputError, EstimationError):
+        return result
+    tested = set(scene.estimator.detect).union(*(DETECTABLE[name][0]
+                                                 for name in scene.estimator.detect))
+    found = {p.name: p.value for p in twin.parameters
+             if p.name in tested and p.name not in scene.estimator.estimate}
+    if not found:
+        return result
+    changes = {name: (value[0] if len(value) == 1 else tuple(value))
+               for name, value in found.items()}
+    corrected = replace(scene, **changes)
+    local = make_model(model.name, corrected)
+    seeds = local if seeder is model else make_model(seeder.name, corrected)
+    try:
+        again = _estimated(Problem.of(obs, local, scene.estimator, measurement_of(obs, corrected)),
+                           corrected, seeds, covariances)
+    except EstimationError:
+        return result
+    if np.sum(again.inlier == 1.0) <= np.sum(result.inlier == 1.0):
+        return result
+    said = ", ".join(f"{name} {', '.join(f'{v:.4g}' for v in value)}"
+                     for name, value in found.items())
+    note = (f"{model.name} left {int(np.sum(result.inlier[observed] != 1.0))} of "
+            f"{int(observed.sum())} observed times out; {RESCUE_MODEL} found the scene's "
+            f"{', '.join(found)} wrong and {model.name} used its estimate ({said})")
+    return replace(again, notes=again.notes + (note,))
 
 
 def reprojected(measure, scene: Scene, p_world: np.ndarray) -> tuple:

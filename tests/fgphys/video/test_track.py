@@ -220,19 +220,27 @@ def test_without_px_per_m_a_physical_model_estimates_the_scale_from_gravity(rend
     assert plain.camera.px_per_m == pytest.approx(200.0, rel=0.08)
 
 
+@pytest.mark.parametrize("model", ["bounce-global", "bounce-local"])
 @pytest.mark.parametrize("name", ["a", "b"])
-def test_a_wrong_restitution_is_found_and_never_worse_than_the_detections(rendered, name):
+def test_a_wrong_restitution_is_found_and_never_worse_than_the_detections(rendered, name,
+                                                                           model):
     """Issue 22: clean detections and the scene's restitution 20% low; `bounce-global`
     tests the restitution (`[estimator] detect`), finds it, and is no further from the
-    truth than the detections it used (before: 19 and 41 px against 1 px detections)."""
+    truth than the detections it used (before: 19 and 41 px against 1 px detections).
+    `bounce-local`, which had kept one bounce and rejected the rest (19 and 33 px), asks
+    its global twin and uses the restitution found, and says so."""
     seq = rendered(name, frames=60)
     scene = load_scene(seq.scene)
     wrong = dataclasses.replace(scene, restitution=0.8 * scene.restitution)
-    result = track(seq.video, wrong, "bounce-global")
-    found = {p.name: p for p in result.estimate.parameters}
-    assert "restitution" in found
-    value, sigma = found["restitution"].value[0], found["restitution"].sigma[0]
-    assert abs(value - scene.restitution) < 4.0 * sigma, found["restitution"]
+    result = track(seq.video, wrong, model)
+    if model == "bounce-global":
+        found = {p.name: p for p in result.estimate.parameters}
+        assert "restitution" in found
+        value, sigma = found["restitution"].value[0], found["restitution"].sigma[0]
+        assert abs(value - scene.restitution) < 4.0 * sigma, found["restitution"]
+    else:
+        note, = [n for n in result.estimate.notes if "used its estimate" in n]
+        assert "restitution" in note
     k = np.flatnonzero((result.estimate.chosen_row >= 0) & (seq.truth.visible > 0.99))
     detections = result.detections.uv_px[result.estimate.chosen_row[k]]
     err_detections = np.sqrt(np.mean(np.sum((detections - seq.truth.uv_px[k]) ** 2, axis=1)))

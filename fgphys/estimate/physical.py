@@ -23,15 +23,16 @@ from fgphys.io.scene import Scene, rotated
 DEFAULT_PRIOR_SIGMA = {"restitution": 0.3, "drag": 0.5, "floor_height": 0.5,
                        "floor_tilt": 0.1, "px_per_m": 0.3, "gravity_direction": 0.1,
                        "spin": 500.0, "tangential_restitution": 0.2, "friction": 0.3,
-                       "magnus": 0.01, "gravity_magnitude": 0.5}
+                       "magnus": 0.01, "gravity_magnitude": 0.5, "linear_damping": 0.5}
 UNITS = {"restitution": "", "drag": "1/m", "floor_height": "m", "floor_tilt": "rad",
          "px_per_m": "px/m", "gravity_direction": "rad", "spin": "rad/s",
-         "tangential_restitution": "", "friction": "", "magnus": "", "gravity_magnitude": "m/s^2"}
+         "tangential_restitution": "", "friction": "", "magnus": "", "gravity_magnitude": "m/s^2",
+         "linear_damping": "1/s"}
 # What scene_at clips theta to (px_per_m in units of its configured value)
 # friction is held above zero: at zero a bounce has no friction and the ball no spin state
 BOUNDS = {"restitution": (0.0, 1.5), "tangential_restitution": (0.0, 1.5), "drag": (0.0, np.inf),
           "px_per_m": (1e-3, np.inf), "friction": (1e-6, np.inf), "magnus": (0.0, np.inf),
-          "gravity_magnitude": (1e-3, np.inf)}
+          "gravity_magnitude": (1e-3, np.inf), "linear_damping": (0.0, np.inf)}
 _NEEDS_FLOOR = {"restitution", "floor_height", "floor_tilt", "tangential_restitution", "friction"}
 # Parameters that only act at a contact: a free-flight step does not depend on them, so it
 # can stay a native linear factor while they are estimated.
@@ -130,6 +131,8 @@ def _configured(scene: Scene, param: str, px_cfg: float | None) -> tuple[float, 
         return (scene.magnus,)
     if param == "gravity_magnitude":
         return (float(np.linalg.norm(scene.gravity)),)
+    if param == "linear_damping":
+        return (scene.linear_damping,)
     return (px_cfg,)
 
 
@@ -152,7 +155,7 @@ def scene_at(scene: Scene, theta: np.ndarray, px_cfg: float | None = None) -> Sc
     if "tangential_restitution" in values:
         changes["tangential_restitution"] = float(np.clip(values["tangential_restitution"][0],
                                                           *BOUNDS["tangential_restitution"]))
-    for name in ("drag", "friction", "magnus"):
+    for name in ("drag", "friction", "magnus", "linear_damping"):
         if name in values:
             changes[name] = max(float(values[name][0]), BOUNDS[name][0])
     if "floor_height" in values:

@@ -74,14 +74,23 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
         result = _estimated(problem, scene, seeder, covariances)
     except EstimationError as error:
         if not scene.estimator.contact_noise:
-            raise
+            rescued = _rescued(obs, scene, model, seeder, covariances, None)
+            if rescued is None:
+                raise
+            return _finished(rescued, obs, scene, model, problem, measure)
         # the contact steps' own intensity can go loose enough to leave a state unconstrained
         # (a real throw: "Indeterminate linear system"): the one intensity instead, said so
         one = replace(scene.estimator, contact_noise=False)
         problem = Problem.of(obs, model, one, measure)
         result = _estimated(problem, replace(scene, estimator=one), seeder, covariances)
         result = replace(result, notes=result.notes + (f"{ONE_INTENSITY} ({error})",))
-    result = _rescued(obs, scene, model, seeder, covariances, result)
+    result = _rescued(obs, scene, model, seeder, covariances, result) or result
+    return _finished(result, obs, scene, model, problem, measure)
+
+
+def _finished(result: SmootherResult, obs: Observations, scene: Scene, model: ModelChoice,
+              problem: Problem, measure) -> SmootherResult:
+    """The notes on the scene, and for pixels the checks of the view and the reprojection."""
     if model.spec.floor and scene.floor_height is None:
         result = replace(result, notes=result.notes + (NO_FLOOR,))
     if obs.pixels:
@@ -91,42 +100,46 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
 
 
 def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelChoice,
-             covariances: bool, result: SmootherResult) -> SmootherResult:
-    """A local model's result, or, where it left out more than a fifth of the observed times
-    and the global twin finds a parameter the scene has wrong (`[estimator] detect`), the
-    local model's again with the parameter at the twin's estimate, if that keeps more."""
-    observed = np.isfinite(result.inlier)
-    if (model.parametrisation != "local" or not model.spec.floor or scene.floor_height is None
-            or not scene.estimator.detect or not observed.any()
-            or np.mean(result.inlier[observed] == 1.0) >= RESCUE_BELOW_INLIER_SHARE):
-        return result
+             covariances: bool, result: SmootherResult | None) -> SmootherResult | None:
+    """Where a local model failed (`result` None) or left out more than a fifth of the
+    observed times, and the global twin finds a parameter the scene has wrong (`[estimator]
+    detect`): the local model's result again with the parameter at the twin's estimate, if
+    that keeps more; else None."""
+    if model.parametrisation != "local" or not model.spec.floor or scene.floor_height is None \
+            or not scene.estimator.detect:
+        return None
+    observed = np.ones(0, dtype=bool) if result is None else np.isfinite(result.inlier)
+    if result is not None and (not observed.any() or np.mean(
+            result.inlier[observed] == 1.0) >= RESCUE_BELOW_INLIER_SHARE):
+        return None
     try:
         twin = smooth_positions(obs, scene, RESCUE_MODEL)
     except (InputError, EstimationError):
-        return result
+        return None
     tested = set(scene.estimator.detect).union(*(DETECTABLE[name][0]
                                                  for name in scene.estimator.detect))
     found = {p.name: p.value for p in twin.parameters
              if p.name in tested and p.name not in scene.estimator.estimate}
     if not found:
-        return result
-    changes = {name: (value[0] if len(value) == 1 else tuple(value))
-               for name, value in found.items()}
-    corrected = replace(scene, **changes)
+        return None
+    corrected = replace(scene, **{name: (value[0] if len(value) == 1 else tuple(value))
+                                  for name, value in found.items()})
     local = make_model(model.name, corrected)
     seeds = local if seeder is model else make_model(seeder.name, corrected)
     try:
         again = _estimated(Problem.of(obs, local, scene.estimator, measurement_of(obs, corrected)),
                            corrected, seeds, covariances)
     except EstimationError:
-        return result
-    if np.sum(again.inlier == 1.0) <= np.sum(result.inlier == 1.0):
-        return result
+        return None
+    if result is not None and np.sum(again.inlier == 1.0) <= np.sum(result.inlier == 1.0):
+        return None
     said = ", ".join(f"{name} {', '.join(f'{v:.4g}' for v in value)}"
                      for name, value in found.items())
-    note = (f"{model.name} left {int(np.sum(result.inlier[observed] != 1.0))} of "
-            f"{int(observed.sum())} observed times out; {RESCUE_MODEL} found the scene's "
-            f"{', '.join(found)} wrong and {model.name} used its estimate ({said})")
+    what = "failed" if result is None else \
+        f"left {int(np.sum(result.inlier[observed] != 1.0))} of {int(observed.sum())} observed " \
+        "times out"
+    note = (f"{model.name} {what}; {RESCUE_MODEL} found the scene's {', '.join(found)} wrong "
+            f"and {model.name} used its estimate ({said})")
     return replace(again, notes=again.notes + (note,))
 
 

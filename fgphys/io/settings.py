@@ -10,13 +10,14 @@ DYNAMICS_NOISE = ("adaptive", "paper")
 # what `estimate` may name (see fgphys.estimate.physical)
 PARAMETERS = ("restitution", "drag", "floor_height", "floor_tilt", "px_per_m",
               "gravity_direction", "spin", "tangential_restitution", "friction", "magnus",
-              "gravity_magnitude")
+              "gravity_magnitude", "linear_damping")
 # What `detect` may name: (the parameters freed on both sides of its test, those tested).
 # A tilt turns the floor about the point under the world's origin, so a floor tilted about
 # any other point is a tilt and a height; the tilt is tested with the height free on both
 # sides, so that a floor merely a little higher or lower (or a detector's bias at the
 # bounces) is not taken for a tilt.
 DETECTABLE = {"restitution": ((), ("restitution",)), "drag": ((), ("drag",)),
+              "linear_damping": ((), ("linear_damping",)),
               "floor_tilt": (("floor_height",), ("floor_tilt",))}
 HELD_MODELS = ("none", "cd", "cv")  # the model-free models (fgphys.estimate.models)
 POSE_COSTS = ("geodesic", "paper")  # as factors.rotation.POSE_COSTS
@@ -65,7 +66,7 @@ class EstimatorSettings:
     # what the scene may have wrong: a global model tests whether freeing each of these
     # (DETECTABLE) explains the data significantly better, and if so estimates it
     # (fgphys.estimate.smoother); those in `estimate` are estimated anyway
-    detect: tuple[str, ...] = ("restitution", "drag", "floor_tilt")
+    detect: tuple[str, ...] = ("restitution", "drag", "linear_damping", "floor_tilt")
     # physical parameters to estimate (PARAMETERS, see fgphys.estimate.physical), each with a prior: the
     # configured value, and a standard deviation from `prior_sigma` (a table by name) or
     # the default (fgphys.physical.DEFAULT_PRIOR_SIGMA)

@@ -29,6 +29,7 @@ def _scene(dim, estimate, **world):
 ESTIMATES = [("restitution",), ("drag",), ("floor_height",), ("floor_tilt",),
              ("gravity_direction",), ("px_per_m",), ("spin",), ("tangential_restitution",),
              ("gravity_magnitude",), ("gravity_direction", "gravity_magnitude"),
+             ("linear_damping",),
              ("restitution", "drag", "floor_height", "floor_tilt", "gravity_direction", "px_per_m",
               "spin", "tangential_restitution")]
 STATES = {2: np.array([0.3, 1.0, 1.5, 1.0]), 3: np.array([0.3, -0.2, 1.0, 1.5, 0.4, 1.0])}
@@ -95,7 +96,7 @@ def test_parameters_change_the_motion_as_named():
                                  ("floor_tilt", False), ("drag", True),
                                  ("gravity_direction", True), ("px_per_m", True),
                                  ("spin", True), ("tangential_restitution", False),
-                                 ("gravity_magnitude", True)]:
+                                 ("gravity_magnitude", True), ("linear_damping", True)]:
         space = make_model("bounce-local", _scene(2, (name,))).parameters
         moved = space.model(space.theta0 + 0.05)
         base = space.model(space.theta0)

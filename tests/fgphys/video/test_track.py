@@ -222,6 +222,28 @@ def test_without_px_per_m_a_physical_model_estimates_the_scale_from_gravity(rend
 
 @pytest.mark.parametrize("model", ["bounce-global", "bounce-local"])
 @pytest.mark.parametrize("name", ["a", "b"])
+def test_a_wrong_damping_is_found_and_never_worse_than_the_detections(rendered, name, model):
+    """Issue 22: clean detections and a linear damping of 0.2/s in the scene that the ball
+    does not have: `bounce-global` tests the damping (`[estimator] detect`), finds it, and
+    is no further from the truth than the detections (before: 2.7 and 2.9 px against 0.7
+    and 0.5); `bounce-local`, which had failed on "b" (RANSAC: no trajectory), asks its
+    global twin there."""
+    seq = rendered(name, frames=60)
+    scene = load_scene(seq.scene)
+    assert scene.linear_damping == 0.0
+    result = track(seq.video, dataclasses.replace(scene, linear_damping=0.2), model)
+    if model == "bounce-global":
+        found = {p.name: p for p in result.estimate.parameters}
+        assert found["linear_damping"].value[0] < 3.0 * found["linear_damping"].sigma[0] + 1e-3
+    k = np.flatnonzero((result.estimate.chosen_row >= 0) & (seq.truth.visible > 0.99))
+    detections = result.detections.uv_px[result.estimate.chosen_row[k]]
+    err_detections = np.sqrt(np.mean(np.sum((detections - seq.truth.uv_px[k]) ** 2, axis=1)))
+    err_estimate = np.sqrt(np.mean(np.sum((result.uv_px[k] - seq.truth.uv_px[k]) ** 2, axis=1)))
+    assert err_estimate <= err_detections, (err_estimate, err_detections)
+
+
+@pytest.mark.parametrize("model", ["bounce-global", "bounce-local"])
+@pytest.mark.parametrize("name", ["a", "b"])
 def test_a_wrong_restitution_is_found_and_never_worse_than_the_detections(rendered, name,
                                                                            model):
     """Issue 22: clean detections and the scene's restitution 20% low; `bounce-global`

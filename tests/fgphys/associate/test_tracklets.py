@@ -89,6 +89,6 @@ def test_an_end_that_ran_past_the_next_start_is_trimmed_and_joined():
     second = Tracklet(list(range(30, 60)), list(t_s[30:60]))
     objects = chains([first, second], p, G)
     assert objects == [list(range(0, 60))]
-    # three points past the start: not one ball
-    longer = Tracklet(list(range(0, 33)), list(t_s[:33]))
+    # six points past the start (more than the two either side may drop): not one ball
+    longer = Tracklet(list(range(0, 36)), list(t_s[:36]))
     assert len(chains([longer, second], p, G, AssociationSettings(max_overlap_points=2))) == 2

@@ -2,7 +2,7 @@
 stitched into truth and prepared as the issue says (fgphys.study.juggling: 60 Hz, 5 mm per
 axis, 10% of detections dropped, one clutter point per frame on average, a fixed seed). fgphys
 associates the detections by physics and smooths each object with each model asked for;
-Stone Soup's tracker (fgphys.study.stonesoup_peer, its configuration tuned on the truth, or
+Stone Soup's tracker (scripts/stonesoup_peer.py, its configuration tuned on the truth, or
 the whole grid with --tune) runs beside it on the same detections. Each is scored by the mean
 GOSPA (c = 0.1 m, p = 2, alpha = 2) over the observation times and its identity switches
 (fgphys.study.gospa); the gap times (where the mocap lost a ball and the truth is its
@@ -16,7 +16,9 @@ more identity switches.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -39,8 +41,6 @@ def _report(name: str, seconds: float, summary, gap: np.ndarray) -> None:
 
 def _write(path: str, obs) -> None:
     """The detections as OBS.csv, for `fgphys smooth --objects`, and the truth beside them."""
-    from pathlib import Path
-
     from fgphys.io.observations import csv_text, format_number
 
     out = Path(path)
@@ -86,8 +86,8 @@ def main() -> None:
         tracks = [Track(o.id, o.estimate.t_s, o.estimate.p_world) for o in result.objects]
         _report(f"fgphys {model}", seconds, score_tracks(obs.times, obs.truth, tracks), gap)
 
-    from fgphys.study.stonesoup_peer import (BEST_ON_TRUTH, default_grid, run_stonesoup,
-                                             tune_stonesoup)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from stonesoup_peer import BEST_ON_TRUTH, default_grid, run_stonesoup, tune_stonesoup
 
     if args.tune:
         best, table = tune_stonesoup(obs, obs.times, obs.truth, default_grid())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -137,5 +138,19 @@ def load_script(path: Path, monkeypatch):
     spec = importlib.util.spec_from_file_location(f"script_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     monkeypatch.setitem(sys.modules, spec.name, module)
+    spec.loader.exec_module(module)
+    return module
+
+
+@functools.cache
+def stonesoup_peer():
+    """scripts/stonesoup_peer.py as a module, loaded once (the study's peer is a script:
+    Stone Soup is no dependency of the package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "stonesoup_peer.py"
+    spec = importlib.util.spec_from_file_location("script_stonesoup_peer", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses need it registered
     spec.loader.exec_module(module)
     return module

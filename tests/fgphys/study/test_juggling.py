@@ -55,7 +55,9 @@ def scores(recording):
     from fgphys.io.observations import Observations
     from fgphys.io.scene import load_scene
     from fgphys.study.gospa import Track, score_tracks
-    from fgphys.study.stonesoup_peer import BEST_ON_TRUTH, run_stonesoup
+    from tests.fgphys.helpers import stonesoup_peer
+
+    PEER = stonesoup_peer()
 
     frame, p, truth = recording
     scene = load_scene(Path(__file__).resolve().parents[3] / "examples" / "juggling.toml")
@@ -67,7 +69,8 @@ def scores(recording):
         tracks = [Track(o.id, o.estimate.t_s, o.estimate.p_world) for o in result.objects]
         out[seed] = (score_tracks(obs.times, obs.truth, tracks),
                      score_tracks(obs.times, obs.truth,
-                                  run_stonesoup(obs.t_s, obs.p_world, BEST_ON_TRUTH)))
+                                  PEER.run_stonesoup(obs.t_s, obs.p_world,
+                                                     PEER.BEST_ON_TRUTH)))
     return out
 
 

@@ -7,8 +7,11 @@ import pytest
 from fgphys.study.baselines import cv_rts
 from fgphys.study.gospa import score_tracks
 from fgphys.study.juggling import DEFAULT_CSV
-from fgphys.study.stonesoup_peer import (BEST_ON_TRUTH, StoneSoupSettings, run_stonesoup,
-                                         tune_stonesoup)
+from tests.fgphys.helpers import stonesoup_peer
+
+PEER = stonesoup_peer()
+BEST_ON_TRUTH, StoneSoupSettings = PEER.BEST_ON_TRUTH, PEER.StoneSoupSettings
+run_stonesoup, tune_stonesoup = PEER.run_stonesoup, PEER.tune_stonesoup
 
 SIGMA_M = 0.005
 
@@ -53,7 +56,7 @@ def test_the_smoother_is_the_rts_recursion_through_coasted_steps(associator, ato
     a scan at every time, so the track coasts there): the peer's smoothed positions are
     the RTS smoother's of fgphys.study.baselines.cv_rts on the same detections, with the
     same prior (cv_rts's diffuse start) and noise. Stone Soup's smoother alone gets the
-    steps before each coasted one wrong (stonesoup_peer.smoothable)."""
+    steps before each coasted one wrong (scripts/stonesoup_peer.py's smoothable)."""
     pytest.importorskip("stonesoup")
     rate_hz, n, q = 50.0, 50, 2.0  # 0.02 s steps: exact in a datetime's microseconds
     rng = np.random.default_rng(4)

@@ -5,10 +5,16 @@ time-since-update deleter and the Rauch-Tung-Striebel smoother on each track), r
 same unlabelled detections as fgphys, with no gravity input (Stone Soup's linear models
 have none: the comparison is between physics and the standard kinematic models), and its
 "tuned to its best on the truth" version, which picks the settings of a grid by GOSPA
-against the truth. Stone Soup is imported lazily: fgphys works without it."""
+against the truth. It is a script, not part of fgphys (Stone Soup is no dependency of the
+package, only of its `study` extra): scripts/evaluate_juggling.py runs it beside fgphys, and
+run alone it tunes it on the juggling study's detections (seed 0, about 6 minutes):
+
+    PYTHONPATH=. python scripts/stonesoup_peer.py [--seed 0]
+"""
 
 from __future__ import annotations
 
+import argparse
 import itertools
 from dataclasses import dataclass
 from datetime import datetime, timedelta
@@ -17,7 +23,9 @@ from types import SimpleNamespace
 import numpy as np
 from scipy.stats import chi2
 
+from fgphys.extras import require_for_script
 from fgphys.study.gospa import GospaSummary, Track, score_tracks
+from fgphys.study.juggling import load_markers, observations, stitch
 
 EPOCH = datetime(2000, 1, 1)  # Stone Soup wants datetimes: t seconds after this
 HOLDING_COAST_STEPS = 2  # a tentative track (in the initiator) survives one missed step
@@ -229,11 +237,27 @@ def default_grid() -> list[StoneSoupSettings]:
 # mm), 4 identity switches, 60 missed, 0 false; 11.29 mm over the 432 times where the mocap
 # saw every ball, 74.4 mm over the 48 where it lost one (0.1-0.28 s without a detection of
 # that ball: each track dies there and its successor is a new id). Reproduced by
-#   python -c "from fgphys.study.juggling import load_markers, stitch, observations; from
-#   fgphys.study.stonesoup_peer import tune_stonesoup, default_grid; f, p = load_markers();
-#   o = observations(stitch(f, p), f, p, seed=0); b, r = tune_stonesoup(o, o.times, o.truth,
-#   default_grid()); print(b, r[0][1])"
-# (on one line; 156 runs, 6.2 minutes on this machine's one core).
+#   PYTHONPATH=. python scripts/stonesoup_peer.py
+# (156 runs, 6.2 minutes on this machine's one core).
 BEST_ON_TRUTH = StoneSoupSettings(motion="ca", associator="gnn", process_noise=3000.0,
                                   measurement_sigma_m=0.005, smooth=True, min_points=5,
                                   max_coast_steps=5, gate_sigmas=6.0)
+
+
+def main(argv=None) -> None:
+    """Tune the peer on the juggling study's detections and print the five best."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    require_for_script("study", "stonesoup_peer.py")
+    frame, p = load_markers()
+    obs = observations(stitch(frame, p), frame, p, seed=args.seed)
+    best, results = tune_stonesoup(obs, obs.times, obs.truth, default_grid())
+    for settings, summary in results[:5]:
+        print(f"{1000 * summary.mean_gospa_m:.2f} mm, {summary.identity_switches} switches  "
+              f"{settings}")
+    print(f"best: {best}")
+
+
+if __name__ == "__main__":
+    main()

@@ -87,12 +87,12 @@ def main() -> None:
         _report(f"fgphys {model}", seconds, score_tracks(obs.times, obs.truth, tracks), gap)
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from stonesoup_peer import BEST_ON_TRUTH, default_grid, run_stonesoup, tune_stonesoup
+    from stonesoup_peer import (BEST_ON_TRUTH, default_grid, print_best, run_stonesoup,
+                                tune_stonesoup)
 
     if args.tune:
         best, table = tune_stonesoup(obs, obs.times, obs.truth, default_grid())
-        for settings, summary in sorted(table, key=lambda r: r[1].mean_gospa_m)[:5]:
-            print(f"  {1000 * summary.mean_gospa_m:.2f} mm  {settings}")
+        print_best(table)
     else:
         best = BEST_ON_TRUTH
     start = time.perf_counter()

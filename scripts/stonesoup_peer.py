@@ -253,10 +253,15 @@ def main(argv=None) -> None:
     frame, p = load_markers()
     obs = observations(stitch(frame, p), frame, p, seed=args.seed)
     best, results = tune_stonesoup(obs, obs.times, obs.truth, default_grid())
-    for settings, summary in results[:5]:
+    print_best(results)
+    print(f"best: {best}")
+
+
+def print_best(results, count: int = 5) -> None:
+    """The first `count` of tune_stonesoup's results (best first), a line each."""
+    for settings, summary in results[:count]:
         print(f"{1000 * summary.mean_gospa_m:.2f} mm, {summary.identity_switches} switches  "
               f"{settings}")
-    print(f"best: {best}")
 
 
 if __name__ == "__main__":

@@ -36,8 +36,8 @@ def bridged(obs: Observations, result: SmootherResult, scene: Scene) -> Smoother
         return result
     t_seen, p_seen = obs.t_s[seen], obs.p_world[seen]
     step = float(np.median(np.diff(t_seen)))
-    sigma = result.obs_sigma if np.isfinite(result.obs_sigma) else None
-    if not sigma:
+    sigma = result.obs_sigma
+    if not np.isfinite(sigma) or sigma <= 0.0:  # model none: no noise level to fit to
         return result
     g = np.asarray(scene.gravity, dtype=float)
     p_world, v_world = result.p_world.copy(), result.v_world.copy()

@@ -62,7 +62,9 @@ def load_markers(path: str | Path = DEFAULT_CSV) -> tuple[np.ndarray, np.ndarray
 
 
 def _frame_tracks(frame: np.ndarray, p: np.ndarray) -> list[dict[int, int]]:
-    """Step (1): tracks as {frame: marker row}."""
+    """Step (1): tracks as {frame: marker row}. Not fgphys.associate's linking: the truth
+    must not be the output of the tracker it scores (and at 300 Hz constant velocity is
+    enough)."""
     tracks: list[dict[int, int]] = []
     active: list[int] = []
     for f in range(int(frame.max()) + 1):

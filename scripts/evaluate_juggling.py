@@ -10,7 +10,7 @@ interpolation) are also reported apart. The goal: at most half of Stone Soup's G
 more identity switches.
 
     PYTHONPATH=. python scripts/evaluate_juggling.py [--seed 0] [--models cv,ballistic]
-        [--scene examples/juggling.toml] [--tune] [--obs-out juggling.csv]
+        [--scene examples/juggling.toml] [--tune] [--obs-out juggling.csv] [--max-speed 10]
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fgphys.associate.tracklets import AssociationSettings
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.objects import smooth_objects
 from fgphys.extras import require_for_script
@@ -58,6 +59,8 @@ def main() -> None:
     parser.add_argument("--models", default="cv,ballistic")
     parser.add_argument("--scene", default="examples/juggling.toml")
     parser.add_argument("--tune", action="store_true", help="run Stone Soup's whole grid")
+    parser.add_argument("--max-speed", type=float, default=AssociationSettings().max_speed_m_s,
+                        help="how far a one-point tracklet reaches, m/s (the association's)")
     parser.add_argument("--obs-out", help="also write the prepared detections here (OBS.csv: "
                         "t,x,y,z) and the truth beside it (<stem>.truth.csv: t,id,x,y,z)")
     args = parser.parse_args()
@@ -78,7 +81,8 @@ def main() -> None:
     for model in args.models.split(","):
         start = time.perf_counter()
         try:
-            result = smooth_objects(detections, scene, model, scene.track.objects)
+            result = smooth_objects(detections, scene, model, scene.track.objects,
+                                    settings=AssociationSettings(max_speed_m_s=args.max_speed))
         except (InputError, EstimationError) as exc:
             print(f"fgphys {model:25s} failed: {exc}")
             continue

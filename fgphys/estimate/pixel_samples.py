@@ -25,6 +25,8 @@ BOUNCE_TIMES = 34  # bounce times tried between the first and last sample (32 in
 FLOOR_WEIGHT = 10.0  # the bounce on the contact plane, against the rays' misses (m)
 BOUNCE_MISS_M = 0.05  # a bounce guess missing the rays by more is not one
 SHOOT_ITERATIONS = 4
+SHOOT_DAMPING = 1e-3  # Marquardt's, relative to the normal equations' diagonal
+SHOOT_RETRIES = 4  # damping raised tenfold each time a step misses by more
 # Of the inlier threshold: closer than this, the sample is met (a miss of 1% of the
 # threshold changes no inlier decision that matters, as for points)
 SHOOT_TOLERANCE = 0.01
@@ -174,26 +176,43 @@ def _hypothesis(problem, sample, guess, threshold, judge, which) -> np.ndarray |
 
 
 def _shoot(problem, sample, state, span, first, threshold, dyn):
-    """Gauss-Newton on the three reprojection errors of the model's trajectory from `state`
-    at span[0], the times from index `first` on; None if it does not meet them."""
+    """Levenberg-Marquardt on the three reprojection errors of the model's trajectory from
+    `state` at span[0], the times from index `first` on; None if it does not meet them.
+    Damped, and a step that misses by more is never taken: where depth is weakly seen (a far
+    camera with a long lens) the undamped Gauss-Newton step from a guess a few pixels off can
+    be a hundred metres along the rays, and the good guess is lost."""
     obs, measure = problem.obs, problem.measure
     ks = problem.row_time[sample] - first
     which = problem.which(sample)
     z = obs.uv_px[sample]
+
+    def miss_of(candidate):
+        miss = (measure.predict(propagate(dyn, candidate, span, 0)[0][ks, :3], which) - z).ravel()
+        return miss if np.all(np.isfinite(miss)) else None
+
+    miss = miss_of(state)
+    if miss is None:
+        return None
+    damping = SHOOT_DAMPING
     for _ in range(SHOOT_ITERATIONS):
-        states = propagate(dyn, state, span, 0)[0]
-        p = states[ks, :3]
-        miss = (measure.predict(p, which) - z).ravel()
-        if not np.all(np.isfinite(miss)):
-            return None
         if np.linalg.norm(miss) <= SHOOT_TOLERANCE * threshold:
             return state
-        _, jac = propagate(dyn, state, span, 0, True)
-        J = np.einsum("kij,kjl->kil", measure.jacobians(p, which),
+        states, jac = propagate(dyn, state, span, 0, True)
+        J = np.einsum("kij,kjl->kil", measure.jacobians(states[ks, :3], which),
                       jac[ks, :3, :]).reshape(-1, state.size)
-        step = np.linalg.lstsq(J, -miss, rcond=None)[0]
-        if not np.all(np.isfinite(step)):
-            return None
-        state = state + step
-    miss = measure.predict(propagate(dyn, state, span, 0)[0][ks, :3], which) - z
+        normal, gradient = J.T @ J, J.T @ miss
+        scale = np.diag(np.maximum(np.diag(normal), 1e-12))
+        for _ in range(SHOOT_RETRIES):
+            try:
+                step = np.linalg.solve(normal + damping * scale, -gradient)
+            except np.linalg.LinAlgError:
+                step = np.full(state.size, np.nan)
+            candidate = state + step
+            found = miss_of(candidate) if np.all(np.isfinite(step)) else None
+            if found is not None and np.linalg.norm(found) < np.linalg.norm(miss):
+                state, miss, damping = candidate, found, damping / 10.0
+                break
+            damping *= 10.0
+        else:
+            break  # no step helps: the state found is where this sample leads
     return state if np.linalg.norm(miss) <= threshold else None

@@ -14,7 +14,8 @@ from factors.bounce import Bounce
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.measurement import Pixels, measurement_of
 from fgphys.estimate.models import make_model
-from fgphys.estimate.pixel_samples import free_flight_through, pixel_hypotheses
+from factors.rollout import propagate
+from fgphys.estimate.pixel_samples import _shoot, free_flight_through, pixel_hypotheses
 from fgphys.estimate.problem import Problem
 from fgphys.estimate.smoother import smooth
 from fgphys.study.metrics import global_crb_mse, rms
@@ -57,6 +58,31 @@ def test_a_sample_through_a_bounce_is_shot_with_the_model():
     errors = [np.abs(states[:, :3] - truth.p_world).max() for states in hypotheses]
     assert min(errors) < 1e-3, errors
 
+
+
+def test_a_far_camera_sample_is_shot_from_a_guess_off_along_the_rays():
+    """TT3D's back camera (25 m away, f = 5610 px) sees depth poorly: a guess a metre off
+    along the first pixel's ray misses the sample by tens of pixels only, and an undamped
+    Gauss-Newton step from such a guess can go a hundred metres along the rays (real flights
+    022 and 043 failed so). The damped shoot must bring it within the threshold."""
+    scene, truth, obs, _, anchor, cameras = pixel_case(1, cameras=(BACK_CAMERA,), n=10, fps=25.0,
+                                                       sigma_px=0.0, outlier_rate=0.0)
+    problem = Problem.of(obs, make_model("bounce-global", scene), scene.estimator,
+                         measurement_of(obs, scene))
+    rows = np.array([1, 8, 9])  # falling towards the table, far from the camera
+    _, direction = cameras[0].ray(obs.uv_px[rows[0]])
+    guess = anchor + np.r_[direction, 0.0, 0.0, 0.0]
+    threshold = 20.0  # px
+    dyn, span = problem.model.dynamics, problem.times[:rows[-1] + 1]
+
+    def miss(state):
+        p = propagate(dyn, state, span, 0)[0][rows, :3]
+        return np.linalg.norm(problem.measure.predict(p, problem.which(rows)) - obs.uv_px[rows])
+
+    assert threshold < miss(guess) < 5 * threshold
+    state = _shoot(problem, rows, guess, span, 0, threshold, dyn)
+    # within the threshold, so a hypothesis RANSAC scores (the undamped step lost it)
+    assert state is not None and miss(state) <= threshold
 
 def _crb(scene, anchor, truth, outlier, cameras, obs, sigma_px):
     exact = make_model("bounce-global", scene).dynamics

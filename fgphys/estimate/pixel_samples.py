@@ -166,13 +166,20 @@ def _hypothesis(problem, sample, guess, threshold, judge, which) -> np.ndarray |
         return None
     if np.any(measure.depths(states[row_time[sample], :3], which) <= 0.0):
         return None  # behind a camera
-    if isinstance(judge, FloorContact) and np.any(
-            states[:, :3] @ judge.up < judge.contact_height - FLOOR_TOLERANCE_M):
-        return None  # through the floor: a ray meets the floor's far side too
-    if measure.floor is not None and np.any(
-            states[row_time[sample], :3] @ measure.floor[0] < measure.floor[1] - FLOOR_TOLERANCE_M):
-        return None  # seen under the scene's floor (a model that knows no floor)
-    return states
+    return None if under_floor(problem, states, judge, row_time[sample]) else states
+
+
+def under_floor(problem, states: np.ndarray, dyn, seen: np.ndarray) -> bool:
+    """Whether a trajectory from pixels goes through the floor (a ray meets its far side
+    too; a ball below it moving up, or resting there, is not bounced back out), or is seen
+    under the scene's floor at the times `seen` (a model that knows no floor)."""
+    floor = dyn.surrogate if isinstance(dyn, ForwardSimulator) else dyn
+    if isinstance(floor, FloorContact) and np.any(
+            states[:, :3] @ floor.up < floor.contact_height - FLOOR_TOLERANCE_M):
+        return True
+    measure = problem.measure
+    return measure.floor is not None and bool(np.any(
+        states[seen, :3] @ measure.floor[0] < measure.floor[1] - FLOOR_TOLERANCE_M))
 
 
 def _shoot(problem, sample, state, span, first, threshold, dyn):

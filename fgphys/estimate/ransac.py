@@ -15,7 +15,7 @@ from factors.jacobians import FactorError
 from factors.rollout import propagate
 from fgphys.errors import InputError
 from fgphys.estimate.measurement import Pixels
-from fgphys.estimate.pixel_samples import pixel_hypotheses
+from fgphys.estimate.pixel_samples import pixel_hypotheses, under_floor
 from fgphys.estimate.noise import Noise
 from fgphys.estimate.problem import Problem, Start
 from fgphys.estimate.solve import solve
@@ -30,8 +30,7 @@ SHOOT_TOLERANCE = 0.01
 SHOOT_REACH = 10.0
 SHOOT_ITERATIONS = 4
 LEADERS = 5  # pixels: RANSAC's best hypotheses that are refitted (LO-RANSAC) before one is chosen
-CONFIDENCE = 0.999  # pixels: RANSAC stops once an all-inlier sample was this likely drawn
-MIN_PIXEL_ITERATIONS = 20
+MIN_PIXEL_ITERATIONS = 20  # pixels: samples enough where the best explains every time
 
 
 @dataclass(frozen=True)
@@ -122,19 +121,16 @@ def _score(problem, states, rows, weight, threshold):
 
 
 def _adaptive_iterations(scored, size: int, n_times: int, most: int) -> int:
-    """Pixels: how many samples make it CONFIDENCE likely that one was all inliers, at the
-    best hypothesis's share of inlier times (adaptive RANSAC; LO-RANSAC then refits the best
-    few), at least MIN_PIXEL_ITERATIONS and at most the setting's."""
+    """Pixels: MIN_PIXEL_ITERATIONS samples where the best hypothesis explains every observed
+    time, else the setting's. Adaptive RANSAC's usual stop (once an all-inlier sample was
+    CONFIDENCE likely drawn, at the best's share of inliers) assumes that a clean sample gives
+    a hypothesis near the truth; three pixels of a camera that sees depth poorly (TT3D's back
+    camera, 25 m away with a long lens) give one metres off along the rays, which explains
+    most of the flight but not its bounce, and stopping there lost flights 042 and 048."""
     _, _, chosen, sq, _ = scored
     picked = chosen[chosen >= 0]
-    share = float(np.sum(sq[picked] < 1.0)) / max(n_times, 1)
-    clean = share ** size
-    if clean >= 1.0:
-        return MIN_PIXEL_ITERATIONS
-    if clean <= 0.0:
-        return most
-    wanted = int(np.ceil(np.log(1.0 - CONFIDENCE) / np.log(1.0 - clean)))
-    return int(np.clip(wanted, MIN_PIXEL_ITERATIONS, most))
+    explained = int(np.sum(sq[picked] < 1.0))
+    return MIN_PIXEL_ITERATIONS if explained >= n_times else most
 
 
 def _kept(leaders: list, scored) -> list:
@@ -158,6 +154,8 @@ def _locally_optimised(problem, leaders, rows, weight, threshold):
             refit = solve(whole, Start(states, inliers, Noise(threshold / 3.0))).states
         except (FactorError, RuntimeError):
             continue
+        if under_floor(problem, refit, whole.model.dynamics, problem.row_time[inliers]):
+            continue  # the refit found its way through the floor, as no hypothesis may
         scored = _score(problem, refit, rows, weight, threshold) + (sample,)
         if best is None or scored[0] < best[0]:
             best = scored

@@ -15,7 +15,8 @@ from fgphys.errors import EstimationError, InputError
 from fgphys.estimate.measurement import Pixels, measurement_of
 from fgphys.estimate.models import make_model
 from factors.rollout import propagate
-from fgphys.estimate.pixel_samples import _shoot, free_flight_through, pixel_hypotheses
+from fgphys.estimate.pixel_samples import (_shoot, free_flight_through, pixel_hypotheses,
+                                           under_floor)
 from fgphys.estimate.problem import Problem
 from fgphys.estimate.smoother import smooth
 from fgphys.study.metrics import global_crb_mse, rms
@@ -83,6 +84,21 @@ def test_a_far_camera_sample_is_shot_from_a_guess_off_along_the_rays():
     state = _shoot(problem, rows, guess, span, 0, threshold, dyn)
     # within the threshold, so a hypothesis RANSAC scores (the undamped step lost it)
     assert state is not None and miss(state) <= threshold
+
+
+def test_a_trajectory_rising_through_the_floor_is_under_it():
+    """A forward-only model bounces a ball that reaches the floor falling, not one below it
+    moving up: LO-RANSAC's refits and the hypotheses must not pass through it (flight 012
+    of TT3D's back view had an estimate rising from a metre under the table)."""
+    scene, truth, obs, _, _, _ = pixel_case(3, sigma_px=0.0, outlier_rate=0.0)
+    problem = Problem.of(obs, make_model("bounce-global", scene), scene.estimator,
+                         measurement_of(obs, scene))
+    dyn, seen = problem.model.dynamics, problem.row_time
+    states = np.column_stack([truth.p_world, truth.v_world])
+    assert not under_floor(problem, states, dyn, seen)
+    sunk = states.copy()
+    sunk[:3, 2] = scene.radius - np.array([0.5, 0.3, 0.1])  # rising up through the table
+    assert under_floor(problem, sunk, dyn, seen)
 
 def _crb(scene, anchor, truth, outlier, cameras, obs, sigma_px):
     exact = make_model("bounce-global", scene).dynamics

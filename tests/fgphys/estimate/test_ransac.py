@@ -45,3 +45,17 @@ def test_two_samples_on_a_tilted_floor_give_a_roll():
     assert result.inlier_rows.all()
     assert all(dyn.rests(state) for state in result.states)
     np.testing.assert_allclose(result.states[:, :2], truth.p_world, atol=1e-9)
+
+
+def test_pixels_stop_early_only_where_the_best_explains_every_time():
+    """Three pixels of a camera that sees depth poorly give hypotheses metres off along the
+    rays that explain most of a flight: RANSAC stops after the minimum only where its best
+    hypothesis explains every observed time, and draws the setting's count otherwise."""
+    from fgphys.estimate.ransac import MIN_PIXEL_ITERATIONS, _adaptive_iterations
+
+    chosen = np.arange(10)
+    every = (0.0, None, chosen, np.full(10, 0.2), None)
+    one_left = (0.0, None, chosen, np.r_[np.full(9, 0.2), 1.0], None)
+    assert _adaptive_iterations(every, 3, 10, 100) == MIN_PIXEL_ITERATIONS
+    assert _adaptive_iterations(one_left, 3, 10, 100) == 100
+    assert _adaptive_iterations(every, 3, 11, 100) == 100  # a time with no candidate chosen

@@ -7,7 +7,15 @@ over flights; a flight fails where that error exceeds 1 m or nothing comes out.
 
     PYTHONPATH=. python scripts/evaluate_tt3d.py --views side,oblique,back [--no-noise]
         [--flights 1-69] [--model bounce-global] [--jobs 2] [--two-cameras] [--out DIR]
-        [--peer PATH/run_tt3d.py --peer-python PYTHON]
+        [--peer PATH/run_tt3d.py --peer-python PYTHON] [--calibrated]
+
+With --calibrated, the ball's drag and the table's restitution are not TT3D's constants but
+calibrated as a user would, once, from 3D: the spinning ball fitted to the rig's measurement
+of other flights (every third sample, 60 Hz), the medians of their estimates. Two folds: the
+odd flights are run with the constants of the even ones, and the even with the odd ones', so
+no flight's own truth sets its constants. With --own-parameters (an oracle, not a method),
+each flight is run with its own drag, restitution, friction and Magnus coefficient from the
+same fit to its own 3D, held: what the model could do given the physics of every flight.
 
 With --peer, TT3D's own reconstruction runs beside, on the same flights and pixels: its
 published code (cogsys-tuebingen/tt3d, casadi) in its own environment, through a runner
@@ -24,7 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +62,15 @@ ESTIMATE = ("restitution", "magnus")
 PRIOR_SIGMA = (("restitution", 0.1), ("magnus", 0.0006))
 BALL = dict(radius=0.02, mass=0.0027, inertia=2.0 / 3.0, drag=3.8e-4 / 0.0027,
             magnus=4.86e-6 / 0.0027, restitution=0.85, friction=0.3)
+# --calibrated: what is the same for every flight (this ball's drag, this table's
+# restitution), from the rig's 3D at every CALIBRATION_STRIDE-th sample, all the spinning
+# ball's parameters free so that the two are not made to stand in for the others
+CALIBRATED = ("drag", "restitution")
+CALIBRATION_ESTIMATE = ("spin", "drag", "restitution", "friction", "magnus")
+CALIBRATION_STRIDE = 3
+CALIBRATION_SIGMA_M = 0.003  # the rig's own noise
+ALL_FLIGHTS = "1-69"
+OWN_PARAMETERS = ("drag", "restitution", "friction", "magnus")  # --own-parameters holds these
 
 
 @dataclass(frozen=True)
@@ -148,6 +165,47 @@ def two_camera_jobs(flights, cameras, settings, model, seed: int = 0):
             p_true[order]
 
 
+def calibration_fit(name: str) -> dict[str, float]:
+    """The spinning ball's parameters fitted to the rig's 3D measurement of one flight ({}
+    where the fit fails)."""
+    gt = np.loadtxt(DATA / "3D_gt" / f"{name}.csv", delimiter=",", skiprows=1)[::CALIBRATION_STRIDE]
+    settings = EstimatorSettings(estimate=CALIBRATION_ESTIMATE, obs_sigma=CALIBRATION_SIGMA_M)
+    scene = Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, estimator=settings, **BALL)
+    t_s = gt[:, 0] - gt[0, 0]
+    try:
+        result = smooth(Observations(t_s, gt[:, 1:4], np.ones(len(t_s))), scene, "bounce-global")
+    except (InputError, EstimationError):
+        return {}
+    return {q.name: q.value[0] for q in result.parameters if len(q.value) == 1}
+
+
+def calibrations(pool) -> dict[int, dict[str, float]]:
+    """Per parity of a flight's number, the constants calibrated on the other parity's
+    flights (medians of their fits)."""
+    names = flight_names(ALL_FLIGHTS)
+    fits = dict(zip(names, pool.map(calibration_fit, names)))
+    out = {}
+    for parity in (0, 1):
+        others = [f for n, f in fits.items() if int(n) % 2 != parity and f]
+        out[parity] = {k: float(np.median([f[k] for f in others])) for k in CALIBRATED}
+    return out
+
+
+def calibrated_jobs(jobs, calibrated: dict[int, dict[str, float]]):
+    """Each flight's job with its fold's constants in its scene."""
+    for name, obs, scene, model, t_s, p_true in jobs:
+        yield name, obs, replace(scene, **calibrated[int(name.split(":")[0]) % 2]), model, t_s, p_true
+
+
+def own_parameter_jobs(jobs, own: dict[str, dict[str, float]]):
+    """The oracle: each flight's job with its own fitted parameters (`own`, by flight), held."""
+    for name, obs, scene, model, t_s, p_true in jobs:
+        values = {k: v for k, v in own[name.split(":")[0]].items() if k in OWN_PARAMETERS}
+        held = replace(scene.estimator, estimate=tuple(
+            k for k in scene.estimator.estimate if k not in values))
+        yield name, obs, replace(scene, estimator=held, **values), model, t_s, p_true
+
+
 def summary(errors: dict[str, float]) -> str:
     e = np.array(list(errors.values()))
     ok = e[np.isfinite(e) & (e <= FAIL_M)]
@@ -190,6 +248,10 @@ def main(argv=None) -> int:
     parser.add_argument("--out", help="folder for per-flight CSVs")
     parser.add_argument("--peer", type=Path, help="TT3D's runner (run_tt3d.py), run beside")
     parser.add_argument("--peer-python", default=sys.executable, help="the runner's Python")
+    parser.add_argument("--calibrated", action="store_true",
+                        help="drag and restitution calibrated from other flights' 3D (two folds)")
+    parser.add_argument("--own-parameters", action="store_true",
+                        help="an oracle: each flight's own parameters from its own 3D, held")
     args = parser.parse_args(argv)
     if not DATA.is_dir():
         print(f"evaluate_tt3d: {DATA} is not here", file=sys.stderr)
@@ -215,6 +277,17 @@ def main(argv=None) -> int:
             tables[view] = list(monocular_jobs(view, not args.no_noise, flights, scene,
                                                args.model))
     context = multiprocessing.get_context("spawn")
+    if args.calibrated:
+        with context.Pool(args.jobs) as pool:
+            calibrated = calibrations(pool)
+        for parity, values in calibrated.items():
+            print(f"{'even' if parity == 0 else 'odd'} flights run with "
+                  + ", ".join(f"{k} {v:.4g}" for k, v in values.items()))
+        tables = {label: list(calibrated_jobs(jobs, calibrated)) for label, jobs in tables.items()}
+    if args.own_parameters:
+        with context.Pool(args.jobs) as pool:
+            own = dict(zip(flights, pool.map(calibration_fit, flights)))
+        tables = {label: list(own_parameter_jobs(jobs, own)) for label, jobs in tables.items()}
     for label, jobs in tables.items():
         with context.Pool(args.jobs) as pool:
             results = pool.map(run_one, jobs)

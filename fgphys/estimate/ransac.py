@@ -87,7 +87,7 @@ def ransac(problem: Problem) -> RansacResult:
             if best is None or scored[0] < best[0]:
                 best = scored
                 if obs.pixels:
-                    needed = _adaptive_iterations(scored, size, len(observed_times),
+                    needed = _adaptive_iterations(scored, len(observed_times),
                                                   settings.ransac_iterations)
             if obs.pixels:
                 leaders = _kept(leaders, scored)
@@ -120,10 +120,10 @@ def _score(problem, states, rows, weight, threshold):
     return cost, states, chosen, sq
 
 
-def _adaptive_iterations(scored, size: int, n_times: int, most: int) -> int:
+def _adaptive_iterations(scored, n_times: int, most: int) -> int:
     """Pixels: MIN_PIXEL_ITERATIONS samples where the best hypothesis explains every observed
     time, else the setting's. Adaptive RANSAC's usual stop (once an all-inlier sample was
-    CONFIDENCE likely drawn, at the best's share of inliers) assumes that a clean sample gives
+    likely drawn, at the best's share of inliers) assumes that a clean sample gives
     a hypothesis near the truth; three pixels of a camera that sees depth poorly (TT3D's back
     camera, 25 m away with a long lens) give one metres off along the rays, which explains
     most of the flight but not its bounce, and stopping there lost flights 042 and 048."""

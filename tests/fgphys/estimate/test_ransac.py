@@ -56,6 +56,6 @@ def test_pixels_stop_early_only_where_the_best_explains_every_time():
     chosen = np.arange(10)
     every = (0.0, None, chosen, np.full(10, 0.2), None)
     one_left = (0.0, None, chosen, np.r_[np.full(9, 0.2), 1.0], None)
-    assert _adaptive_iterations(every, 3, 10, 100) == MIN_PIXEL_ITERATIONS
-    assert _adaptive_iterations(one_left, 3, 10, 100) == 100
-    assert _adaptive_iterations(every, 3, 11, 100) == 100  # a time with no candidate chosen
+    assert _adaptive_iterations(every, 10, 100) == MIN_PIXEL_ITERATIONS
+    assert _adaptive_iterations(one_left, 10, 100) == 100
+    assert _adaptive_iterations(every, 11, 100) == 100  # a time with no candidate chosen

@@ -20,7 +20,7 @@ from fgphys.estimate.models import ModelChoice, make_model
 from fgphys.estimate.passes import refine
 from fgphys.estimate.problem import Problem
 from fgphys.estimate.result import SmootherResult
-from fgphys.estimate.sanity import check_against_scene, check_in_view
+from fgphys.estimate.sanity import OutOfView, check_against_scene, check_in_view
 from fgphys.estimate.states import gradient
 from fgphys.estimate.selection import with_detected
 from fgphys.io.observations import Observations, cheapest_per_time
@@ -37,13 +37,36 @@ NO_FLOOR = "no floor in the scene: free flight"
 # used where it lets the local model keep more of the observations.
 RESCUE_BELOW_INLIER_SHARE = 0.8
 RESCUE_MODEL = "bounce-global"  # the analytic global model of the same world
+RESEEDS = 2  # pixels: RANSAC seeds tried after one whose estimate is out of view
 ONE_INTENSITY = "contact_noise: one process noise for flight and floor, the split failed"
 
 
 def smooth_positions(obs: Observations, scene: Scene, model_name: str, covariances: bool = False,
                      seed_model: str | None = None) -> SmootherResult:
     """The trajectory behind `obs` (positions; orientations ignored) with the named model
-    of `scene`, seeded by `seed_model`'s RANSAC where one is named (see smoother.smooth)."""
+    of `scene`, seeded by `seed_model`'s RANSAC where one is named (see smoother.smooth).
+    From pixels, an estimate behind a camera or under the floor is RANSAC's bad draw as
+    often as a model that does not fit (a far camera's depth runs off along the rays from
+    a wrong seed): RANSAC is run again from the next RESEEDS seeds, and the first estimate
+    in view is kept, with a note; where none is, the first's error is raised."""
+    try:
+        return _smooth_positions(obs, scene, model_name, covariances, seed_model)
+    except OutOfView as error:
+        first = error
+    settings = scene.estimator
+    for seed in range(settings.seed + 1, settings.seed + 1 + (RESEEDS if obs.pixels else 0)):
+        again = replace(scene, estimator=replace(settings, seed=seed))
+        try:
+            result = _smooth_positions(obs, again, model_name, covariances, seed_model)
+        except OutOfView:
+            continue
+        return replace(result, notes=result.notes + (
+            f"RANSAC seed {settings.seed}: {first}; seed {seed} used",))
+    raise first
+
+
+def _smooth_positions(obs: Observations, scene: Scene, model_name: str, covariances: bool,
+                      seed_model: str | None) -> SmootherResult:
     if obs.dim != scene.dim:
         raise InputError(f"observations are {obs.dim}D but the scene is {scene.dim}D")
     model = make_model(model_name, scene)

@@ -45,6 +45,10 @@ def check_against_scene(obs: Observations, scene: Scene, model) -> None:
                              f"{margin:.3g} m inside the box: is its center or size wrong?")
 
 
+class OutOfView(EstimationError):
+    """An estimate from pixels with the ball behind a camera or under the floor."""
+
+
 def check_in_view(problem, result) -> None:
     """EstimationError where an estimate from pixels (`problem.measure`, a
     fgphys.estimate.measurement.Pixels) has the ball behind the camera that saw it, or under the scene's floor, at a time it was
@@ -58,6 +62,6 @@ def check_in_view(problem, result) -> None:
                                                        < measure.floor[1] - UNDER_FLOOR_M))
     if behind or under:
         where = "behind the camera" if behind else "under the floor"
-        raise EstimationError(f"model '{result.model}': the estimate has the ball {where} at "
+        raise OutOfView(f"model '{result.model}': the estimate has the ball {where} at "
                               f"{behind or under} of its {len(rows)} inlier times: the model "
                               "does not fit the pixels (a bounce, a hit? try a bounce model)")

@@ -5,6 +5,7 @@ of the exact model; the pixel noise estimated like the metric one; cameras that 
 the ball refused."""
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -195,3 +196,35 @@ def test_every_model_with_gravity_follows_a_free_flight_from_pixels(model):
         bounds.append(_crb(scene, anchor, truth, outlier, pinholes, obs, 2.0))
     assert np.sqrt(np.mean(np.square(errors))) < 1.5 * np.sqrt(np.mean(np.square(bounds))), \
         (errors, bounds)
+
+
+def test_an_estimate_out_of_view_is_seeded_again(monkeypatch):
+    """From pixels, an estimate under the floor can be RANSAC's bad draw (TT3D's back flight
+    065 at seed 0, 2 cm off at seed 1): the next seeds are tried, the first in view is kept
+    and says so; where every seed fails, the first error is what the user sees."""
+    from fgphys.estimate import positions
+    from fgphys.estimate.sanity import OutOfView
+
+    scene, _, obs, _, _, _ = pixel_case(3, sigma_px=0.0, outlier_rate=0.0)
+    tried = []
+
+    def fails_at(bad):
+        def run(obs, scene, model_name, covariances, seed_model):
+            tried.append(scene.estimator.seed)
+            if scene.estimator.seed in bad:
+                raise OutOfView(f"under the floor at seed {scene.estimator.seed}")
+            return SimpleNamespace(notes=("kept",), seed=scene.estimator.seed)
+        return run
+
+    monkeypatch.setattr(positions, "replace", lambda obj, **kw: (
+        SimpleNamespace(**{**vars(obj), **kw}) if isinstance(obj, SimpleNamespace)
+        else replace(obj, **kw)))
+    monkeypatch.setattr(positions, "_smooth_positions", fails_at({0}))
+    result = positions.smooth_positions(obs, scene, "bounce-global")
+    assert tried == [0, 1] and result.seed == 1
+    assert result.notes[-1] == "RANSAC seed 0: under the floor at seed 0; seed 1 used"
+    tried.clear()
+    monkeypatch.setattr(positions, "_smooth_positions", fails_at({0, 1, 2}))
+    with pytest.raises(OutOfView, match="at seed 0"):
+        positions.smooth_positions(obs, scene, "bounce-global")
+    assert tried == [0, 1, 2]

@@ -54,7 +54,7 @@ def smooth_positions(obs: Observations, scene: Scene, model_name: str, covarianc
     except OutOfView as error:
         first = error
     settings = scene.estimator
-    for seed in range(settings.seed + 1, settings.seed + 1 + (RESEEDS if obs.pixels else 0)):
+    for seed in range(settings.seed + 1, settings.seed + 1 + RESEEDS):  # (only pixels raise it)
         again = replace(scene, estimator=replace(settings, seed=seed))
         try:
             result = _smooth_positions(obs, again, model_name, covariances, seed_model)

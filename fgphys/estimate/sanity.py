@@ -50,9 +50,10 @@ class OutOfView(EstimationError):
 
 
 def check_in_view(problem, result) -> None:
-    """EstimationError where an estimate from pixels (`problem.measure`, a
-    fgphys.estimate.measurement.Pixels) has the ball behind the camera that saw it, or under the scene's floor, at a time it was
-    seen: the model does not fit what the cameras saw, and the depth is nonsense."""
+    """OutOfView where an estimate from pixels (`problem.measure`, a
+    fgphys.estimate.measurement.Pixels) has the ball behind the camera that saw it, or under
+    the scene's floor, at a time it was seen: the model does not fit what the cameras saw
+    (or RANSAC drew badly), and the depth is nonsense."""
     measure = problem.measure
     rows = np.flatnonzero(result.inlier[problem.row_time] == 1.0)
     rows = rows[problem.obs.observed[rows]]
@@ -63,5 +64,5 @@ def check_in_view(problem, result) -> None:
     if behind or under:
         where = "behind the camera" if behind else "under the floor"
         raise OutOfView(f"model '{result.model}': the estimate has the ball {where} at "
-                              f"{behind or under} of its {len(rows)} inlier times: the model "
-                              "does not fit the pixels (a bounce, a hit? try a bounce model)")
+                        f"{behind or under} of its {len(rows)} inlier times: the model "
+                        "does not fit the pixels (a bounce, a hit? try a bounce model)")

@@ -4,8 +4,7 @@ long lens where depth is weak, two unsynchronised cameras) within 1.5x the Crame
 of the exact model; the pixel noise estimated like the metric one; cameras that cannot see
 the ball refused."""
 
-from dataclasses import replace
-from types import SimpleNamespace
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -205,6 +204,11 @@ def test_an_estimate_out_of_view_is_seeded_again(monkeypatch):
     from fgphys.estimate import positions
     from fgphys.estimate.sanity import OutOfView
 
+    @dataclass(frozen=True)
+    class Kept:  # what a run returns, as far as reseeding reads it
+        notes: tuple
+        seed: int
+
     scene, _, obs, _, _, _ = pixel_case(3, sigma_px=0.0, outlier_rate=0.0)
     tried = []
 
@@ -213,12 +217,9 @@ def test_an_estimate_out_of_view_is_seeded_again(monkeypatch):
             tried.append(scene.estimator.seed)
             if scene.estimator.seed in bad:
                 raise OutOfView(f"under the floor at seed {scene.estimator.seed}")
-            return SimpleNamespace(notes=("kept",), seed=scene.estimator.seed)
+            return Kept(notes=("kept",), seed=scene.estimator.seed)
         return run
 
-    monkeypatch.setattr(positions, "replace", lambda obj, **kw: (
-        SimpleNamespace(**{**vars(obj), **kw}) if isinstance(obj, SimpleNamespace)
-        else replace(obj, **kw)))
     monkeypatch.setattr(positions, "_smooth_positions", fails_at({0}))
     result = positions.smooth_positions(obs, scene, "bounce-global")
     assert tried == [0, 1] and result.seed == 1

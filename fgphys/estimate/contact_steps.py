@@ -56,9 +56,11 @@ def contact_steps(dyn, times: np.ndarray, states: np.ndarray, band_m: float) -> 
 
 def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
                  contact_dynamics: graphs.DynamicsNoise | None, contact: tuple[int, ...],
-                 skip: tuple[int, ...] = ()) -> np.ndarray:
+                 skip: tuple[int, ...] = (), coordinates: int | None = None) -> np.ndarray:
     """Each step's dynamics residual squared, whitened by the noise its factor had (the
-    contact steps' by `contact_dynamics`, if any); 0 for the `skip`ped (broken) steps."""
+    contact steps' by `contact_dynamics`, if any); 0 for the `skip`ped (broken) steps.
+    With `coordinates`, only the state's first that many (the covariance is block diagonal
+    there: position and velocity apart from a spin)."""
     dts = np.asarray(graphs.step_lengths(times))
     if contact_dynamics is None:
         contact = ()
@@ -72,7 +74,7 @@ def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
             groups.setdefault(id(step), (step, []))[1].append(k)
     for (A, b), ks in groups.values():
         predicted[ks] = states[ks] @ A.T + b
-    residuals = predicted - states[1:]
+    residuals = (predicted - states[1:])[:, :coordinates]
     in_contact = np.zeros(len(dts), dtype=bool)
     in_contact[list(contact)] = True
     squares = np.zeros(len(dts))
@@ -82,19 +84,21 @@ def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
             if len(ks) == 0:
                 continue
             r = residuals[ks]
-            squares[ks] = np.sum(r * np.linalg.solve(noise.covariance(dt), r.T).T, axis=1)
+            Q = noise.covariance(dt)[:coordinates, :coordinates]
+            squares[ks] = np.sum(r * np.linalg.solve(Q, r.T).T, axis=1)
     squares[list(skip)] = 0.0
     return squares
 
 
 def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNoise,
-                       steps, marginals) -> float | None:
+                       steps, marginals, coordinates: int | None = None) -> float | None:
     """The contact steps' share of the redundancy: per step n - tr(Q^-1 J S J^T), J the
     step's residual Jacobian [F, -I] and S the joint marginal of its two states (the
     parameters' own uncertainty left out), over MAX_REDUNDANCY_STEPS of them at most, scaled
-    to all. None where GTSAM cannot give a marginal."""
+    to all. With `coordinates`, the share of the residual's first that many only (n of
+    them). None where GTSAM cannot give a marginal."""
     dts = graphs.step_lengths(times)
-    n = dyn.state_dim
+    n = dyn.state_dim if coordinates is None else coordinates
     steps = np.asarray(list(steps), dtype=int)
     picked = steps
     if len(steps) > MAX_REDUNDANCY_STEPS:
@@ -106,7 +110,7 @@ def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNois
                 gtsam.KeyVector([graphs.state_key(k), graphs.state_key(k + 1)])).fullMatrix()
         except RuntimeError:
             return None
-        J = np.hstack([dyn.jacobian(states[k], dts[k]), -np.eye(n)])
-        Q = contact_dynamics.covariance(dts[k])
+        J = np.hstack([dyn.jacobian(states[k], dts[k]), -np.eye(dyn.state_dim)])[:n]
+        Q = contact_dynamics.covariance(dts[k])[:n, :n]
         total += n - float(np.trace(np.linalg.solve(Q, J @ joint @ J.T)))
     return total * len(steps) / max(len(picked), 1)

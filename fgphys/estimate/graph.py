@@ -250,6 +250,23 @@ def linear_observation_factors(rows, row_time, z_world, score, state_dim, obs_si
     return graph
 
 
+def extra_state_prior(state_dim: int, dim: int, sigma: float) -> gtsam.GaussianFactorGraph:
+    """A wide zero-mean prior on the first state's coordinates past position and velocity
+    (the spinning ball's spin), as a linear factor about zero states; empty for a state
+    without them. In free flight without lift nothing observes the spin: without this its
+    chain is indeterminate, GTSAM gives no marginals, and the passes then keep the loose
+    starting process noise (a caught real throw: 14.1 mm, against 6.5 without the spin)."""
+    graph = gtsam.GaussianFactorGraph()
+    extra = state_dim - 2 * dim
+    if extra <= 0:
+        return graph
+    A = np.zeros((extra, state_dim))
+    A[:, 2 * dim:] = np.eye(extra) / sigma
+    graph.push_back(gtsam.JacobianFactor(state_key(0), A, np.zeros(extra),
+                                         gtsam.noiseModel.Unit.Create(extra)))
+    return graph
+
+
 def rollout_observation_factors(rollout: Rollout, rows, row_time, z_world, score, obs_sigma,
                                 kernel, kernel_scale, segment: int = 0, first: int = 0,
                                 measure=None, which=None) -> gtsam.NonlinearFactorGraph:

@@ -159,13 +159,16 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
     w = obs.score[rows]
     obs_sq = float(np.sum(w * np.sum(problem.residuals(solve.states, rows) ** 2,
                                      axis=1))) / noise.sigma ** 2
-    redundancy_total = m * len(rows) - n
+    # a local model's spin (the state past position and velocity) has a prior of its own
+    # (fgphys.estimate.graph.extra_state_prior)
+    extra = max(n - 2 * problem.dim, 0) if model.parametrisation == "local" else 0
+    redundancy_total = m * len(rows) - n + extra
     if redundancy_total < MIN_REDUNDANCY:
         return noise
-    squares = step_squares(model.dynamics, problem.times, solve.states,
-                           noise.dynamics(model.dynamics, settings),
-                           noise.contact_dynamics(model.dynamics, settings), solve.contact,
-                           solve.breaks)
+    dynamics, contact_dynamics = (noise.dynamics(model.dynamics, settings),
+                                  noise.contact_dynamics(model.dynamics, settings))
+    squares = step_squares(model.dynamics, problem.times, solve.states, dynamics,
+                           contact_dynamics, solve.contact, solve.breaks)
     dyn_sq = float(np.sum(squares))
     if model.parametrisation == "global" or noise.q is None or cov is None:
         # One group: the dynamics weights (if any) move with sigma, as the paper's rule has it.
@@ -175,14 +178,26 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
     obs_redundancy = m * len(rows) - float(np.sum(
         w * problem.measured_traces(solve.states, cov, rows))) / noise.sigma ** 2
     dyn_redundancy = redundancy_total - obs_redundancy
+    coordinates = None
+    if extra:
+        # The spin's rows have a covariance of their own (SPIN_WALK), not q's: they are no
+        # part of q's group. Their redundancy is taken as their squares (what it is where
+        # that covariance is right): from the marginals it is lost to round-off, the spin
+        # being as loosely known as its prior where nothing observes it (real throws:
+        # contact redundancies of -1,200 and q_contact 1e4 times too large).
+        coordinates = 2 * problem.dim
+        squares = step_squares(model.dynamics, problem.times, solve.states, dynamics,
+                               contact_dynamics, solve.contact, solve.breaks, coordinates)
+        dyn_redundancy -= dyn_sq - float(np.sum(squares))
+        dyn_sq = float(np.sum(squares))
     sigma, q, q_contact = noise.sigma, noise.q, noise.q_contact
     if settings.obs_sigma is None and obs_redundancy >= MIN_REDUNDANCY:
         sigma = sigma * np.sqrt(_clamp(obs_sq / obs_redundancy))
     if settings.process_noise is None and dyn_redundancy >= MIN_REDUNDANCY:
         contact = [k for k in solve.contact if k not in solve.breaks]
         contact_r = (None if marginals is None or not contact else contact_redundancy(
-            model.dynamics, problem.times, solve.states,
-            noise.contact_dynamics(model.dynamics, settings), contact, marginals))
+            model.dynamics, problem.times, solve.states, contact_dynamics, contact, marginals,
+            coordinates))
         if contact_r is not None and min(contact_r, dyn_redundancy - contact_r) >= MIN_REDUNDANCY:
             contact_sq = float(np.sum(squares[contact]))
             q = max(q * _clamp((dyn_sq - contact_sq) / (dyn_redundancy - contact_r)), noise.q_floor)

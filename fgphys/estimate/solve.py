@@ -109,6 +109,8 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
                                                         settings.kernel, settings.kernel_scale,
                                                         problem.measure, obs.camera)
         linear_observations = gtsam.GaussianFactorGraph()
+    linear_observations.push_back(graphs.extra_state_prior(
+        dyn.state_dim, problem.dim, physical.DEFAULT_PRIOR_SIGMA["spin"]))
     dynamics = noise.dynamics(dyn, settings)
     states = np.asarray(start.states, dtype=float)
     if space is None or set(p.split("[")[0] for p in space.names) <= physical.CONTACT_ONLY:
@@ -132,6 +134,7 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
             values, costs, states = solution.values, solution.costs, finite(solution.states)
         else:
             graph.push_back(steps.graph())
+            graph.push_back(graphs.as_nonlinear(linear_observations, dyn.state_dim, len(times)))
             initial = state_values(states)
             with_prior(graph, initial, space, theta)
             values, costs = optimize(graph, initial, settings)

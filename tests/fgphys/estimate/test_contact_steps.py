@@ -209,3 +209,25 @@ def test_a_failed_split_falls_back_to_one_intensity_and_says_so(monkeypatch):
     monkeypatch.setattr(positions, "_estimated", failing)
     with pytest.raises(EstimationError, match="only 1 observations"):
         smooth(obs, split, "bounce-local")
+
+
+def test_the_spins_rows_are_squared_apart_from_position_and_velocity():
+    """The spinning ball's step covariance is block diagonal (q's position and velocity, the
+    spin's own walk): the squares of the first six coordinates and the spin's add up to the
+    whole, and the first six are those of the frictionless ball's state."""
+    scene, t_s, p, _, _ = _throw_and_roll(0)
+    dyn = make_model("bounce-local", dataclasses.replace(scene, friction=0.5)).dynamics
+    assert dyn.state_dim == 9
+    rng = np.random.default_rng(2)
+    states = np.hstack([p, np.gradient(p, t_s, axis=0), rng.normal(0.0, 20.0, (len(t_s), 3))])
+    flight, contact_noise = graphs.DynamicsNoise(dyn, 0.01, 0.5), graphs.DynamicsNoise(dyn, 0.01, 8.0)
+    contact = tuple(np.flatnonzero(contact_steps(dyn, t_s, states, 0.03)).tolist())
+    whole = step_squares(dyn, t_s, states, flight, contact_noise, contact)
+    moving = step_squares(dyn, t_s, states, flight, contact_noise, contact, coordinates=6)
+    for k, dt in enumerate(graphs.step_lengths(t_s)):
+        r = dyn.step(states[k], dt) - states[k + 1]
+        Q = (contact_noise if k in contact else flight).covariance(dt)
+        assert moving[k] == pytest.approx(float(r[:6] @ np.linalg.solve(Q[:6, :6], r[:6])), rel=1e-10)
+        spin = float(r[6:] @ np.linalg.solve(Q[6:, 6:], r[6:]))
+        assert whole[k] == pytest.approx(moving[k] + spin, rel=1e-9)
+    assert np.all(moving < whole)  # random spins: every step has a spin residual

@@ -183,8 +183,10 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
         # The spin's rows have a covariance of their own (SPIN_WALK), not q's: they are no
         # part of q's group. Their redundancy is taken as their squares (what it is where
         # that covariance is right): from the marginals it is lost to round-off, the spin
-        # being as loosely known as its prior where nothing observes it (real throws:
-        # contact redundancies of -1,200 and q_contact 1e4 times too large).
+        # being as loosely known as its prior where nothing observes it (real throw 1: a
+        # contact redundancy of -1,230 and q_contact 1e4 times too large). The contact
+        # group's share of the first rows can still come out negative on that throw; the
+        # one-group rule below then takes over.
         coordinates = 2 * problem.dim
         squares = step_squares(model.dynamics, problem.times, solve.states, dynamics,
                                contact_dynamics, solve.contact, solve.breaks, coordinates)

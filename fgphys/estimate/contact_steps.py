@@ -54,19 +54,13 @@ def contact_steps(dyn, times: np.ndarray, states: np.ndarray, band_m: float) -> 
     return np.minimum(np.minimum(height[:-1], height[1:]), flown) < band_m
 
 
-def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
-                 contact_dynamics: graphs.DynamicsNoise | None, contact: tuple[int, ...],
-                 skip: tuple[int, ...] = (), coordinates: int | None = None) -> np.ndarray:
-    """Each step's dynamics residual squared, whitened by the noise its factor had (the
-    contact steps' by `contact_dynamics`, if any); 0 for the `skip`ped (broken) steps.
-    With `coordinates`, only the state's first that many (the covariance is block diagonal
-    there: position and velocity apart from a spin)."""
+def step_residuals(dyn, times, states) -> np.ndarray:
+    """Each step's dynamics residual, the model's prediction from the earlier state less
+    the later state; free flight's steps through their shared affine maps, a few matrix
+    products in all."""
     dts = np.asarray(graphs.step_lengths(times))
-    if contact_dynamics is None:
-        contact = ()
     predicted = np.empty_like(states[1:])
     groups = {}
-    # free flight's steps through their shared affine maps, a few matrix products in all
     for k, step in enumerate(graphs.affine_steps(dyn, times, states, 0.0)):
         if step is None:
             predicted[k] = dyn.step(states[k], dts[k])
@@ -74,7 +68,24 @@ def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
             groups.setdefault(id(step), (step, []))[1].append(k)
     for (A, b), ks in groups.values():
         predicted[ks] = states[ks] @ A.T + b
-    residuals = (predicted - states[1:])[:, :coordinates]
+    return predicted - states[1:]
+
+
+def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
+                 contact_dynamics: graphs.DynamicsNoise | None, contact: tuple[int, ...],
+                 skip: tuple[int, ...] = (), coordinates: int | None = None,
+                 residuals: np.ndarray | None = None) -> np.ndarray:
+    """Each step's dynamics residual squared, whitened by the noise its factor had (the
+    contact steps' by `contact_dynamics`, if any); 0 for the `skip`ped (broken) steps.
+    With `coordinates`, only the state's first that many (the covariance is block diagonal
+    there: position and velocity apart from a spin). `residuals`: step_residuals' at
+    `states`, where the caller has them (the model is not stepped again)."""
+    dts = np.asarray(graphs.step_lengths(times))
+    if contact_dynamics is None:
+        contact = ()
+    if residuals is None:
+        residuals = step_residuals(dyn, times, states)
+    residuals = residuals[:, :coordinates]
     in_contact = np.zeros(len(dts), dtype=bool)
     in_contact[list(contact)] = True
     squares = np.zeros(len(dts))

@@ -250,6 +250,11 @@ def linear_observation_factors(rows, row_time, z_world, score, state_dim, obs_si
     return graph
 
 
+def extra_state_dims(state_dim: int, dim: int) -> int:
+    """How many of a state's coordinates come after position and velocity (a spin's 3)."""
+    return max(state_dim - 2 * dim, 0)
+
+
 def extra_state_prior(state_dim: int, dim: int, sigma: float) -> gtsam.GaussianFactorGraph:
     """A wide zero-mean prior on the first state's coordinates past position and velocity
     (the spinning ball's spin), as a linear factor about zero states; empty for a state
@@ -257,8 +262,8 @@ def extra_state_prior(state_dim: int, dim: int, sigma: float) -> gtsam.GaussianF
     chain is indeterminate, GTSAM gives no marginals, and the passes then keep the loose
     starting process noise (a caught real throw: 14.1 mm, against 6.5 without the spin)."""
     graph = gtsam.GaussianFactorGraph()
-    extra = state_dim - 2 * dim
-    if extra <= 0:
+    extra = extra_state_dims(state_dim, dim)
+    if not extra:
         return graph
     A = np.zeros((extra, state_dim))
     A[:, 2 * dim:] = np.eye(extra) / sigma

@@ -20,7 +20,7 @@ import numpy as np
 
 from fgphys.estimate import graph as graphs
 from fgphys.estimate.contact_steps import (contact_band, contact_redundancy, contact_steps,
-                                           has_floor, step_squares)
+                                           has_floor, step_residuals, step_squares)
 
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4)
 VCE_TOLERANCE = 0.02  # relative change of a variance factor taken as settled
@@ -161,14 +161,15 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
                                      axis=1))) / noise.sigma ** 2
     # a local model's spin (the state past position and velocity) has a prior of its own
     # (fgphys.estimate.graph.extra_state_prior)
-    extra = max(n - 2 * problem.dim, 0) if model.parametrisation == "local" else 0
+    extra = graphs.extra_state_dims(n, problem.dim) if model.parametrisation == "local" else 0
     redundancy_total = m * len(rows) - n + extra
     if redundancy_total < MIN_REDUNDANCY:
         return noise
     dynamics, contact_dynamics = (noise.dynamics(model.dynamics, settings),
                                   noise.contact_dynamics(model.dynamics, settings))
+    residuals = step_residuals(model.dynamics, problem.times, solve.states)
     squares = step_squares(model.dynamics, problem.times, solve.states, dynamics,
-                           contact_dynamics, solve.contact, solve.breaks)
+                           contact_dynamics, solve.contact, solve.breaks, residuals=residuals)
     dyn_sq = float(np.sum(squares))
     if model.parametrisation == "global" or noise.q is None or cov is None:
         # One group: the dynamics weights (if any) move with sigma, as the paper's rule has it.
@@ -189,7 +190,8 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
         # one-group rule below then takes over.
         coordinates = 2 * problem.dim
         squares = step_squares(model.dynamics, problem.times, solve.states, dynamics,
-                               contact_dynamics, solve.contact, solve.breaks, coordinates)
+                               contact_dynamics, solve.contact, solve.breaks, coordinates,
+                               residuals)
         dyn_redundancy -= dyn_sq - float(np.sum(squares))
         dyn_sq = float(np.sum(squares))
     sigma, q, q_contact = noise.sigma, noise.q, noise.q_contact

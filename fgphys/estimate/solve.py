@@ -101,15 +101,16 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
     gaussian = settings.kernel == "none" and space is None and problem.measure.linear
     if gaussian:
         observations = gtsam.NonlinearFactorGraph()
-        linear_observations = graphs.linear_observation_factors(
+        fixed_linear = graphs.linear_observation_factors(
             rows, row_time, obs.p_world, obs.score, dyn.state_dim, noise.sigma)
     else:
         observations = graphs.state_observation_factors(rows, row_time, obs.z, obs.score,
                                                         dyn.state_dim, noise.sigma,
                                                         settings.kernel, settings.kernel_scale,
                                                         problem.measure, obs.camera)
-        linear_observations = gtsam.GaussianFactorGraph()
-    linear_observations.push_back(graphs.extra_state_prior(
+        fixed_linear = gtsam.GaussianFactorGraph()
+    # with the spin's prior: linear factors about zero states, their Jacobian fixed
+    fixed_linear.push_back(graphs.extra_state_prior(
         dyn.state_dim, problem.dim, physical.DEFAULT_PRIOR_SIGMA["spin"]))
     dynamics = noise.dynamics(dyn, settings)
     states = np.asarray(start.states, dtype=float)
@@ -128,13 +129,13 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
             graph.push_back(steps.nonlinear)
             linear = gtsam.GaussianFactorGraph()
             linear.push_back(steps.linear)
-            linear.push_back(linear_observations)
+            linear.push_back(fixed_linear)
             solution = optimize_chain(graph, states, settings.max_iterations,
                                       settings.relative_tolerance, linear)
             values, costs, states = solution.values, solution.costs, finite(solution.states)
         else:
             graph.push_back(steps.graph())
-            graph.push_back(graphs.as_nonlinear(linear_observations, dyn.state_dim, len(times)))
+            graph.push_back(graphs.as_nonlinear(fixed_linear, dyn.state_dim, len(times)))
             initial = state_values(states)
             with_prior(graph, initial, space, theta)
             values, costs = optimize(graph, initial, settings)
@@ -148,7 +149,7 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
             if space is None:  # the whole graph, for the marginals
                 graph = gtsam.NonlinearFactorGraph(observations)
                 graph.push_back(steps.graph())
-                graph.push_back(graphs.as_nonlinear(linear_observations, dyn.state_dim,
+                graph.push_back(graphs.as_nonlinear(fixed_linear, dyn.state_dim,
                                                     len(times)))
             return Solve(states, graph, values, costs, (), None, len(rows), solved_theta, breaks,
                          contact)

@@ -25,10 +25,13 @@ def dynamics_noise(model: DynamicsModel, k1: float, k2: float) -> gtsam.noiseMod
     return gtsam.noiseModel.Diagonal.Sigmas(1.0 / np.sqrt(np.asarray(weights, dtype=float)))
 
 
-def white_acceleration_covariance(model: DynamicsModel, dt: float, q: float) -> np.ndarray:
+def white_acceleration_covariance(model: DynamicsModel, dt: float, q: float,
+                                  contact: bool = False) -> np.ndarray:
     """Covariance of the state change over dt driven by white-noise acceleration of
     intensity q (m^2 s^-3): q [[dt^3/3, dt^2/2], [dt^2/2, dt]] per axis. For a
-    position-only state (constant displacement) it is white-noise velocity, q dt."""
+    position-only state (constant displacement) it is white-noise velocity, q dt. A
+    further state's (a spin's) is the model's own; with `contact` (a step on the floor)
+    the model's for that noise in contact."""
     d = model.dim
     if model.state_dim == d:
         return q * dt * np.eye(d)
@@ -36,15 +39,18 @@ def white_acceleration_covariance(model: DynamicsModel, dt: float, q: float) -> 
     covariance = np.kron(block, np.eye(d))
     if model.state_dim == 2 * d:
         return covariance
-    extra = model.extra_covariance(dt)  # a spin: its own walk (factors.capabilities.ExtraState)
+    # a spin: its own walk (factors.capabilities.ExtraState)
+    extra = model.extra_covariance(dt, q) if contact else model.extra_covariance(dt)
     out = np.zeros((model.state_dim, model.state_dim))
     out[:2 * d, :2 * d] = covariance
     out[2 * d:, 2 * d:] = extra
     return out
 
 
-def white_acceleration_noise(model: DynamicsModel, dt: float, q: float) -> gtsam.noiseModel.Base:
-    return gtsam.noiseModel.Gaussian.Covariance(white_acceleration_covariance(model, dt, q))
+def white_acceleration_noise(model: DynamicsModel, dt: float, q: float,
+                             contact: bool = False) -> gtsam.noiseModel.Base:
+    return gtsam.noiseModel.Gaussian.Covariance(
+        white_acceleration_covariance(model, dt, q, contact))
 
 
 def dynamics_error(model: DynamicsModel, dt: float, this: gtsam.CustomFactor,

@@ -101,9 +101,20 @@ class SpinningBall:
         state = np.asarray(state, dtype=float)
         return state if state.size == 9 else np.concatenate([state[:6], self.spin])
 
-    def extra_covariance(self, dt: float) -> np.ndarray:
-        """The spin's part of a local dynamics factor's covariance over dt (see SPIN_WALK)."""
-        return SPIN_WALK ** 2 * abs(dt) * np.eye(3)
+    def extra_covariance(self, dt: float, contact_q: float | None = None) -> np.ndarray:
+        """The spin's part of a local dynamics factor's covariance over dt (see SPIN_WALK).
+        With `contact_q`, a step on the floor with that white-noise intensity: the forces
+        the model misses there act at the contact point, and turn the spin as they move the
+        ball (a tangential impulse j turns it by n x j / (inertia r)); a velocity noise of
+        q dt along the floor is a spin noise of q dt / r^2 about the floor's axes (the
+        rolling ball's n x v / r). From SPIN_WALK alone a real soft ball's landing and roll
+        held the spin to the rigid model's, and the states on the floor 30 cm off their
+        observations (real throw 1 with friction 0.5)."""
+        covariance = SPIN_WALK ** 2 * abs(dt) * np.eye(3)
+        if contact_q is not None:
+            across = np.eye(3) - np.outer(self.up, self.up)
+            covariance = covariance + contact_q * abs(dt) / self.radius ** 2 * across
+        return covariance
 
     # -- the physics -----------------------------------------------------------------
     def _advance(self, x: np.ndarray, dt: float, with_jacobian: bool):
@@ -111,14 +122,18 @@ class SpinningBall:
             raise FactorError(f"the spinning ball runs forwards only (a step of {dt} s)")
         if x.size != 9 or not np.all(np.isfinite(x)):
             raise FactorError(f"{self.name}: a state of 9 finite numbers, not {x}")
-        # a ball found inside the floor (a noisy estimate can be) meets it where it is
+        # a ball found inside the floor (a noisy estimate can be) meets it where it is: that
+        # floor moves with the state's height (d floor / d x, for the Jacobian)
         up, floor = self.up, min(self.contact_height, float(self.up @ x[:3]))
         jac = np.eye(9) if with_jacobian else None
+        floor_row = np.zeros(9)
+        if float(up @ x[:3]) < self.contact_height:
+            floor_row[:3] = up
         t_left, events = float(dt), 0
         resting = self._resting(x, floor)
         while t_left > 0.0:
             if resting:  # the bounce died out: rolling on the floor for the rest of the step
-                return self._roll(x, t_left, floor, jac)
+                return self._roll(x, t_left, floor, jac, floor_row)
             hit = None
             if float(up @ x[:3]) - floor <= 0.0 and float(up @ x[3:6]) < 0.0:
                 hit = 0.0
@@ -140,7 +155,7 @@ class SpinningBall:
             events += 1
             x = x.copy()
             x[:3] += (floor - float(up @ x[:3])) * up  # exactly on the floor
-            x, jac, resting = self._bounced(x, jac)
+            x, jac, resting = self._bounced(x, jac, floor_row)
             resting = resting or events >= self.MAX_EVENTS  # ever smaller hops: at rest
             t_left = max(t_left, 0.0)
         return x, jac
@@ -214,10 +229,10 @@ class SpinningBall:
         dw = np.hstack([np.zeros((3, 3)), np.eye(3)]) - (n_cross @ dj) / (alpha * r)
         return v_out, w_out, np.vstack([dv, dw])
 
-    def _bounced(self, x, jac):
+    def _bounced(self, x, jac, floor_row):
         """The state after a contact (on the floor already), the Jacobian through it (the
-        map's, with the saltation term for the contact's timing), and whether the bounce
-        died out."""
+        map's, with the saltation term for the contact's timing: the gap to a floor that
+        moves by `floor_row` with the start), and whether the bounce died out."""
         v, w = x[3:6], x[6:]
         if jac is None:
             v_out, w_out = self.rebound(v, w)
@@ -230,7 +245,7 @@ class SpinningBall:
             vn = float(self.up @ v)
             if vn != 0.0:
                 jump = field(v_out, w_out) - M @ field(v, w)
-                jac = M @ jac + np.outer(jump, self.up @ jac[:3]) / vn
+                jac = M @ jac + np.outer(jump, self.up @ jac[:3] - floor_row) / vn
             else:
                 jac = M @ jac
         out = np.concatenate([x[:3], v_out, w_out])
@@ -244,10 +259,11 @@ class SpinningBall:
         return (abs(float(up @ x[:3]) - floor) <= 1e-9 * scale
                 and abs(float(up @ x[3:6])) <= 1e-12 * max(1.0, float(np.abs(x[3:6]).max())))
 
-    def _roll(self, x, duration, floor, jac):
+    def _roll(self, x, duration, floor, jac, floor_row):
         """Rolling on the floor: downhill with gravity's part along it over 1 + inertia,
         slowed by drag, without slipping; its Jacobian by central differences of the whole
-        roll (resting is a kink of the map: a hair higher, the ball drops and bounces)."""
+        roll (resting is a kink of the map: a hair higher, the ball drops and bounces), and
+        the floor's own move with the start (`floor_row`)."""
         out = self._rolled(x, duration, floor)
         if jac is None:
             return out, None
@@ -259,7 +275,9 @@ class SpinningBall:
             minus[j] -= h
             columns.append((self._rolled(plus, duration, floor)
                             - self._rolled(minus, duration, floor)) / (2.0 * h))
-        return out, np.column_stack(columns) @ jac
+        along_floor = np.zeros(9)  # d out / d floor: the position moves with it
+        along_floor[:3] = self.up
+        return out, np.column_stack(columns) @ jac + np.outer(along_floor, floor_row)
 
     def _rolled(self, x, duration, floor):
         up, g_roll = self.up, self.g_tan / (1.0 + self.inertia)

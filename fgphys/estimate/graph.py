@@ -67,6 +67,7 @@ class DynamicsNoise:
     q: float | None = None
     k1: float | None = None
     k2: float | None = None
+    contact: bool = False  # the steps on the floor's (fgphys.estimate.contact_steps)
     # per step length: a regular clock asks for the same few thousand times over
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -94,14 +95,14 @@ class DynamicsNoise:
 
     def _covariance(self, dt: float) -> np.ndarray:
         if self.q is not None:
-            return white_acceleration_covariance(self.model, dt, self.q)
+            return white_acceleration_covariance(self.model, dt, self.q, self.contact)
         k1, k2 = paper_weights(self.obs_sigma, dt, self.k1, self.k2)
         m = self.model
         return np.diag(np.r_[np.full(m.dim, 1.0 / k1), np.full(m.state_dim - m.dim, 1.0 / k2)])
 
     def _noise_model(self, dt: float) -> gtsam.noiseModel.Base:
         if self.q is not None:
-            return white_acceleration_noise(self.model, dt, self.q)
+            return white_acceleration_noise(self.model, dt, self.q, self.contact)
         return dynamics_noise(self.model, *paper_weights(self.obs_sigma, dt, self.k1, self.k2))
 
 

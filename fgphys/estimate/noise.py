@@ -60,7 +60,8 @@ class Noise:
     def contact_dynamics(self, dyn, settings) -> graphs.DynamicsNoise | None:
         if self.q_contact is None:
             return None
-        return graphs.DynamicsNoise(dyn, self.sigma, self.q_contact, settings.k1, settings.k2)
+        return graphs.DynamicsNoise(dyn, self.sigma, self.q_contact, settings.k1, settings.k2,
+                                    contact=True)
 
 
 def third_differences(t_s: np.ndarray, z: np.ndarray) -> np.ndarray:

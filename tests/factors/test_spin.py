@@ -103,3 +103,34 @@ def test_a_dead_bounce_rests_and_rolls_without_slipping():
     out = model.step(x, 0.5)
     assert out[2] == pytest.approx(R) and out[5] == 0.0
     np.testing.assert_allclose(out[6:], np.cross([0.0, 0.0, 1.0], out[3:6]) / R, atol=1e-12)
+
+
+@pytest.mark.parametrize("normal", [(0.0, 0.0, 1.0), (0.1, -0.05, 1.0)])
+def test_a_contact_steps_noise_turns_the_spin_about_the_floors_axes(normal):
+    """In flight the spin's noise is its own walk; on a step on the floor a velocity noise
+    of q dt along the floor is a spin noise of q dt / r^2 about the floor's axes, and none
+    about its normal (a force at the contact point has no torque about it)."""
+    model, dt, q = ball(0.3, floor_normal=normal), 1.0 / 60.0, 8.0
+    n = model.up
+    walk = model.extra_covariance(dt)
+    contact = model.extra_covariance(dt, q)
+    np.testing.assert_allclose(walk, walk[0, 0] * np.eye(3))
+    assert n @ contact @ n == pytest.approx(walk[0, 0], rel=1e-12)
+    along = np.cross(n, [1.0, 0.0, 0.0])
+    along /= np.linalg.norm(along)
+    assert along @ contact @ along == pytest.approx(walk[0, 0] + q * dt / R ** 2, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_state_inside_the_floor_has_the_numerical_jacobian(seed):
+    """A noisy estimate can put the ball inside the floor: the model meets the floor at the
+    state's own height, so that floor moves with the state, and the Jacobian must say so
+    (it had the saltation term of a fixed floor: d z' / d z 0 where it is 1)."""
+    model = SpinningBall(G3, 0.0, R, 0.1, 0.5, inertia=SHELL)
+    rng = np.random.default_rng(seed)
+    x = np.r_[rng.normal(0.0, 0.3, 2), R - rng.uniform(0.001, 0.01), rng.normal(0.0, 1.0, 2),
+              -rng.uniform(0.1, 0.8), rng.normal(0.0, 20.0, 3)]
+    _, J = model.step_and_jacobian(x, 1.0 / 60.0)
+    numeric = numericalDerivative11(lambda s: model.step(s, 1.0 / 60.0), x, 1e-7)
+    np.testing.assert_allclose(J, numeric, rtol=1e-5, atol=1e-5)
+    assert J[2, 2] == pytest.approx(1.0)  # the floor, and so the state after, moves with it

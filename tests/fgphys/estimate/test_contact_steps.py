@@ -213,14 +213,15 @@ def test_a_failed_split_falls_back_to_one_intensity_and_says_so(monkeypatch):
 
 def test_the_spins_rows_are_squared_apart_from_position_and_velocity():
     """The spinning ball's step covariance is block diagonal (q's position and velocity, the
-    spin's own walk): the squares of the first six coordinates and the spin's add up to the
+    spin's own: its walk, and on the floor the turn the contact's noise gives it): the squares of the first six coordinates and the spin's add up to the
     whole, and the first six are those of the frictionless ball's state."""
     scene, t_s, p, _, _ = _throw_and_roll(0)
     dyn = make_model("bounce-local", dataclasses.replace(scene, friction=0.5)).dynamics
     assert dyn.state_dim == 9
     rng = np.random.default_rng(2)
     states = np.hstack([p, np.gradient(p, t_s, axis=0), rng.normal(0.0, 20.0, (len(t_s), 3))])
-    flight, contact_noise = graphs.DynamicsNoise(dyn, 0.01, 0.5), graphs.DynamicsNoise(dyn, 0.01, 8.0)
+    flight = graphs.DynamicsNoise(dyn, 0.01, 0.5)
+    contact_noise = graphs.DynamicsNoise(dyn, 0.01, 8.0, contact=True)
     contact = tuple(np.flatnonzero(contact_steps(dyn, t_s, states, 0.03)).tolist())
     whole = step_squares(dyn, t_s, states, flight, contact_noise, contact)
     moving = step_squares(dyn, t_s, states, flight, contact_noise, contact, coordinates=6)
@@ -231,3 +232,19 @@ def test_the_spins_rows_are_squared_apart_from_position_and_velocity():
         spin = float(r[6:] @ np.linalg.solve(Q[6:, 6:], r[6:]))
         assert whole[k] == pytest.approx(moving[k] + spin, rel=1e-9)
     assert np.all(moving < whole)  # random spins: every step has a spin residual
+
+
+def test_the_contact_steps_noise_is_the_models_for_a_step_on_the_floor():
+    """Noise.contact_dynamics is the contact intensity with the model's contact covariance
+    (the spinning ball's spin turned by it, factors.spin.SpinningBall.extra_covariance);
+    the flight's keeps the spin's walk."""
+    scene, _, _, _, _ = _throw_and_roll(0)
+    model = make_model("bounce-local", dataclasses.replace(scene, friction=0.5))
+    noise = Noise(0.01, 0.5, q_contact=8.0)
+    dt = 1.0 / 60.0
+    flight = noise.dynamics(model.dynamics, scene.estimator).covariance(dt)
+    contact = noise.contact_dynamics(model.dynamics, scene.estimator).covariance(dt)
+    np.testing.assert_allclose(flight[6:, 6:], model.dynamics.extra_covariance(dt))
+    np.testing.assert_allclose(contact[6:, 6:], model.dynamics.extra_covariance(dt, 8.0))
+    np.testing.assert_allclose(contact[:6, :6], 16.0 * flight[:6, :6])
+

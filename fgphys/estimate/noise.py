@@ -188,7 +188,7 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
         # being as loosely known as its prior where nothing observes it (real throw 1: a
         # contact redundancy of -1,230 and q_contact 1e4 times too large). The contact
         # group's share of the first rows can still come out negative on that throw; the
-        # one-group rule below then takes over.
+        # flight's intensity is then estimated alone (below).
         coordinates = 2 * problem.dim
         squares = step_squares(model.dynamics, problem.times, solve.states, dynamics,
                                contact_dynamics, solve.contact, solve.breaks, coordinates,
@@ -207,6 +207,13 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
             contact_sq = float(np.sum(squares[contact]))
             q = max(q * _clamp((dyn_sq - contact_sq) / (dyn_redundancy - contact_r)), noise.q_floor)
             q_contact = max(q_contact * _clamp(contact_sq / contact_r), noise.q_floor)
+        elif contact_r is not None and dyn_redundancy - max(contact_r, 0.0) >= MIN_REDUNDANCY:
+            # The contact steps cannot say (a landing of two or three steps, or a share lost
+            # to round-off): the flight's intensity from the flight, theirs kept. Scaled with
+            # the flight's (the two keeping their ratio), a real throw's landing was held to
+            # the rigid bounce by q_contact 0.27: 34 mm off there.
+            flight_sq = dyn_sq - float(np.sum(squares[contact]))
+            q = max(q * _clamp(flight_sq / (dyn_redundancy - max(contact_r, 0.0))), noise.q_floor)
         else:  # one group: the two intensities keep their ratio
             factor = _clamp(dyn_sq / dyn_redundancy)
             q = max(q * factor, noise.q_floor)

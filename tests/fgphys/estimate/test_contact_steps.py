@@ -248,3 +248,27 @@ def test_the_contact_steps_noise_is_the_models_for_a_step_on_the_floor():
     np.testing.assert_allclose(contact[6:, 6:], model.dynamics.extra_covariance(dt, 8.0))
     np.testing.assert_allclose(contact[:6, :6], 16.0 * flight[:6, :6])
 
+
+def test_contact_steps_that_cannot_say_keep_their_intensity_and_the_flight_its_own(monkeypatch):
+    """Where the contact steps have too little redundancy to estimate their intensity (a
+    landing of two or three steps), the flight's is estimated from the flight alone and the
+    contact steps' is kept: moved with the flight's, a real landing's shrank 250-fold and
+    held the landing to the rigid bounce."""
+    from fgphys.estimate import noise as module
+
+    calls = []
+    real = module.variance_components
+
+    def spied(*args, **kwargs):
+        out = real(*args, **kwargs)
+        calls.append((args[3], out))
+        return out
+
+    monkeypatch.setattr(module, "contact_redundancy", lambda *args, **kwargs: 1.0)
+    monkeypatch.setattr("fgphys.estimate.passes.variance_components", spied)
+    scene, _, _, obs, _ = _throw_and_roll(3)
+    settings = dataclasses.replace(scene.estimator, contact_noise=True)
+    smooth(obs, dataclasses.replace(scene, estimator=settings), "bounce-local")
+    assert calls
+    assert all(after.q_contact == before.q_contact for before, after in calls)
+    assert any(after.q != before.q for before, after in calls)

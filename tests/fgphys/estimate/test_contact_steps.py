@@ -108,14 +108,18 @@ def test_partial_redundancies_add_up_to_the_total():
     assert 0.0 < dyn_r < 6 * n_steps
 
 
-def test_a_roll_the_model_misses_leaves_the_flight_its_physics():
+@pytest.mark.parametrize("friction", [0.0, pytest.param(0.5, marks=pytest.mark.slow)])
+def test_a_roll_the_model_misses_leaves_the_flight_its_physics(friction):
     """The roll's misfit (a resistance the model lacks) goes into the contact steps'
     intensity, not the flight's: the flight stays within twice what a six-parameter
     parabola through its observations can reach (sigma sqrt(6 / n)), and better than with
-    one intensity for both, which follows the noise instead (7-10 mm here)."""
+    one intensity for both, which follows the noise instead (7-10 mm here). With a friction
+    the spinning ball's too: its spin turned by the contact's noise (before, seed 5's flight
+    was 7.3 mm, over the bound)."""
     errors = {True: [], False: []}
     for seed in (3, 4, 5):
         scene, t_s, p, obs, flight = _throw_and_roll(seed)
+        scene = dataclasses.replace(scene, friction=friction)
         for split in (True, False):
             settings = dataclasses.replace(scene.estimator, contact_noise=split)
             result = smooth(obs, dataclasses.replace(scene, estimator=settings), "bounce-local")

@@ -39,7 +39,8 @@ def white_acceleration_covariance(model: DynamicsModel, dt: float, q: float,
     covariance = np.kron(block, np.eye(d))
     if model.state_dim == 2 * d:
         return covariance
-    # a spin: its own walk (factors.capabilities.ExtraState)
+    # a spin: its own walk, and on a step on the floor the contact's turn too
+    # (factors.capabilities.ExtraState)
     extra = model.extra_covariance(dt, q) if contact else model.extra_covariance(dt)
     out = np.zeros((model.state_dim, model.state_dim))
     out[:2 * d, :2 * d] = covariance

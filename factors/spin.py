@@ -124,10 +124,11 @@ class SpinningBall:
             raise FactorError(f"{self.name}: a state of 9 finite numbers, not {x}")
         # a ball found inside the floor (a noisy estimate can be) meets it where it is: that
         # floor moves with the state's height (d floor / d x, for the Jacobian)
-        up, floor = self.up, min(self.contact_height, float(self.up @ x[:3]))
+        up, height = self.up, float(self.up @ x[:3])
+        floor = min(self.contact_height, height)
         jac = np.eye(9) if with_jacobian else None
         floor_row = np.zeros(9)
-        if float(up @ x[:3]) < self.contact_height:
+        if height < self.contact_height:
             floor_row[:3] = up
         t_left, events = float(dt), 0
         resting = self._resting(x, floor)

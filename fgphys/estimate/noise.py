@@ -203,17 +203,16 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
         contact_r = (None if marginals is None or not contact else contact_redundancy(
             model.dynamics, problem.times, solve.states, contact_dynamics, contact, marginals,
             coordinates))
-        if contact_r is not None and min(contact_r, dyn_redundancy - contact_r) >= MIN_REDUNDANCY:
+        # a negative contact share is round-off: the flight's is then all the dynamics'
+        flight_r = None if contact_r is None else dyn_redundancy - max(contact_r, 0.0)
+        if flight_r is not None and flight_r >= MIN_REDUNDANCY:
             contact_sq = float(np.sum(squares[contact]))
-            q = max(q * _clamp((dyn_sq - contact_sq) / (dyn_redundancy - contact_r)), noise.q_floor)
-            q_contact = max(q_contact * _clamp(contact_sq / contact_r), noise.q_floor)
-        elif contact_r is not None and dyn_redundancy - max(contact_r, 0.0) >= MIN_REDUNDANCY:
-            # The contact steps cannot say (a landing of two or three steps, or a share lost
-            # to round-off): the flight's intensity from the flight, theirs kept. Scaled with
-            # the flight's (the two keeping their ratio), a real throw's landing was held to
-            # the rigid bounce by q_contact 0.27: 34 mm off there.
-            flight_sq = dyn_sq - float(np.sum(squares[contact]))
-            q = max(q * _clamp(flight_sq / (dyn_redundancy - max(contact_r, 0.0))), noise.q_floor)
+            q = max(q * _clamp((dyn_sq - contact_sq) / flight_r), noise.q_floor)
+            # Where the contact steps cannot say (a landing of two or three steps) theirs is
+            # kept. Scaled with the flight's (the two keeping their ratio), a real throw's
+            # landing was held to the rigid bounce by q_contact 0.27: 34 mm off there.
+            if contact_r >= MIN_REDUNDANCY:
+                q_contact = max(q_contact * _clamp(contact_sq / contact_r), noise.q_floor)
         else:  # one group: the two intensities keep their ratio
             factor = _clamp(dyn_sq / dyn_redundancy)
             q = max(q * factor, noise.q_floor)

@@ -102,14 +102,17 @@ def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
 
 
 def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNoise,
-                       steps, marginals, coordinates: int | None = None) -> float | None:
+                       steps, marginals, coordinates: int | None = None,
+                       first: int = 0) -> float | None:
     """The contact steps' share of the redundancy: per step n - tr(Q^-1 J S J^T), J the
     step's residual Jacobian [F, -I] and S the joint marginal of its two states (the
     parameters' own uncertainty left out), over MAX_REDUNDANCY_STEPS of them at most, scaled
-    to all. With `coordinates`, the share of the residual's first that many only (n of
-    them). None where GTSAM cannot give a marginal."""
+    to all. With `coordinates` (and `first`), the share of the residual's rows
+    first:coordinates only (the covariance is block diagonal between them and the rest).
+    None where GTSAM cannot give a marginal."""
     dts = graphs.step_lengths(times)
-    n = dyn.state_dim if coordinates is None else coordinates
+    rows = slice(first, dyn.state_dim if coordinates is None else coordinates)
+    n = rows.stop - rows.start
     steps = np.asarray(list(steps), dtype=int)
     picked = steps
     if len(steps) > MAX_REDUNDANCY_STEPS:
@@ -121,7 +124,7 @@ def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNois
                 gtsam.KeyVector([graphs.state_key(k), graphs.state_key(k + 1)])).fullMatrix()
         except RuntimeError:
             return None
-        J = np.hstack([dyn.jacobian(states[k], dts[k]), -np.eye(dyn.state_dim)])[:n]
-        Q = contact_dynamics.covariance(dts[k])[:n, :n]
+        J = np.hstack([dyn.jacobian(states[k], dts[k]), -np.eye(dyn.state_dim)])[rows]
+        Q = contact_dynamics.covariance(dts[k])[rows, rows]
         total += n - float(np.trace(np.linalg.solve(Q, J @ joint @ J.T)))
     return total * len(steps) / max(len(picked), 1)

@@ -273,6 +273,22 @@ def extra_state_prior(state_dim: int, dim: int, sigma: float) -> gtsam.GaussianF
     return graph
 
 
+def extra_state_prior_redundancy(state_0: np.ndarray, dim: int, sigma: float,
+                                 marginals=None) -> float:
+    """The share of the redundancy of extra_state_prior's rows: their count less
+    tr(P^-1 S), S the first state's marginal there (GTSAM's); their squares where it has
+    none. Where a bounce fixes the spin the prior has redundancy the dynamics do not."""
+    extra = extra_state_dims(len(state_0), dim)
+    squares = float(np.sum(np.asarray(state_0[2 * dim:]) ** 2)) / sigma ** 2
+    if not extra or marginals is None:
+        return squares
+    try:
+        cov = marginals.marginalCovariance(state_key(0))
+    except RuntimeError:
+        return squares
+    return extra - float(np.trace(cov[2 * dim:, 2 * dim:])) / sigma ** 2
+
+
 def rollout_observation_factors(rollout: Rollout, rows, row_time, z_world, score, obs_sigma,
                                 kernel, kernel_scale, segment: int = 0, first: int = 0,
                                 measure=None, which=None) -> gtsam.NonlinearFactorGraph:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fgphys.estimate import graph as graphs
+from fgphys.estimate import physical
 from fgphys.estimate.contact_steps import (contact_band, contact_redundancy, contact_steps,
                                            has_floor, step_residuals, step_squares)
 
@@ -180,26 +181,25 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
     obs_redundancy = m * len(rows) - float(np.sum(
         w * problem.measured_traces(solve.states, cov, rows))) / noise.sigma ** 2
     dyn_redundancy = redundancy_total - obs_redundancy
+    contact = [k for k in solve.contact if k not in solve.breaks]
     coordinates = None
     if extra:
         # The spin's rows have a covariance of their own (SPIN_WALK), not q's: they are no
-        # part of q's group. Their redundancy is taken as their squares (what it is where
-        # that covariance is right): from the marginals it is lost to round-off, the spin
-        # being as loosely known as its prior where nothing observes it (real throw 1: a
-        # contact redundancy of -1,230 and q_contact 1e4 times too large). The contact
-        # group's share of the first rows can still come out negative on that throw; the
-        # flight's intensity is then estimated alone (below).
+        # part of q's group (_spin_redundancy). The contact group's share of the first rows
+        # can still come out negative on real throw 1; the flight's intensity is then
+        # estimated alone (below).
         coordinates = 2 * problem.dim
-        squares = step_squares(model.dynamics, problem.times, solve.states, dynamics,
-                               contact_dynamics, solve.contact, solve.breaks, coordinates,
-                               residuals)
-        dyn_redundancy -= dyn_sq - float(np.sum(squares))
+        moving = step_squares(model.dynamics, problem.times, solve.states, dynamics,
+                              contact_dynamics, solve.contact, solve.breaks, coordinates,
+                              residuals)
+        dyn_redundancy -= _spin_redundancy(problem, model.dynamics, solve, squares - moving,
+                                           contact, contact_dynamics, marginals)
+        squares = moving
         dyn_sq = float(np.sum(squares))
     sigma, q, q_contact = noise.sigma, noise.q, noise.q_contact
     if settings.obs_sigma is None and obs_redundancy >= MIN_REDUNDANCY:
         sigma = sigma * np.sqrt(_clamp(obs_sq / obs_redundancy))
     if settings.process_noise is None and dyn_redundancy >= MIN_REDUNDANCY:
-        contact = [k for k in solve.contact if k not in solve.breaks]
         contact_r = (None if marginals is None or not contact else contact_redundancy(
             model.dynamics, problem.times, solve.states, contact_dynamics, contact, marginals,
             coordinates))
@@ -218,6 +218,29 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
             q = max(q * factor, noise.q_floor)
             q_contact = None if q_contact is None else max(q_contact * factor, noise.q_floor)
     return replace(noise, sigma=max(sigma, noise.sigma_floor), q=q, q_contact=q_contact)
+
+
+def _spin_redundancy(problem, dyn, solve, spin_squares: np.ndarray, contact,
+                     contact_dynamics, marginals) -> float:
+    """The spin rows' share of the dynamics' redundancy: the steps' and the first state's
+    prior's (fgphys.estimate.graph.extra_state_prior). In flight it is taken as their
+    squares (what it is where their covariance is right): from the marginals it is lost to
+    round-off, the spin being as loosely known as its prior where nothing observes it (real
+    throw 1: a contact redundancy of -1,230 and q_contact 1e4 times too large). On the
+    steps on the floor the spin's noise grows with q_contact
+    (SpinningBall.extra_covariance), too loose for its squares to stand for its redundancy,
+    and the prior's redundancy is what a bounce fixes of the spin: both from the marginals.
+    Left in q's group, each overstated the flight's redundancy, and its q fell to its floor
+    pass after pass (real throw 1, seed offset 1)."""
+    on_floor = (None if marginals is None or not contact else contact_redundancy(
+        dyn, problem.times, solve.states, contact_dynamics, contact, marginals,
+        dyn.state_dim, 2 * problem.dim))
+    prior = graphs.extra_state_prior_redundancy(
+        solve.states[0], problem.dim, physical.DEFAULT_PRIOR_SIGMA["spin"], marginals)
+    if on_floor is None:
+        return float(np.sum(spin_squares)) + prior
+    flight = np.setdiff1d(np.arange(len(spin_squares)), contact)
+    return float(np.sum(spin_squares[flight])) + on_floor + prior
 
 
 def _clamp(factor: float) -> float:

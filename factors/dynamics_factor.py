@@ -41,7 +41,7 @@ def white_acceleration_covariance(model: DynamicsModel, dt: float, q: float,
         return covariance
     # a spin: its own walk, and on a step on the floor the contact's turn too
     # (factors.capabilities.ExtraState)
-    extra = model.extra_covariance(dt, q) if contact else model.extra_covariance(dt)
+    extra = model.extra_covariance(dt, q if contact else None)
     out = np.zeros((model.state_dim, model.state_dim))
     out[:2 * d, :2 * d] = covariance
     out[2 * d:, 2 * d:] = extra

@@ -126,9 +126,8 @@ class SpinningBall:
         # floor moves with the state's height (d floor / d x, for the Jacobian)
         up, height = self.up, float(self.up @ x[:3])
         floor = min(self.contact_height, height)
-        jac = np.eye(9) if with_jacobian else None
-        floor_row = np.zeros(9)
-        if height < self.contact_height:
+        jac, floor_row = (np.eye(9), np.zeros(9)) if with_jacobian else (None, None)
+        if with_jacobian and height < self.contact_height:
             floor_row[:3] = up
         t_left, events = float(dt), 0
         resting = self._resting(x, floor)

@@ -102,17 +102,14 @@ def step_squares(dyn, times, states, dynamics: graphs.DynamicsNoise,
 
 
 def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNoise,
-                       steps, marginals, coordinates: int | None = None,
-                       first: int = 0) -> float | None:
+                       steps, marginals, rows: slice = slice(None)) -> float | None:
     """The contact steps' share of the redundancy: per step n - tr(Q^-1 J S J^T), J the
     step's residual Jacobian [F, -I] and S the joint marginal of its two states (the
     parameters' own uncertainty left out), over MAX_REDUNDANCY_STEPS of them at most, scaled
-    to all. With `coordinates` (and `first`), the share of the residual's rows
-    first:coordinates only (the covariance is block diagonal between them and the rest).
-    None where GTSAM cannot give a marginal."""
+    to all. With `rows`, the share of those rows of the residual only (the covariance is
+    block diagonal between them and the rest). None where GTSAM cannot give a marginal."""
     dts = graphs.step_lengths(times)
-    rows = slice(first, dyn.state_dim if coordinates is None else coordinates)
-    n = rows.stop - rows.start
+    n = len(range(*rows.indices(dyn.state_dim)))
     steps = np.asarray(list(steps), dtype=int)
     picked = steps
     if len(steps) > MAX_REDUNDANCY_STEPS:

@@ -202,7 +202,7 @@ def variance_components(problem, model, rows, noise: Noise, solve, cov: np.ndarr
     if settings.process_noise is None and dyn_redundancy >= MIN_REDUNDANCY:
         contact_r = (None if marginals is None or not contact else contact_redundancy(
             model.dynamics, problem.times, solve.states, contact_dynamics, contact, marginals,
-            coordinates))
+            slice(None, coordinates)))
         # a negative contact share is round-off: the flight's is then all the dynamics'
         flight_r = None if contact_r is None else dyn_redundancy - max(contact_r, 0.0)
         if flight_r is not None and flight_r >= MIN_REDUNDANCY:
@@ -234,7 +234,7 @@ def _spin_redundancy(problem, dyn, solve, spin_squares: np.ndarray, contact,
     pass after pass (real throw 1, seed offset 1)."""
     on_floor = (None if marginals is None or not contact else contact_redundancy(
         dyn, problem.times, solve.states, contact_dynamics, contact, marginals,
-        dyn.state_dim, 2 * problem.dim))
+        slice(2 * problem.dim, None)))
     prior = graphs.extra_state_prior_redundancy(
         solve.states[0], problem.dim, physical.DEFAULT_PRIOR_SIGMA["spin"], marginals)
     if on_floor is None:

@@ -20,6 +20,14 @@ from fgphys.estimate.solve import multi_start, solve
 
 MAX_PASSES = 12  # solve, re-estimate the noise, re-gate; until both settle
 CYCLE_PASSES = 5
+# From the second pass on, each solve also starts again from each near crossing's other side
+# (fgphys.estimate.crossings), but from those a pass before did not keep: as the noise
+# levels tighten the other side only costs more (an elastic ball's 3,000 states: the same
+# five tried in each of four passes, at 1e4 to 4e6 against 3.6e3, a third of the run). The
+# first pass solves at the starting noise levels, a rule's guess: from its loose start the
+# same ball took the crossing there, followed the noise and settled at q 3.6 (21 mm off,
+# where the passes without crossings gave 5.6).
+FIRST_ACROSS_PASS = 2
 
 
 @dataclass(frozen=True)
@@ -46,9 +54,11 @@ def refine(problem: Problem, seeder: Problem, want_covariances: bool,
     rows, noise = start.rows, start.noise
     earlier = None  # the inlier set two passes back
     current = model  # the model at the current parameters
+    rejected = frozenset()  # near crossings solved from their other side and not kept
     for passes in range(1, MAX_PASSES + 1):
         here = replace(start, rows=rows, noise=noise)
-        fit = solve(problem, here)
+        fit = solve(problem, here, across=rejected if passes >= FIRST_ACROSS_PASS else None)
+        rejected = rejected | set(fit.rejected_crossings)
         if passes == 1 and here.theta is not None and model.parametrisation == "global":
             fit = multi_start(problem, here, fit)
         start = replace(here, states=fit.states, theta=fit.theta)
@@ -95,7 +105,9 @@ def _result(problem, states, chosen, rows, noise, fit, passes, seed, cov) -> Smo
     return SmootherResult(
         model=model.name, t_s=times, p_world=positions, v_world=velocities, inlier=inlier,
         chosen_row=np.where(np.isnan(inlier), -1, chosen), obs_sigma=noise.sigma,
-        process_noise=noise.q, process_noise_contact=noise.q_contact, costs=fit.costs, passes=passes, rollouts=fit.rollouts,
+        process_noise=noise.q, process_noise_contact=noise.q_contact,
+        process_noise_floor=None if noise.q is None else noise.q_floor, costs=fit.costs,
+        passes=passes, rollouts=fit.rollouts,
         ransac=seed, covariance=cov,
         simulations_per_linearization=(None if fit.rollout is None
                                        else fit.rollout.simulations_per_linearization),

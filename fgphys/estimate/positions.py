@@ -17,6 +17,7 @@ from fgphys.errors import EstimationError, InputError
 from fgphys.estimate import physical
 from fgphys.estimate.measurement import measurement_of
 from fgphys.estimate.models import ModelChoice, make_model
+from fgphys.estimate.noise import start_sigma
 from fgphys.estimate.passes import refine
 from fgphys.estimate.problem import Problem
 from fgphys.estimate.result import SmootherResult
@@ -32,10 +33,17 @@ from fgphys.io.settings import DETECTABLE
 MAX_BATCH_TIMES = 10_000
 NO_FLOOR = "no floor in the scene: free flight"
 # A local model that leaves more than this share of the observed times out may be fighting
-# a wrong scene (a restitution 20% off: it keeps one bounce's flights and rejects the rest):
-# the global twin's tests of what the scene leaves out are then asked, and what they find is
-# used where it lets the local model keep more of the observations.
+# a wrong scene (a restitution 20% off: it keeps one bounce's flights and rejects the rest),
+# and so may one whose dynamics went rigid (q at its floor) with its observation sigma this
+# many times the data's own (third differences of its inliers, fgphys.estimate.noise): the
+# same wrong restitution, all 60 times kept at 156 times the detections' sigma, 35 px off.
+# Real throws and flights end at 0.8-1.4 times; the real recording's rolls and rests at 17
+# and 257 times with q loose (a soft ball rocking, which no parameter of the scene fixes:
+# the twin's 40 s changed nothing there). The global twin's tests of what the scene leaves
+# out are then asked, and what they find is used where it lets the local model keep more
+# of the observations, or no longer fight.
 RESCUE_BELOW_INLIER_SHARE = 0.8
+RESCUE_ABOVE_SIGMA_RATIO = 3.0
 RESCUE_MODEL = "bounce-global"  # the analytic global model of the same world
 RESEEDS = 2  # pixels: RANSAC seeds tried after one whose estimate is out of view
 ONE_INTENSITY = "contact_noise: one process noise for flight and floor, the split failed"
@@ -132,8 +140,7 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
             or not scene.estimator.detect:
         return None
     observed = np.ones(0, dtype=bool) if result is None else np.isfinite(result.inlier)
-    if result is not None and (not observed.any() or np.mean(
-            result.inlier[observed] == 1.0) >= RESCUE_BELOW_INLIER_SHARE):
+    if result is not None and (not observed.any() or not fights_its_scene(obs, scene, result)):
         return None
     try:
         twin = smooth_positions(obs, scene, RESCUE_MODEL)
@@ -154,16 +161,53 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
                            corrected, seeds, covariances)
     except EstimationError:
         return None
-    if result is not None and np.sum(again.inlier == 1.0) <= np.sum(result.inlier == 1.0):
+    if result is not None and np.sum(again.inlier == 1.0) <= np.sum(result.inlier == 1.0) \
+            and (fights_its_scene(obs, corrected, again) or not _sigma_fights(obs, scene, result)):
         return None
     said = ", ".join(f"{name} {', '.join(f'{v:.4g}' for v in value)}"
                      for name, value in found.items())
-    what = "failed" if result is None else \
-        f"left {int(np.sum(result.inlier[observed] != 1.0))} of {int(observed.sum())} observed " \
-        "times out"
+    what = "failed" if result is None else _fight(obs, scene, result)
     note = (f"{model.name} {what}; {RESCUE_MODEL} found the scene's {', '.join(found)} wrong "
             f"and {model.name} used its estimate ({said})")
     return replace(again, notes=again.notes + (note,))
+
+
+def fights_its_scene(obs: Observations, scene: Scene, result: SmootherResult) -> bool:
+    """Whether a local model's result looks like one fighting a wrong scene: more than a
+    fifth of the observed times left out, or its sigma far above the data's own."""
+    observed = np.isfinite(result.inlier)
+    return bool(observed.any()) and bool(
+        np.mean(result.inlier[observed] == 1.0) < RESCUE_BELOW_INLIER_SHARE
+        or _sigma_fights(obs, scene, result))
+
+
+def _fight(obs: Observations, scene: Scene, result: SmootherResult) -> str:
+    """What a result that fights its scene did, in words."""
+    observed = np.isfinite(result.inlier)
+    left_out = int(np.sum(result.inlier[observed] != 1.0))
+    said = [f"left {left_out} of {int(observed.sum())} observed times out"] if left_out else []
+    if _sigma_fights(obs, scene, result):
+        said.append(f"ended at {_sigma_ratio(obs, scene, result):.0f} times the data's own sigma")
+    return ", ".join(said)
+
+
+def _sigma_fights(obs: Observations, scene: Scene, result: SmootherResult) -> bool:
+    """Whether the dynamics went rigid (every intensity at its floor: the scene's physics as
+    it is) and the observations took the misfit, at a sigma far above their own."""
+    floor = result.process_noise_floor
+    intensities = [q for q in (result.process_noise, result.process_noise_contact)
+                   if q is not None]
+    rigid = floor is not None and bool(intensities) and all(
+        q <= floor * (1.0 + 1e-9) for q in intensities)
+    return rigid and _sigma_ratio(obs, scene, result) > RESCUE_ABOVE_SIGMA_RATIO
+
+
+def _sigma_ratio(obs: Observations, scene: Scene, result: SmootherResult) -> float:
+    """The result's observation sigma over its inliers' third-difference sigma; 0 where
+    there are too few to difference."""
+    used = result.chosen_row[result.inlier == 1.0]
+    data_sigma, _ = start_sigma(obs, used, scene.estimator, np.inf)
+    return result.obs_sigma / data_sigma if np.isfinite(data_sigma) else 0.0
 
 
 def reprojected(measure, scene: Scene, p_world: np.ndarray) -> tuple:

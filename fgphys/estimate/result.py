@@ -28,6 +28,8 @@ class SmootherResult:
     process_noise: float | None = None  # white-noise acceleration intensity q (m^2 s^-3)
     # the same on the steps on the floor (fgphys.estimate.contact_steps); None: q's
     process_noise_contact: float | None = None
+    # the lowest q the variance components let it reach: at it, the dynamics are rigid
+    process_noise_floor: float | None = None
     costs: tuple[float, ...] = ()  # graph error per LM iteration, last pass
     passes: int = 0
     rollouts: int | None = None  # global models: rollouts over the whole solve

@@ -24,6 +24,7 @@ from fgphys.estimate import graph as graphs
 from fgphys.estimate import physical
 from fgphys.estimate.chain_lm import optimize_chain, state_values
 from fgphys.estimate.contact_steps import contact_band, contact_steps
+from fgphys.estimate.crossings import across_crossings
 from fgphys.estimate.problem import Problem, Start
 
 # A local step is a native linear factor if free flight holds this many observation sigmas
@@ -45,18 +46,22 @@ class Solve:
     theta: np.ndarray | None = None  # the estimated parameters, where there are any
     breaks: tuple[int, ...] = ()  # steps with an unmodelled impulse inside
     contact: tuple[int, ...] = ()  # steps on the floor, with the contact intensity
+    # near crossings solved from their other side and not kept (fgphys.estimate.crossings)
+    rejected_crossings: tuple[int, ...] = ()
 
     @property
     def rollout(self) -> Rollout | None:
         return self.segments[0][1] if self.segments else None
 
 
-def solve(problem: Problem, start: Start) -> Solve:
+def solve(problem: Problem, start: Start, across: frozenset | None = None) -> Solve:
     """Levenberg-Marquardt from `start` (its theta: the parameters' starting values, or
-    None to hold them as the model has them); see the module's note."""
+    None to hold them as the model has them); see the module's note. `across`, where not
+    None: a local model solves again from each near crossing's other side but at the steps
+    in it (fgphys.estimate.crossings)."""
     if problem.model.parametrisation == "global":
         return _solve_global(problem, start)
-    return _solve_local(problem, start)
+    return _solve_local(problem, start, across)
 
 
 def _solve_global(problem: Problem, start: Start) -> Solve:
@@ -91,7 +96,7 @@ def _solve_global(problem: Problem, start: Start) -> Solve:
                  sum(r.rollouts for _, r in segments), len(rows), theta, breaks)
 
 
-def _solve_local(problem: Problem, start: Start) -> Solve:
+def _solve_local(problem: Problem, start: Start, across: frozenset | None) -> Solve:
     obs, model, settings, times, row_time = (problem.obs, problem.model, problem.settings,
                                              problem.times, problem.row_time)
     theta, rows, breaks, noise = start.theta, start.rows, start.breaks, start.noise
@@ -130,8 +135,8 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
             linear = gtsam.GaussianFactorGraph()
             linear.push_back(steps.linear)
             linear.push_back(fixed_linear)
-            solution = optimize_chain(graph, states, settings.max_iterations,
-                                      settings.relative_tolerance, linear)
+            solution, rejected = _solve_chain(graph, linear, states, dyn, times, settings,
+                                              across)
             values, costs, states = solution.values, solution.costs, finite(solution.states)
         else:
             graph.push_back(steps.graph())
@@ -139,6 +144,10 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
             initial = state_values(states)
             with_prior(graph, initial, space, theta)
             values, costs = optimize(graph, initial, settings)
+            rejected = ()
+            if across is not None:
+                values, costs, rejected = _across_crossings(graph, values, costs, space,
+                                                            times, settings, across)
             states = finite(np.array([values.atVector(graphs.state_key(k))
                                       for k in range(len(times))]))
         solved_theta = theta_of(values, space)
@@ -152,9 +161,49 @@ def _solve_local(problem: Problem, start: Start) -> Solve:
                 graph.push_back(graphs.as_nonlinear(fixed_linear, dyn.state_dim,
                                                     len(times)))
             return Solve(states, graph, values, costs, (), None, len(rows), solved_theta, breaks,
-                         contact)
+                         contact, rejected)
         for k in moved:
             affine[k] = None
+
+
+def _solve_chain(graph, linear, states, dyn, times, settings, across):
+    """(optimize_chain from `states`, and again across a contact at a step's end but at the
+    steps in `across`, if not None (fgphys.estimate.crossings); the steps not kept)."""
+    def resolve(start_states):
+        try:
+            found = optimize_chain(graph, start_states, settings.max_iterations,
+                                   settings.relative_tolerance, linear)
+        except (FactorError, RuntimeError):
+            return None
+        return found, found.costs[-1]
+
+    solution = optimize_chain(graph, states, settings.max_iterations,
+                              settings.relative_tolerance, linear)
+    if across is None:
+        return solution, ()
+    found, _, rejected = across_crossings(dyn, times, solution.states, solution,
+                                          solution.costs[-1], resolve, across)
+    return found, rejected
+
+
+def _across_crossings(graph, values, costs, space, times, settings, skip):
+    """fgphys.estimate.crossings on a solve with parameters, but at the steps in `skip`:
+    theta starts where LM left it. (values, costs, the steps not kept)."""
+    theta = values.atVector(graphs.THETA_KEY)
+    states = np.array([values.atVector(graphs.state_key(k)) for k in range(len(times))])
+
+    def resolve(start_states):
+        initial = state_values(start_states)
+        initial.insert(graphs.THETA_KEY, np.asarray(theta, dtype=float))
+        try:
+            found, found_costs = optimize(graph, initial, settings)
+        except (FactorError, RuntimeError):
+            return None
+        return (found, costs + found_costs[1:]), found_costs[-1]
+
+    (values, costs), _, rejected = across_crossings(space.model(theta), times, states,
+                                                    (values, costs), costs[-1], resolve, skip)
+    return values, costs, rejected
 
 
 def _contact_noise(dyn, times, states, noise, settings, dynamics):

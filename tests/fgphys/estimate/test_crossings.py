@@ -70,15 +70,20 @@ def test_a_contact_far_from_a_steps_end_or_no_floor_is_no_crossing(name):
     assert near_crossings(no_floor, times, states) == []
 
 
+def _solving_to(cost: float):
+    """A resolve that records its starts and lands at `cost`, and the starts it saw."""
+    starts = []
+
+    def resolve(start):
+        starts.append(start)
+        return "across", cost
+    return resolve, starts
+
+
 def test_the_lower_cost_solve_is_kept_and_a_failed_one_skipped():
     model = MODELS["frictionless"]()
     times, states = _landing(model, 0.05e-3)
-    starts = []
-
-    def lower(start):
-        starts.append(start)
-        return "across", 1.0
-
+    lower, starts = _solving_to(1.0)
     higher = 1.0 + 1.5 * MIN_COST_GAIN
     assert across_crossings(model, times, states, "here", higher, lower) == ("across", 1.0, ())
     assert starts and starts[0][0, 2] < states[0, 2]  # moved down: the contact within the step
@@ -93,15 +98,10 @@ def test_the_lower_cost_solve_is_kept_and_a_failed_one_skipped():
 def test_a_step_not_kept_before_is_not_tried_again():
     model = MODELS["frictionless"]()
     times, states = _landing(model, 0.05e-3)
-    tried = []
-
-    def lower(start):
-        tried.append(start)
-        return "across", 0.0
-
+    lower, starts = _solving_to(0.0)
     assert across_crossings(model, times, states, "here", 5.0, lower, frozenset({0})) == \
         ("here", 5.0, ())
-    assert tried == []
+    assert starts == []
     assert across_crossings(model, times, states, "here", 5.0, lower, frozenset({1}))[0] == \
         "across"
 

@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from factors.dynamics import time_to_contact
 from fgphys.estimate.contact_steps import has_floor
 
 # A contact this share of a step from the step's end sits at the jump: LM's trial steps cross
@@ -43,8 +44,8 @@ def near_crossings(dyn, times: np.ndarray, states: np.ndarray) -> list[tuple[int
         speed = float(up @ states[k, dim:2 * dim])
         if height < 0.0 or speed >= 0.0 or g <= 0.0:
             continue
-        reached = (speed + np.sqrt(speed * speed + 2.0 * g * height)) / g
-        if abs(reached - dt) <= CROSSING_SHARE * dt:
+        reached = time_to_contact(height, speed, (1.0 + CROSSING_SHARE) * dt, 0.0, g)
+        if reached is not None and reached >= (1.0 - CROSSING_SHARE) * dt:
             found.append((k, height + speed * dt - 0.5 * g * dt * dt))
     return found
 

@@ -103,7 +103,7 @@ class Bounce(FloorGeometry):
                 return nominal, _time_flipped(record[0], dt)
             return nominal, self._saltation_jacobian(record, dt)
         return nominal, self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal,
-                                               events, resting)
+                                               events, resting, record)
 
     def affine_at(self, state, dt, margin=0.0):
         """Free flight's map where the step forwards stays `margin` above the contact
@@ -166,18 +166,26 @@ class Bounce(FloorGeometry):
             bottom += np.outer(u_bottom, slope)
         return _time_flipped(jac, dt)
 
-    def _contact_jacobian(self, state, dt, nominal, events, resting, step=DEFAULT_STEP):
+    def _contact_jacobian(self, state, dt, nominal, events, resting, record=None,
+                          step=DEFAULT_STEP):
         """Central differences through contacts (the map is piecewise smooth), but a
         perturbation that adds or removes a contact is a jump, not a slope: there the
-        one-sided difference that keeps the nominal contacts is used."""
+        one-sided difference that keeps the nominal contacts is used. In closed form only
+        the height and the normal speed are differenced: the contacts' times and the rest
+        depend on them alone, and the step is affine along the floor (`_along_floor`)."""
+        if self.integrated or record is None:
+            directions = np.eye(state.size)
+        else:
+            d = self.dim
+            directions = np.zeros((2, state.size))
+            directions[0, :d] = self.up
+            directions[1, d:] = self.up
         columns = []
-        for j in range(state.size):
-            h = step * max(1.0, abs(state[j]))
+        for direction, scale in zip(directions, np.abs(directions @ state)):
+            h = step * max(1.0, scale)
             sides = []
             for sign in (1.0, -1.0):
-                x = state.copy()
-                x[j] += sign * h
-                out, n, rest = self.step_with_events(x, dt)
+                out, n, rest = self.step_with_events(state + sign * h * direction, dt)
                 sides.append((out, n == events and rest == resting))
             (plus, plus_ok), (minus, minus_ok) = sides
             if plus_ok == minus_ok:
@@ -186,7 +194,37 @@ class Bounce(FloorGeometry):
                 columns.append((plus - nominal) / h)
             else:
                 columns.append((nominal - minus) / h)
-        return np.column_stack(columns)
+        if len(columns) == state.size:
+            return np.column_stack(columns)
+        return self._along_floor(dt, record, resting) + np.column_stack(columns) @ directions
+
+    def _along_floor(self, dt, record, resting):
+        """The Jacobian's part along the floor: the part of the position and velocity
+        tangent to it moves as in flight, each contact scaling the velocity's by the
+        tangential restitution (the normal part's columns are left zero)."""
+        forwards = dt >= 0.0
+        damping = self.damping if forwards else -self.damping
+        e_t = self.tangential_restitution
+        if not forwards:
+            e_t = 1.0 / e_t if e_t > 0.0 else 0.0
+        # dp/dv_tan and dv/dv_tan along the floor, both multiples of the tangent projector
+        moved, kept, flown = 0.0, 1.0, 0.0
+        for kind, value in record:
+            if kind == "fly":
+                a, _, decay = flight_coefficients(value, damping)
+                moved, kept, flown = moved + a * kept, kept * decay, flown + value
+            else:
+                kept *= e_t
+        if resting:  # the roll after the last contact, for what was left of the step
+            a, _, decay = flight_coefficients(abs(dt) - flown, damping)
+            moved, kept = moved + a * kept, kept * decay
+        d = self.dim
+        tangent = np.eye(d) - np.outer(self.up, self.up)
+        jac = np.zeros((2 * d, 2 * d))
+        jac[:d, :d] = tangent
+        jac[:d, d:] = (moved if forwards else -moved) * tangent
+        jac[d:, d:] = kept * tangent
+        return jac
 
     # -- the physics ----------------------------------------------------------------
     def propagate(self, state: np.ndarray, t_s: np.ndarray, index: int) -> np.ndarray | None:

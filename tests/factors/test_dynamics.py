@@ -102,6 +102,25 @@ def test_ball_comes_to_rest_and_rolls_on():
     np.testing.assert_allclose(later[0], 10.0)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("dt", [1.0 / 300.0, 0.05, -0.05])
+@pytest.mark.parametrize("tangential, damping", [(1.0, 0.0), (0.7, 0.3)])
+def test_rolling_steps_jacobian_matches_numerical_derivative(dim, dt, tangential, damping):
+    """A ball on a tilted floor, a hair inside it: moving down, it reflects in place, hops
+    and comes to rest; at rest, backwards in time, it rolls back. The steps whose Jacobian
+    is differenced only along the floor's normal, the rest taken in closed form."""
+    normal = np.r_[0.08, np.full(dim - 2, -0.05), 1.0]
+    model = Bounce(G3 if dim == 3 else G2, 0.0, 0.2, 0.5, damping=damping, floor_normal=normal,
+                   tangential_restitution=tangential, rest_speed=0.02, inertia=0.4)
+    along = np.r_[1.0, np.full(dim - 1, 0.5)]
+    along -= (along @ model.up) * model.up
+    vn = -0.01 if dt > 0.0 else 0.0
+    state = np.r_[0.3 * along + (0.2 - 1e-3) * model.up, 0.8 * along + vn * model.up]
+    _, events, resting = model.step_with_events(state, dt)
+    assert events and resting
+    assert_model_jacobian(model, state, dt, delta=1e-7, rtol=1e-5, atol=1e-5)
+
+
 def test_starting_below_the_floor_moving_down_reflects_at_once():
     model = Bounce(G2, 0.0, 0.0, 1.0)
     out = model.step(np.array([0.0, -0.01, 0.0, -2.0]), 1e-3)

@@ -15,10 +15,8 @@ import contextlib
 import hashlib
 import itertools
 import json
-import multiprocessing
-import os
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import lru_cache, partial
@@ -33,6 +31,7 @@ import factors
 import fgphys
 from fgphys.errors import EstimationError, InputError, one_line, read_input_file
 from fgphys.estimate.models import make_model
+from fgphys.estimate.processes import checked_jobs, default_jobs, process_pool
 from fgphys.estimate.smoother import smooth
 from fgphys.io.atomic import write_text_atomic
 from fgphys.io.estimate_csv import estimate_csv
@@ -120,8 +119,7 @@ def smooth_batch(input_dir: str | Path, config: str | Path, model: str, out_dir:
     InputError for a batch that cannot start; a bad file is a row of the summary."""
     if jobs is not None and scheduler is not None:
         raise InputError("give --jobs or --scheduler, not both")
-    if jobs is not None and jobs < 1:
-        raise InputError(f"--jobs: {jobs} is not a number of processes (at least 1)")
+    checked_jobs(jobs)
     input_dir, out_dir = Path(input_dir), Path(out_dir)
     if not input_dir.is_dir():
         raise InputError("no such folder", str(input_dir))
@@ -165,13 +163,6 @@ def smooth_batch(input_dir: str | Path, config: str | Path, model: str, out_dir:
     files = tuple(results[p.name] for p in inputs)
     write_text_atomic(out_dir / SUMMARY, csv_text(SUMMARY_HEADER, [_row(f) for f in files]))
     return BatchSummary(files, seconds, workers)
-
-
-def default_jobs() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on every platform
-        return os.cpu_count() or 1
 
 
 @lru_cache(maxsize=1)
@@ -349,26 +340,15 @@ def _run_local(tasks: Iterable[Task], finish: Callable[[Task, Outcome], None], j
     one that kills its process is named and the others still get done."""
     tasks = iter(tasks)
     while True:
-        with _process_pool(jobs) as pool:
+        with process_pool(jobs) as pool:
             lost = _drain(pool, tasks, IN_FLIGHT_PER_WORKER * jobs, finish, work)
         if not lost:
             return
         for task in lost:
-            with _process_pool(1) as pool:
+            with process_pool(1) as pool:
                 if _drain(pool, iter([task]), 1, finish, work):
                     finish(task, Outcome(f"{task.file}: the worker process died while "
                                          "smoothing it (a crash in native code)"))
-
-
-@contextlib.contextmanager
-def _process_pool(jobs: int):
-    # spawn: each worker starts clean of this process's GTSAM, pybullet and BLAS threads,
-    # as a Dask worker does, at a start-up cost of about a second.
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
-    try:
-        yield pool
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_dask(tasks: Iterable[Task], finish: Callable[[Task, Outcome], None], client,

@@ -63,6 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     smooth.add_argument("--objects", help="N or auto: rows sharing a time are N objects' "
                         "detections or clutter (default [track] objects, else 1: "
                         "alternatives for one ball)")
+    smooth.add_argument("--jobs", type=int, help="local processes a recording's segments "
+                        "are solved on ([estimator] held_model; default: one per core)")
     smooth.set_defaults(run=_smooth)
 
     _add_stream_parser(sub)
@@ -136,6 +138,7 @@ def _demo(args) -> int:
 
 def _smooth(args) -> int:
     from fgphys.estimate.measurement import camera_names
+    from fgphys.estimate.processes import checked_jobs, default_jobs
     from fgphys.estimate.smoother import smooth
     from fgphys.io.estimate_csv import write_estimate
     from fgphys.io.observations import read_observations
@@ -149,8 +152,9 @@ def _smooth(args) -> int:
     _check_params_out(args, scene)
     check_output_path(args.out)
     rrd = _rrd_path(args)
+    jobs = checked_jobs(args.jobs, default_jobs())
     obs = read_observations(args.observations, scene)
-    result = smooth(obs, scene, args.model, covariances=True)  # EST.csv's sd columns
+    result = smooth(obs, scene, args.model, covariances=True, jobs=jobs)  # EST.csv's sd columns
     if rrd:
         from fgphys.rerun_log import RunLog
 

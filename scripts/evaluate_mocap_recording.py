@@ -18,7 +18,11 @@ scripts/evaluate_mocap_throws.py makes each throw), with the constant-velocity R
 tuned to its best on the flights' truth beside it.
 
     PYTHONPATH=. python scripts/evaluate_mocap_recording.py [--held-model cv] [--sensor]
-        [--seed 1000]
+        [--seed 1000] [--jobs N]
+
+The segments are solved on `--jobs` processes (default: one per core, as `fgphys smooth`
+does); the estimate is the same to the bit with any number. The peak memory printed is the
+largest of this process's and each worker's.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import savgol_filter
 
+from fgphys.estimate.processes import default_jobs
 from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations, read_observations
 from fgphys.io.scene import load_scene
@@ -164,6 +169,8 @@ def main() -> int:
     parser.add_argument("--sensor", action="store_true",
                         help="60 Hz, 1 cm noise, 10%% outliers, with the tuned RTS beside")
     parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--jobs", type=int, default=default_jobs(),
+                        help="processes for the segments (default: one per core)")
     args = parser.parse_args()
     data = np.genfromtxt(DATA, delimiter=",", skip_header=1)
     t_s, p = data[:, 0], data[:, 1:4]
@@ -175,9 +182,10 @@ def main() -> int:
     else:
         obs, frames = read_observations(DATA, scene), np.arange(len(t_s))
     start = time.perf_counter()
-    result = smooth(obs, scene, "bounce-local")
+    result = smooth(obs, scene, "bounce-local", jobs=args.jobs)
     seconds = time.perf_counter() - start
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = max(resource.getrusage(who).ru_maxrss
+                  for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     for note in result.notes:
         print(note)
     rts = None

@@ -16,6 +16,7 @@ from fgphys.estimate.models import make_model
 from fgphys.estimate.noise import third_difference_sigma
 from fgphys.estimate.physical import CONTACT_ONLY, ParameterEstimate
 from fgphys.estimate.positions import best_observation, smooth_positions
+from fgphys.estimate.processes import map_in_processes
 from fgphys.estimate.result import SmootherResult
 from fgphys.estimate.segmentation import (FLOOR_BAND_RADII, WINDOW_TIMES, Floor, Segment,
                                           find_segments, gross_outliers)
@@ -58,9 +59,12 @@ class SegmentEstimate:
 
 
 def smooth_recording(obs: Observations, scene: Scene, model_name: str,
-                     covariances: bool = False) -> SmootherResult:
+                     covariances: bool = False, jobs: int = 1) -> SmootherResult:
     """The trajectory behind a recording with held phases: `model_name` (a physical model)
-    on its flight and floor segments, `scene.estimator.held_model` on the rest."""
+    on its flight and floor segments, `scene.estimator.held_model` on the rest. The
+    segments are independent problems: with `jobs` > 1 they are solved on that many
+    spawned processes (fgphys.estimate.processes), to the same bits as on one (a script
+    that asks for it needs the usual `if __name__ == "__main__":` guard)."""
     if obs.pixels:
         raise InputError("estimator.held_model: cutting a recording into segments takes "
                          "positions, not pixels")
@@ -84,9 +88,12 @@ def smooth_recording(obs: Observations, scene: Scene, model_name: str,
     wild = first_seen.chosen_row[seen[gross_outliers(times[seen], p_seen[seen], sigma)]]
     spans = _spans(segments)
     touches = [floor is not None and bool(floor.near(p_seen[a:b + 1]).any()) for a, b in spans]
-    pieces = [_core(_piece(obs, row_time, span, seg.kind, scene, model_name, covariances, wild,
-                           touch), times, seg)
-              for seg, span, touch in zip(segments, spans, touches)]
+    rows = [np.flatnonzero((row_time >= a) & (row_time <= b)) for a, b in spans]
+    tasks = [_Piece(obs.subset(r), np.isin(r, wild), seg.kind, scene, model_name, covariances,
+                    touch) for seg, r, touch in zip(segments, rows, touches)]
+    solved = map_in_processes(_solved_piece, tasks, jobs, cost=_piece_cost)
+    pieces = [_core((result, r, failed), times, seg)
+              for (result, failed), r, seg in zip(solved, rows, segments)]
     return _joined(model_name, times, segments, pieces, p_seen, floor)
 
 
@@ -126,19 +133,35 @@ def _core(piece, times, seg: Segment):
                    chosen_row=result.chosen_row[keep], covariance=cov), rows, failed
 
 
-def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene: Scene,
-           model_name: str, covariances: bool, wild: np.ndarray, touches_floor: bool
-           ) -> tuple[SmootherResult, np.ndarray, str | None]:
-    """(the estimate over `span`, its observations' rows in `obs`, why its model failed):
-    the physics on a flight or floor segment, else the fallback; the fallback, else the
-    observations as they are (model none)."""
-    rows = np.flatnonzero((row_time >= span[0]) & (row_time <= span[1]))
-    sub = obs.subset(rows)
+@dataclass(frozen=True)
+class _Piece:
+    """One segment's problem, all a worker process needs of it."""
+
+    obs: Observations  # the observations over the segment's span
+    left_out: np.ndarray  # which of them the segmentation found wild
+    kind: str
+    scene: Scene
+    model_name: str
+    covariances: bool
+    touches_floor: bool
+
+
+def _piece_cost(piece: _Piece) -> float:
+    """About what a piece costs to solve: a physics segment's by its length (held ones are
+    a model-free smoother's, cheap)."""
+    return 0.0 if piece.kind == "held" else float(len(piece.obs.t_s))
+
+
+def _solved_piece(piece: _Piece) -> tuple[SmootherResult, str | None]:
+    """(the estimate over the piece's span, why its model failed): the physics on a flight
+    or floor segment, else the fallback; the fallback, else the observations as they are
+    (model none)."""
+    scene, kind = piece.scene, piece.kind
     # In the hand, no gate: its pushes are the held model's large residuals against a
     # process noise fitted mostly to the ball at rest, and gated out they left cv
     # extrapolating through a fast swing (168 mm off at the end of one). The robust kernel
-    # stays, and the wild points the segmentation found (`wild`, rows of `obs`) are left
-    # out, of every segment (an outlier at a segment's first time was kept by its solve,
+    # stays, and the wild points the segmentation found (`left_out`) are left out, of
+    # every segment (an outlier at a segment's first time was kept by its solve,
     # 1.8 m off). A physics segment the physics failed on is a free motion still: there the
     # fallback keeps the scene's gate too.
     plain = replace(scene.estimator, estimate=(), detect=(), contact_noise=False,
@@ -147,26 +170,25 @@ def _piece(obs: Observations, row_time, span: tuple[int, int], kind: str, scene:
     settings = replace(scene.estimator, held_model=None)
     if kind == "floor":  # no hand in it, by construction: no impulses to look for
         settings = replace(settings, detect_impulses=False)
-    elif not touches_floor:
+    elif not piece.touches_floor:
         # a flight that never comes near the floor says nothing of it (a floor height
         # estimated from a flight's arrival alone came out at -0.9 m)
         settings = replace(settings, estimate=tuple(p for p in settings.estimate
                                                     if p not in CONTACT_ONLY))
-    left_out = np.isin(rows, wild)
-    clean = _without(sub, left_out)
+    clean = _without(piece.obs, piece.left_out)
     if kind == "held":
         tries = [(held, scene.estimator.held_model)]
     else:
-        tries = [(replace(scene, estimator=settings), model_name),
+        tries = [(replace(scene, estimator=settings), piece.model_name),
                  (replace(scene, estimator=plain), scene.estimator.held_model)]
     failed = None
     for here, name in tries:
         try:
-            result = smooth_positions(clean, here, name, covariances)
-            return _rejected(result, clean, left_out), rows, failed
+            result = smooth_positions(clean, here, name, piece.covariances)
+            return _rejected(result, clean, piece.left_out), failed
         except (EstimationError, InputError) as error:
             failed = f"{name}: {error}" if failed is None else f"{failed}; {name}: {error}"
-    return _rejected(best_observation(clean, "none"), clean, left_out), rows, failed
+    return _rejected(best_observation(clean, "none"), clean, piece.left_out), failed
 
 
 def _without(obs: Observations, rows: np.ndarray) -> Observations:

@@ -16,19 +16,20 @@ from fgphys.io.scene import Scene
 
 
 def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool = False,
-           seed_model: str | None = None) -> SmootherResult:
+           seed_model: str | None = None, jobs: int = 1) -> SmootherResult:
     """Estimate the trajectory behind `obs` with the named model of `scene`.
 
     `covariances` asks for each state's marginal covariance (`result.covariance`).
     `seed_model` names another model to initialise with: its RANSAC picks the inliers and
     its trajectory (refitted to them) is the start that `model_name` refines (the paper's
     Fig. 5: every model seeded by the collision model). `none` ignores it: it takes the
-    best-scored observation at each time as it is."""
+    best-scored observation at each time as it is. `jobs`: the processes a recording's
+    segments are solved on (`[estimator] held_model`; fgphys.estimate.recording)."""
     if scene.estimator.held_model is not None:
         if obs.q_world is not None:
             raise InputError("estimator.held_model: cutting a recording into segments takes "
                              "positions; these observations have orientations")
-        return smooth_recording(obs, scene, model_name, covariances)
+        return smooth_recording(obs, scene, model_name, covariances, jobs)
     if obs.q_world is not None:
         return smooth_pose(obs, scene, model_name, covariances, seed_model)
     return smooth_positions(obs, scene, model_name, covariances, seed_model)

@@ -63,6 +63,14 @@ def test_the_same_input_gives_the_same_output(recording):
     np.testing.assert_array_equal(again.p_world, result.p_world)
 
 
+def test_two_processes_give_the_same_bits_as_one(recording):
+    rec, result = recording
+    spread = smooth(_obs(rec), _scene(), "bounce-local", covariances=False, jobs=2)
+    for name in ("p_world", "v_world", "inlier", "chosen_row"):
+        np.testing.assert_array_equal(getattr(spread, name), getattr(result, name))
+    assert spread.notes == result.notes and spread.segments == result.segments
+
+
 def test_held_model_none_keeps_the_hand_observations_as_they_are():
     rec = throw_recording(seed=8, sigma_m=SIGMA, rate_hz=100.0)
     result = smooth(_obs(rec), _scene("none"), "bounce-local")
@@ -113,6 +121,11 @@ def test_the_command_line_says_the_segments(tmp_path):
     done = run("smooth", obs, "--config", bad, "--model", "bounce-local",
                "--out", tmp_path / "never.csv")
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "never.csv").exists()
+    done = run("smooth", obs, "--config", scene, "--model", "bounce-local",
+               "--out", tmp_path / "never.csv", "--jobs", "0")
+    assert done.returncode == 2 and done.stderr.strip().splitlines() == [
+        "fgphys: --jobs: 0 is not a number of processes (at least 1)"]
     assert not (tmp_path / "never.csv").exists()
 
 

@@ -25,7 +25,9 @@ Keys (also printed as a table):
   fastest of several runs of each.
 - recording_scaling_2x: the real hand-throws recording (21 s at 300 Hz, cut into flight,
   floor and held segments by `held_model`) twice over, end to end, over it once (2:
-  linear), the single run timed before and after the double; recording_whole_s, its time.
+  linear), the single run timed before and after the double, all on one process;
+  recording_whole_s, its time; recording_processes_s, the same on one process per core (as
+  `fgphys smooth` runs it), and recording_processes_speedup, the one over the other.
 - juggling_5_balls_s: the juggling robot's 8 s (fgphys.study.juggling: five balls, 60 Hz,
   clutter) associated and smoothed, model cv, end to end (the issue's target: under 30 s);
   juggling_vs_known_ids: that over smoothing the same objects with their true detections
@@ -371,6 +373,7 @@ def recording_scaling():
     """The real hand-throws recording (6,282 frames at 300 Hz, cut into segments by
     `held_model`) twice over, end to end a second apart, over it once (timed before and
     after the double)."""
+    from fgphys.estimate.processes import default_jobs
     from fgphys.io.observations import read_observations
     from fgphys.io.scene import load_scene
 
@@ -394,8 +397,13 @@ def recording_scaling():
     twice_s, _ = timed(twice)
     after, _ = timed(once)
     once_s = 0.5 * (before + after)
+    jobs = default_jobs()
+    start = time.perf_counter()
+    smooth(once, scene, "bounce-local", jobs=jobs)
+    spread_s = time.perf_counter() - start
     return {"recording_scaling_2x": twice_s / once_s, "recording_whole_s": once_s,
-            "recording_segments": len(result.segments)}
+            "recording_segments": len(result.segments), "recording_processes": jobs,
+            "recording_processes_s": spread_s, "recording_processes_speedup": once_s / spread_s}
 
 
 def juggling():

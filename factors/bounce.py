@@ -173,13 +173,14 @@ class Bounce(FloorGeometry):
         one-sided difference that keeps the nominal contacts is used. In closed form only
         the height and the normal speed are differenced: the contacts' times and the rest
         depend on them alone, and the step is affine along the floor (`_along_floor`)."""
-        if self.integrated or record is None:
-            directions = np.eye(state.size)
-        else:
+        closed_form = not self.integrated and record is not None
+        if closed_form:
             d = self.dim
             directions = np.zeros((2, state.size))
             directions[0, :d] = self.up
             directions[1, d:] = self.up
+        else:
+            directions = np.eye(state.size)
         columns = []
         for direction, scale in zip(directions, np.abs(directions @ state)):
             h = step * max(1.0, scale)
@@ -194,7 +195,7 @@ class Bounce(FloorGeometry):
                 columns.append((plus - nominal) / h)
             else:
                 columns.append((nominal - minus) / h)
-        if len(columns) == state.size:
+        if not closed_form:
             return np.column_stack(columns)
         return self._along_floor(dt, record, resting) + np.column_stack(columns) @ directions
 

@@ -154,7 +154,8 @@ def _smooth(args) -> int:
     rrd = _rrd_path(args)
     jobs = checked_jobs(args.jobs, default_jobs())
     obs = read_observations(args.observations, scene)
-    result = smooth(obs, scene, args.model, covariances=True, jobs=jobs)  # EST.csv's sd columns
+    # covariances: EST.csv's sd columns
+    result = smooth(obs, scene, args.model, covariances=True, jobs=jobs)
     if rrd:
         from fgphys.rerun_log import RunLog
 

@@ -49,7 +49,9 @@ def map_in_processes(work: Callable, tasks: Sequence, jobs: int,
     one."""
     if jobs <= 1 or len(tasks) <= 1:
         return [work(task) for task in tasks]
-    order = sorted(range(len(tasks)), key=lambda i: -cost(tasks[i])) if cost else range(len(tasks))
+    order = range(len(tasks))
+    if cost is not None:
+        order = sorted(order, key=lambda i: -cost(tasks[i]))
     with process_pool(min(jobs, len(tasks))) as pool:
         futures = {i: pool.submit(work, tasks[i]) for i in order}
         try:

@@ -64,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "detections or clutter (default [track] objects, else 1: "
                         "alternatives for one ball)")
     smooth.add_argument("--jobs", type=int, help="local processes a recording's segments "
-                        "are solved on ([estimator] held_model; default: one per core)")
+                        "are solved on ([estimator] held_model; default: one per core; "
+                        "not with --objects)")
     smooth.set_defaults(run=_smooth)
 
     _add_stream_parser(sub)
@@ -148,6 +149,8 @@ def _smooth(args) -> int:
     objects = scene.track.objects if args.objects is None else \
         parse_objects(args.objects, "--objects", "command line")
     if objects != 1:
+        if args.jobs is not None:  # spawning costs more than the objects' smooths (measured)
+            raise InputError("--jobs: a recording's segments; not with --objects")
         return _smooth_objects(args, scene, objects)
     _check_params_out(args, scene)
     check_output_path(args.out)

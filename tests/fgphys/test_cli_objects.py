@@ -63,6 +63,7 @@ def test_objects_one_changes_nothing(balls):
     (("--objects", "0"), "--objects: expected a positive whole number"),
     (("--objects", "many"), "--objects: expected a positive whole number"),
     (("--objects", "5", "--params-out", "p.json"), "--params-out: one object's parameters"),
+    (("--objects", "5", "--jobs", "2"), "--jobs: a recording's segments; not with --objects"),
 ])
 def test_bad_objects_is_one_line_and_exit_2(balls, extra, message):
     tmp, _, _ = balls

@@ -1,7 +1,7 @@
 """The bouncing ball: gravity, linear damping, quadratic drag and Magnus lift, and event-exact
 contact with a (possibly tilted) floor plane, any number of contacts inside a step, rest
 and rolling, exact backwards in time. Its Jacobian is the exact derivative (saltation
-matrices at the contacts), and its rollout over many times is in closed form from contact
+matrices at the contacts, factors.bounce_jacobian), and its rollout over many times is in closed form from contact
 to contact where it has one."""
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ import math
 import numpy as np
 
 from factors.air import Air, contact_within, cross_matrix, drag_acceleration, rk4_step
+from factors.bounce_jacobian import bounced, contact_jacobian, saltation_jacobian, time_flipped
 from factors.dynamics import (LinearFlight, flight_coefficients, flight_coefficients_of,
                               time_to_contact)
 from factors.floor import FloorGeometry
-from factors.jacobians import DEFAULT_STEP
 
 
 class Bounce(FloorGeometry):
@@ -100,10 +100,10 @@ class Bounce(FloorGeometry):
         inside = float(self.up @ state[:self.dim]) < self.contact_height
         if not resting and not (inside and events):
             if self.integrated:  # the integrator chained its own transition matrix
-                return nominal, _time_flipped(record[0], dt)
-            return nominal, self._saltation_jacobian(record, dt)
-        return nominal, self._contact_jacobian(np.asarray(state, dtype=float), dt, nominal,
-                                               events, resting, record)
+                return nominal, time_flipped(record[0], dt)
+            return nominal, saltation_jacobian(self, record, dt)
+        return nominal, contact_jacobian(self, np.asarray(state, dtype=float), dt, nominal,
+                                         events, resting, record)
 
     def affine_at(self, state, dt, margin=0.0):
         """Free flight's map where the step forwards stays `margin` above the contact
@@ -130,102 +130,6 @@ class Bounce(FloorGeometry):
         if self.damping > 0.0:
             free &= vn > -self.g_norm / self.damping
         return free
-
-    def _saltation_jacobian(self, record, dt):
-        """Exact Jacobian through contacts: free-flight maps chained with a saltation
-        matrix S = R + (f+ - R f-) grad(g)^T / (grad(g) . f-) at each contact, g the height
-        above contact, f the vector field just before and after, R the reflection. Applied
-        to the rows in place (this runs at every linearisation of a contact step)."""
-        d, n = self.dim, self.up
-        damping = self.damping if dt >= 0.0 else -self.damping
-        jac = np.eye(2 * d)
-        top, bottom = jac[:d], jac[d:]  # views: d position rows, d velocity rows
-        for kind, value in record:
-            if kind == "fly":
-                if value:
-                    a, _, decay = flight_coefficients(value, damping)
-                    top += a * bottom  # [[I, a I], [0, decay I]]
-                    if decay != 1.0:
-                        bottom *= decay
-                continue
-            v_minus, (e, e_t) = value
-            vn = float(n @ v_minus)
-            accel = self.gravity - damping * v_minus
-            v_plus = _bounced(v_minus, n, e, e_t)
-            # f+ - R f-: the position rows differ by v+ - v-; the velocity rows by the
-            # field after minus the reflected field before
-            u_top = v_plus - v_minus
-            reflected = _bounced(accel, n, e, e_t)
-            u_bottom = (self.gravity - damping * v_plus) - reflected
-            slope = (n @ top) / vn  # grad(g)^T jac / (grad(g) . f-), grad(g) = [n, 0]
-            normal_rows = n @ bottom  # R = e_t I - (e + e_t) n n^T on the velocity rows
-            if e_t != 1.0:
-                bottom *= e_t
-            bottom -= (e + e_t) * np.outer(n, normal_rows)
-            top += np.outer(u_top, slope)
-            bottom += np.outer(u_bottom, slope)
-        return _time_flipped(jac, dt)
-
-    def _contact_jacobian(self, state, dt, nominal, events, resting, record=None,
-                          step=DEFAULT_STEP):
-        """Central differences through contacts (the map is piecewise smooth), but a
-        perturbation that adds or removes a contact is a jump, not a slope: there the
-        one-sided difference that keeps the nominal contacts is used. In closed form only
-        the height and the normal speed are differenced: the contacts' times and the rest
-        depend on them alone, and the step is affine along the floor (`_along_floor`)."""
-        closed_form = not self.integrated and record is not None
-        if closed_form:
-            d = self.dim
-            directions = np.zeros((2, state.size))
-            directions[0, :d] = self.up
-            directions[1, d:] = self.up
-        else:
-            directions = np.eye(state.size)
-        columns = []
-        for direction, scale in zip(directions, np.abs(directions @ state)):
-            h = step * max(1.0, scale)
-            sides = []
-            for sign in (1.0, -1.0):
-                out, n, rest = self.step_with_events(state + sign * h * direction, dt)
-                sides.append((out, n == events and rest == resting))
-            (plus, plus_ok), (minus, minus_ok) = sides
-            if plus_ok == minus_ok:
-                columns.append((plus - minus) / (2.0 * h))
-            elif plus_ok:
-                columns.append((plus - nominal) / h)
-            else:
-                columns.append((nominal - minus) / h)
-        if not closed_form:
-            return np.column_stack(columns)
-        return self._along_floor(dt, record, resting) + np.column_stack(columns) @ directions
-
-    def _along_floor(self, dt, record, resting):
-        """The Jacobian's part along the floor: the part of the position and velocity
-        tangent to it moves as in flight, each contact scaling the velocity's by the
-        tangential restitution (the normal part's columns are left zero)."""
-        forwards = dt >= 0.0
-        damping = self.damping if forwards else -self.damping
-        e_t = self.tangential_restitution
-        if not forwards:
-            e_t = 1.0 / e_t if e_t > 0.0 else 0.0
-        # dp/dv_tan and dv/dv_tan along the floor, both multiples of the tangent projector
-        moved, kept, flown = 0.0, 1.0, 0.0
-        for kind, value in record:
-            if kind == "fly":
-                a, _, decay = flight_coefficients(value, damping)
-                moved, kept, flown = moved + a * kept, kept * decay, flown + value
-            else:
-                kept *= e_t
-        if resting:  # the roll after the last contact, for what was left of the step
-            a, _, decay = flight_coefficients(abs(dt) - flown, damping)
-            moved, kept = moved + a * kept, kept * decay
-        d = self.dim
-        tangent = np.eye(d) - np.outer(self.up, self.up)
-        jac = np.zeros((2 * d, 2 * d))
-        jac[:d, :d] = tangent
-        jac[:d, d:] = (moved if forwards else -moved) * tangent
-        jac[d:, d:] = kept * tangent
-        return jac
 
     # -- the physics ----------------------------------------------------------------
     def propagate(self, state: np.ndarray, t_s: np.ndarray, index: int) -> np.ndarray | None:
@@ -421,8 +325,8 @@ class Bounce(FloorGeometry):
             vn = float(up @ v)
             p = p + (floor - float(up @ p)) * up  # exactly on the floor
             e, e_t = bounce
-            v_plus = _bounced(v, up, e, e_t)
-            if jac is not None and vn != 0.0:  # the saltation matrix, as in _saltation_jacobian
+            v_plus = bounced(v, up, e, e_t)
+            if jac is not None and vn != 0.0:  # the saltation matrix, as in saltation_jacobian
                 reflect = np.eye(2 * d)
                 reflect[d:, d:] = e_t * np.eye(d) - (e + e_t) * np.outer(up, up)
                 field_minus = np.concatenate([v, drag_acceleration(v, self.gravity, damping, air)])
@@ -456,18 +360,3 @@ class Bounce(FloorGeometry):
         speed grows)."""
         rate = abs(air.drag) * math.sqrt(float(v @ v)) + air.lift_rate
         return min(self.MAX_SUBSTEP_S, self.DRAG_SUBSTEP_CHANGE / rate) if rate > 0.0 else self.MAX_SUBSTEP_S
-
-
-def _bounced(u, n, e, e_t):
-    """A contact's map of a vector: its normal part reflected times e, the rest times e_t."""
-    un = float(n @ u)
-    return e_t * (u - un * n) - e * un * n
-
-
-def _time_flipped(jac, dt):
-    """The Jacobian of the time-reversed system (velocity negated), flipped back."""
-    if dt < 0.0:
-        d = jac.shape[0] // 2
-        jac[:d, d:] *= -1.0
-        jac[d:, :d] *= -1.0
-    return jac

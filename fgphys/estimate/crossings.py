@@ -38,11 +38,13 @@ def near_crossings(dyn, times: np.ndarray, states: np.ndarray) -> list[tuple[int
     up = np.asarray(dyn.up, dtype=float)
     dim = len(up)
     g = float(-(up @ np.asarray(dyn.gravity, dtype=float)))
+    if g <= 0.0:
+        return []
     found = []
     for k, dt in enumerate(np.diff(times)):
         height = float(up @ states[k, :dim]) - dyn.contact_height
         speed = float(up @ states[k, dim:2 * dim])
-        if height < 0.0 or speed >= 0.0 or g <= 0.0:
+        if height < 0.0 or speed >= 0.0:
             continue
         reached = time_to_contact(height, speed, (1.0 + CROSSING_SHARE) * dt, 0.0, g)
         if reached is not None and reached >= (1.0 - CROSSING_SHARE) * dt:

@@ -169,16 +169,18 @@ def _solve_local(problem: Problem, start: Start, across: frozenset | None) -> So
 def _solve_chain(graph, linear, states, dyn, times, settings, across):
     """(optimize_chain from `states`, and again across a contact at a step's end but at the
     steps in `across`, if not None (fgphys.estimate.crossings); the steps not kept)."""
+    def run(start_states):
+        return optimize_chain(graph, start_states, settings.max_iterations,
+                              settings.relative_tolerance, linear)
+
     def resolve(start_states):
         try:
-            found = optimize_chain(graph, start_states, settings.max_iterations,
-                                   settings.relative_tolerance, linear)
+            found = run(start_states)
         except (FactorError, RuntimeError):
             return None
         return found, found.costs[-1]
 
-    solution = optimize_chain(graph, states, settings.max_iterations,
-                              settings.relative_tolerance, linear)
+    solution = run(states)
     if across is None:
         return solution, ()
     found, _, rejected = across_crossings(dyn, times, solution.states, solution,

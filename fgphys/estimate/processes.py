@@ -33,11 +33,25 @@ def checked_jobs(jobs: int | None, default: int | None = None) -> int | None:
 
 @contextlib.contextmanager
 def process_pool(jobs: int):
+    """A pool of `jobs` spawned processes, shut down on leaving. Left by an exception (an
+    interrupt, or a piece's error that ends the whole call), its workers are stopped
+    first: the pieces they still run are wanted by nobody, and waiting for them would hold
+    an interrupt for as long as the largest piece takes."""
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
     try:
         yield pool
+    except BaseException:
+        _stop_workers(pool)
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    # the executor keeps its processes to itself (Python 3.14 adds terminate_workers)
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
 
 
 def map_in_processes(work: Callable, tasks: Sequence, jobs: int,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
+import scipy.stats
 
 from factors.capabilities import Gravitating
 from fgphys.estimate import graph as graphs
@@ -25,6 +26,10 @@ CONTACT_BAND_SIGMAS = 3.0  # a state this many observation sigmas from the floor
 # this, that many evenly spaced stand for all (a long recording lies on the floor for
 # thousands of steps; summing every one made a 6,282-frame run several times slower)
 MAX_REDUNDANCY_STEPS = 200
+# bounces_misfit: the right scene's bounces are 0.3-3.2 times the flight's (rendered clips
+# "a" and "b", the paper's cases, 300-3,000 steps of bounces), a restitution 20% high
+# 12-36 times (rendered clips)
+MISFIT_RATIO = 6.0
 
 
 def contact_band(sigma_m: float) -> float:
@@ -125,3 +130,19 @@ def contact_redundancy(dyn, times, states, contact_dynamics: graphs.DynamicsNois
         Q = contact_dynamics.covariance(dts[k])[rows, rows]
         total += n - float(np.trace(np.linalg.solve(Q, J @ joint @ J.T)))
     return total * len(steps) / max(len(picked), 1)
+
+
+def bounces_misfit(dyn, times, states, dynamics: graphs.DynamicsNoise, band_m: float) -> bool:
+    """Whether the contact steps' dynamics residuals, whitened by the one intensity of a
+    solve, are larger than the flight's by more than MISFIT_RATIO: their mean square over
+    the flight's median (robust to a broken step) scaled to a chi-square mean. A fit's
+    residuals are no chi-square sample (an F test's 0.999 quantile, 1.2 over 91 contact
+    steps, passed the right scene's 1.6), so the ratio is set between what was measured."""
+    contact = contact_steps(dyn, times, states, band_m)
+    flight = ~contact
+    if not contact.any() or np.count_nonzero(flight) < 2:
+        return False
+    squares = step_squares(dyn, times, states, dynamics, None, ())
+    n = dyn.state_dim
+    scale = float(np.median(squares[flight])) * n / float(scipy.stats.chi2.median(n))
+    return bool(float(np.mean(squares[contact])) > MISFIT_RATIO * scale)

@@ -15,6 +15,8 @@ from factors.capabilities import Gravitating
 from factors.jacobians import FactorError
 from fgphys.errors import EstimationError, InputError
 from fgphys.estimate import physical
+from fgphys.estimate import graph as graphs
+from fgphys.estimate.contact_steps import bounces_misfit, contact_band
 from fgphys.estimate.measurement import measurement_of
 from fgphys.estimate.models import ModelChoice, make_model
 from fgphys.estimate.noise import start_sigma
@@ -111,9 +113,9 @@ def _smooth_positions(obs: Observations, scene: Scene, model_name: str, covarian
             return _finished(rescued, obs, scene, model, problem, measure)
         # the contact steps' own intensity can go loose enough to leave a state unconstrained
         # (a real throw: "Indeterminate linear system"): the one intensity instead, said so
-        one = replace(scene.estimator, contact_noise=False)
-        problem = Problem.of(obs, model, one, measure)
-        result = _estimated(problem, replace(scene, estimator=one), seeder, covariances)
+        scene = replace(scene, estimator=replace(scene.estimator, contact_noise=False))
+        problem = Problem.of(obs, model, scene.estimator, measure)
+        result = _estimated(problem, scene, seeder, covariances)
         result = replace(result, notes=result.notes + (f"{ONE_INTENSITY} ({error})",))
     result = _rescued(obs, scene, model, seeder, covariances, result) or result
     return _finished(result, obs, scene, model, problem, measure)
@@ -132,27 +134,36 @@ def _finished(result: SmootherResult, obs: Observations, scene: Scene, model: Mo
 
 def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelChoice,
              covariances: bool, result: SmootherResult | None) -> SmootherResult | None:
-    """Where a local model failed (`result` None) or left out more than a fifth of the
-    observed times, and the global twin finds a parameter the scene has wrong (`[estimator]
-    detect`): the local model's result again with the parameter at the twin's estimate, if
-    that keeps more; else None."""
+    """Where a local model failed (`result` None), left out more than a fifth of the
+    observed times, or misfit its bounces with a restitution it holds
+    (_bounced_on_a_guess), and the global twin finds a parameter the scene has wrong
+    (`[estimator] detect`): the local model's result again with the parameter at the twin's
+    estimate, if that keeps more of the observations (after a misfit bounce: if it fits
+    better, _fits_better); else None."""
     if model.parametrisation != "local" or not model.spec.floor or scene.floor_height is None \
             or not scene.estimator.detect:
         return None
     observed = np.ones(0, dtype=bool) if result is None else np.isfinite(result.inlier)
-    if result is not None and (not observed.any() or not fights_its_scene(obs, scene, result)):
+    fought = result is not None and observed.any() and fights_its_scene(obs, scene, result)
+    if result is not None and not fought and not _bounced_on_a_guess(obs, scene, model, result):
         return None
+    # after a bounce that did not fight, the restitution's test alone: the others, where the
+    # data has what neither model does (a roll's resistance), cost 13-26 s on 96 steps
+    asked = scene if result is None or fought else replace(
+        scene, estimator=replace(scene.estimator, detect=("restitution",)))
     try:
-        twin = smooth_positions(obs, scene, RESCUE_MODEL)
+        twin = smooth_positions(obs, asked, RESCUE_MODEL)
     except (InputError, EstimationError):
         return None
-    tested = set(scene.estimator.detect).union(*(DETECTABLE[name][0]
-                                                 for name in scene.estimator.detect))
+    tested = set(asked.estimator.detect).union(*(DETECTABLE[name][0]
+                                                 for name in asked.estimator.detect))
     found = {p.name: p.value for p in twin.parameters
              if p.name in tested and p.name not in scene.estimator.estimate}
     if not found:
         return None
-    corrected = replace(scene, **{name: (value[0] if len(value) == 1 else tuple(value))
+    # a vector of the scene's (floor_tilt, spin) stays a tuple, even of one angle in 2D
+    corrected = replace(scene, **{name: (tuple(value) if isinstance(getattr(scene, name), tuple)
+                                         or len(value) != 1 else value[0])
                                   for name, value in found.items()})
     local = make_model(model.name, corrected)
     seeds = local if seeder is model else make_model(seeder.name, corrected)
@@ -161,15 +172,53 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
                            corrected, seeds, covariances)
     except EstimationError:
         return None
-    if result is not None and np.sum(again.inlier == 1.0) <= np.sum(result.inlier == 1.0) \
+    kept = np.sum(again.inlier == 1.0)
+    before = 0 if result is None else np.sum(result.inlier == 1.0)
+    if result is not None and fought and kept <= before \
             and (fights_its_scene(obs, corrected, again) or not _sigma_fights(obs, scene, result)):
+        return None
+    if result is not None and not fought and not _fits_better(obs, corrected, again, result):
         return None
     said = ", ".join(f"{name} {', '.join(f'{v:.4g}' for v in value)}"
                      for name, value in found.items())
-    what = "failed" if result is None else _fight(obs, scene, result)
+    what = ("failed" if result is None else _fight(obs, scene, result) if fought
+            else "misfit its bounces with the scene's restitution")
     note = (f"{model.name} {what}; {RESCUE_MODEL} found the scene's {', '.join(found)} wrong "
             f"and {model.name} used its estimate ({said})")
-    return replace(again, notes=again.notes + (note,))
+    # what was said of the result (a failed split's one intensity) holds for its rescue too
+    earlier = () if result is None else result.notes
+    return replace(again, notes=earlier + again.notes + (note,))
+
+
+def _bounced_on_a_guess(obs: Observations, scene: Scene, model: ModelChoice,
+                        result: SmootherResult) -> bool:
+    """Whether a local model's result from points (a pixel's sigma gives no band to the
+    floor) bounced with the scene's restitution held and tested for (`[estimator]
+    detect`), and its steps on the floor misfit (fgphys.estimate.contact_steps.
+    bounces_misfit). Its process noise takes a restitution 20% high at each bounce without
+    leaving a time out (rendered clips "a" and "b": 0.79 and 0.56 px from the truth where
+    the detections were 0.69 and 0.53): only the twin's test sees it."""
+    settings, dyn = scene.estimator, model.dynamics
+    if obs.pixels or "restitution" in settings.estimate or "restitution" not in settings.detect \
+            or dyn.state_dim != 2 * dyn.dim:
+        return False
+    states = np.hstack([result.p_world, result.v_world])
+    noise = graphs.DynamicsNoise(dyn, result.obs_sigma, result.process_noise, settings.k1,
+                                 settings.k2)
+    return bounces_misfit(dyn, result.t_s, states, noise, contact_band(result.obs_sigma))
+
+
+def _fits_better(obs: Observations, corrected: Scene, again: SmootherResult,
+                 result: SmootherResult) -> bool:
+    """Whether the result with the twin's parameters keeps to the corrected scene (does
+    not fight it) and needs no more process noise than the result without, or far less
+    observation noise (the one without had gone rigid at 60 times the data's sigma):
+    where the twin's finds only stand in for what neither model has (a rolling
+    resistance: a floor 4 cm low and tilted), the local model fits no better with them."""
+    q_again, q_before = again.process_noise, result.process_noise
+    return not fights_its_scene(obs, corrected, again) and (
+        q_again is None or q_before is None or q_again <= q_before
+        or result.obs_sigma > RESCUE_ABOVE_SIGMA_RATIO * again.obs_sigma)
 
 
 def fights_its_scene(obs: Observations, scene: Scene, result: SmootherResult) -> bool:

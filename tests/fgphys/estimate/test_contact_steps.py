@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from fgphys.estimate import graph as graphs
-from fgphys.estimate.contact_steps import contact_redundancy, contact_steps, step_squares
+from fgphys.estimate.contact_steps import (bounces_misfit, contact_redundancy, contact_steps,
+                                           step_squares)
 from fgphys.estimate.models import make_model
 from fgphys.estimate.noise import Noise
 from fgphys.estimate.smoother import smooth
@@ -57,6 +58,25 @@ def test_steps_near_the_floor_are_contact_steps_and_flight_is_not():
     assert contact[np.flatnonzero(flight)[-1]]  # the landing step
     assert not contact_steps(make_model("ballistic", scene).dynamics, t_s,
                              np.hstack([p, v]), 0.03).any()  # no floor, no contact
+
+
+def test_bounces_misfit_where_the_models_restitution_is_not_the_balls():
+    """The bounces of a thrown ball, its states a millimetre off (as a fit's are), stepped by
+    its own model and by ones whose restitution is lower: only the wrong ones'
+    steps on the floor misfit (the case's ball keeps its speed: 1.0; the wrong models
+    0.8 and 0.6). The test is a ratio, so the intensity's scale cannot decide."""
+    scene, truth, obs, _, _ = paper_case(43, outlier_rate=0.0)
+    times, _ = obs.times()
+    states = np.hstack([truth.p_world, truth.v_world])
+    states = states + np.random.default_rng(2).normal(0.0, 0.001, states.shape)
+    band = 0.05
+    for factor, misfit in ((1.0, False), (0.8, True), (0.6, True)):
+        dyn = make_model("bounce-local", dataclasses.replace(
+            scene, restitution=factor * scene.restitution)).dynamics
+        assert contact_steps(dyn, times, states, band).sum() >= 2  # it bounces
+        for q in (0.1, 10.0):
+            noise = graphs.DynamicsNoise(dyn, 0.01, q)
+            assert bounces_misfit(dyn, times, states, noise, band) is misfit, (factor, q)
 
 
 def test_step_squares_whiten_each_step_by_its_own_group():
@@ -205,7 +225,7 @@ def test_a_failed_split_falls_back_to_one_intensity_and_says_so(monkeypatch):
     fell_back, plain = smooth(obs, split, "bounce-local"), smooth(obs, one, "bounce-local")
     assert np.array_equal(fell_back.p_world, plain.p_world)
     assert [n for n in fell_back.notes if "split failed" in n and "Indeterminate" in n]
-    assert not plain.notes
+    assert not [n for n in plain.notes if "split failed" in n]  # (its twin may have spoken)
 
     def failing(problem, scene, seeder, covariances):
         raise EstimationError("model 'bounce-local': only 1 observations are consistent")

@@ -242,18 +242,21 @@ def test_a_wrong_damping_is_found_and_never_worse_than_the_detections(rendered, 
     assert err_estimate <= err_detections, (err_estimate, err_detections)
 
 
+@pytest.mark.parametrize("factor", [0.8, 1.2])
 @pytest.mark.parametrize("model", ["bounce-global", "bounce-local"])
 @pytest.mark.parametrize("name", ["a", "b"])
 def test_a_wrong_restitution_is_found_and_never_worse_than_the_detections(rendered, name,
-                                                                           model):
-    """Issue 22: clean detections and the scene's restitution 20% low; `bounce-global`
-    tests the restitution (`[estimator] detect`), finds it, and is no further from the
-    truth than the detections it used (before: 19 and 41 px against 1 px detections).
-    `bounce-local`, which had kept one bounce and rejected the rest (19 and 33 px), asks
-    its global twin and uses the restitution found, and says so."""
+                                                                           model, factor):
+    """Issue 22: clean detections and the scene's restitution 20% low or high;
+    `bounce-global` tests the restitution (`[estimator] detect`), finds it, and is no
+    further from the truth than the detections it used (before, 20% low: 19 and 41 px
+    against 1 px detections). `bounce-local` asks its global twin and uses the restitution
+    found, and says so: 20% low it had kept one bounce and rejected the rest (19 and 33
+    px); 20% high its process noise had taken each bounce's misfit, keeping every time
+    (0.79 and 0.56 px against the detections' 0.69 and 0.53)."""
     seq = rendered(name, frames=60)
     scene = load_scene(seq.scene)
-    wrong = dataclasses.replace(scene, restitution=0.8 * scene.restitution)
+    wrong = dataclasses.replace(scene, restitution=min(factor * scene.restitution, 1.0))
     result = track(seq.video, wrong, model)
     if model == "bounce-global":
         found = {p.name: p for p in result.estimate.parameters}

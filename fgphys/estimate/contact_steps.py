@@ -26,9 +26,9 @@ CONTACT_BAND_SIGMAS = 3.0  # a state this many observation sigmas from the floor
 # this, that many evenly spaced stand for all (a long recording lies on the floor for
 # thousands of steps; summing every one made a 6,282-frame run several times slower)
 MAX_REDUNDANCY_STEPS = 200
-# bounces_misfit: the right scene's bounces are 0.3-3.2 times the flight's (rendered clips
-# "a" and "b", the paper's cases, 300-3,000 steps of bounces), a restitution 20% high
-# 12-36 times (rendered clips)
+# bounces_misfit: the right scene's bounces are 0.3-2.7 times the flight's (rendered clips
+# "a" and "b"; 0.7-2.0 on the paper's cases and on 300-3,000 steps of bounces), a
+# restitution 20% high 10-30 times (rendered clips)
 MISFIT_RATIO = 6.0
 
 

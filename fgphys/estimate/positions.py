@@ -161,10 +161,7 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
              if p.name in tested and p.name not in scene.estimator.estimate}
     if not found:
         return None
-    # a vector of the scene's (floor_tilt, spin) stays a tuple, even of one angle in 2D
-    corrected = replace(scene, **{name: (tuple(value) if isinstance(getattr(scene, name), tuple)
-                                         or len(value) != 1 else value[0])
-                                  for name, value in found.items()})
+    corrected = with_found(scene, found)
     local = make_model(model.name, corrected)
     seeds = local if seeder is model else make_model(seeder.name, corrected)
     try:
@@ -188,6 +185,14 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
     # what was said of the result (a failed split's one intensity) holds for its rescue too
     earlier = () if result is None else result.notes
     return replace(again, notes=earlier + again.notes + (note,))
+
+
+def with_found(scene: Scene, found: dict) -> Scene:
+    """The scene with the parameters a twin found ({name: values}): a vector of the
+    scene's (floor_tilt, spin) stays a tuple, even of one angle in 2D."""
+    return replace(scene, **{name: (tuple(value) if isinstance(getattr(scene, name), tuple)
+                                    or len(value) != 1 else value[0])
+                             for name, value in found.items()})
 
 
 def _bounced_on_a_guess(obs: Observations, scene: Scene, model: ModelChoice,

@@ -4,7 +4,8 @@ scene, so that its global twin is asked what the scene has wrong."""
 import numpy as np
 import pytest
 
-from fgphys.estimate.positions import RESCUE_ABOVE_SIGMA_RATIO, fights_its_scene
+from fgphys.estimate.models import make_model
+from fgphys.estimate.positions import RESCUE_ABOVE_SIGMA_RATIO, fights_its_scene, with_found
 from fgphys.estimate.result import SmootherResult
 from fgphys.io.observations import Observations
 from fgphys.io.scene import Scene
@@ -51,3 +52,12 @@ def test_rigid_means_the_floors_steps_too(q_contact, fights):
     loose contact steps still has dynamics to move: not rigid."""
     obs, scene, result = _case(2.0 * RESCUE_ABOVE_SIGMA_RATIO * SIGMA_M, Q_FLOOR, 0, q_contact)
     assert fights_its_scene(obs, scene, result) is fights
+
+
+def test_a_twins_finds_go_into_the_scene_with_their_own_shapes():
+    """A 2D floor tilt is one angle, but the scene's floor_tilt is a tuple: a rescue that
+    set the bare float crashed building the corrected model (TypeError)."""
+    scene = Scene(gravity=(0.0, -9.81), floor_height=0.0, radius=0.1, restitution=0.9)
+    corrected = with_found(scene, {"floor_tilt": (0.02,), "restitution": (0.7,)})
+    assert corrected.floor_tilt == (0.02,) and corrected.restitution == 0.7
+    assert make_model("bounce-local", corrected).dynamics is not None

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from dataclasses import replace
 from pathlib import Path
 
@@ -104,8 +106,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM (a scheduler's or a supervisor's stop), raised where the process is, so that
+    it ends as an interrupt does: its worker processes stopped, no output file written.
+    A BaseException, as KeyboardInterrupt is, so that no `except Exception` takes it."""
+
+
+def _terminated(signum, frame):
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    # only the main thread may set a handler; main() may run in a test's process
+    handling = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminated) if handling else None
     try:
         args = parser.parse_args(argv)
         if args.command is None:
@@ -118,11 +133,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fgphys: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("fgphys: terminated", file=sys.stderr)
+        return 143
     except BrokenPipeError:
         # the reader went away (`fgphys inspect log.rrd | head`): nothing more to say, and
         # Python's own flush at exit must not complain either
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    finally:
+        if handling:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _demo(args) -> int:

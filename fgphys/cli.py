@@ -142,8 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
     finally:
-        if handling:
-            signal.signal(signal.SIGTERM, previous)
+        if handling:  # (None: a handler set outside Python, which cannot be put back)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
 def _demo(args) -> int:

@@ -136,7 +136,7 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
              covariances: bool, result: SmootherResult | None) -> SmootherResult | None:
     """Where a local model failed (`result` None), left out more than a fifth of the
     observed times, or misfit its bounces with a restitution it holds
-    (_bounced_on_a_guess), and the global twin finds a parameter the scene has wrong
+    (_misfits_a_held_restitution), and the global twin finds a parameter the scene has wrong
     (`[estimator] detect`): the local model's result again with the parameter at the twin's
     estimate, if that keeps more of the observations (after a misfit bounce: if it fits
     better, _fits_better); else None."""
@@ -145,7 +145,8 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
         return None
     observed = np.ones(0, dtype=bool) if result is None else np.isfinite(result.inlier)
     fought = result is not None and observed.any() and fights_its_scene(obs, scene, result)
-    if result is not None and not fought and not _bounced_on_a_guess(obs, scene, model, result):
+    if result is not None and not fought \
+            and not _misfits_a_held_restitution(obs, scene, model, result):
         return None
     # after a bounce that did not fight, the restitution's test alone: the others, where the
     # data has what neither model does (a roll's resistance), cost 13-26 s on 96 steps
@@ -169,12 +170,8 @@ def _rescued(obs: Observations, scene: Scene, model: ModelChoice, seeder: ModelC
                            corrected, seeds, covariances)
     except EstimationError:
         return None
-    kept = np.sum(again.inlier == 1.0)
-    before = 0 if result is None else np.sum(result.inlier == 1.0)
-    if result is not None and fought and kept <= before \
-            and (fights_its_scene(obs, corrected, again) or not _sigma_fights(obs, scene, result)):
-        return None
-    if result is not None and not fought and not _fits_better(obs, corrected, again, result):
+    if result is not None and not (_keeps_more(obs, scene, corrected, again, result) if fought
+                                   else _fits_better(obs, corrected, again, result)):
         return None
     said = ", ".join(f"{name} {', '.join(f'{v:.4g}' for v in value)}"
                      for name, value in found.items())
@@ -195,7 +192,7 @@ def with_found(scene: Scene, found: dict) -> Scene:
                              for name, value in found.items()})
 
 
-def _bounced_on_a_guess(obs: Observations, scene: Scene, model: ModelChoice,
+def _misfits_a_held_restitution(obs: Observations, scene: Scene, model: ModelChoice,
                         result: SmootherResult) -> bool:
     """Whether a local model's result from points (a pixel's sigma gives no band to the
     floor) bounced with the scene's restitution held and tested for (`[estimator]
@@ -211,6 +208,15 @@ def _bounced_on_a_guess(obs: Observations, scene: Scene, model: ModelChoice,
     noise = graphs.DynamicsNoise(dyn, result.obs_sigma, result.process_noise, settings.k1,
                                  settings.k2)
     return bounces_misfit(dyn, result.t_s, states, noise, contact_band(result.obs_sigma))
+
+
+def _keeps_more(obs: Observations, scene: Scene, corrected: Scene, again: SmootherResult,
+                result: SmootherResult) -> bool:
+    """Whether the result with the twin's parameters keeps more of the observations than
+    one that fought its scene, or no longer fights where that one had gone rigid."""
+    if np.sum(again.inlier == 1.0) > np.sum(result.inlier == 1.0):
+        return True
+    return not fights_its_scene(obs, corrected, again) and _sigma_fights(obs, scene, result)
 
 
 def _fits_better(obs: Observations, corrected: Scene, again: SmootherResult,

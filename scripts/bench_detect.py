@@ -3,9 +3,9 @@ rendered sequence (the paper's (d): blur, glare, a distractor), beside a plain O
 of colour conversion and calcBackProject on the same frames in the same process (the floor
 any colour-histogram detector pays), so the ratio says what the detector adds. At 1280x720
 (a broadcast-like clip, fgphys.study.broadcast): the whole per-frame work of `track`'s
-colour pass (MOG2's mask, its blobs, the colour proposals and their scores) beside a plain
-cvtColor + MOG2 apply loop over the same frames: `detect_vs_mog2_1280x720` is the plain
-loop's time over ours (issue 22 asks for at least 0.5).
+colour pass (MOG2's mask and background, its blobs, the colour proposals, their outlines and
+scores) beside a plain cvtColor + MOG2 apply loop over the same frames:
+`detect_vs_mog2_1280x720` is the plain loop's time over ours (issue 22 asks for at least 0.5).
 
     python scripts/bench_detect.py [--repeats 5]
 """
@@ -72,7 +72,8 @@ def broadcast(repeats: int) -> dict:
         mover = MotionDetector(motion)
         for frame in frames:
             mask = mover.mask(frame)
-            detect(frame, model, mask, motion.static_floor, blobs(mask, motion, model.radius_px).uv_px)
+            detect(frame, model, mask, motion.static_floor,
+                   blobs(mask, motion, model.radius_px).uv_px, mover.background())
 
     def plain():
         subtractor = cv2.createBackgroundSubtractorMOG2()

@@ -19,6 +19,7 @@ import numpy as np
 
 from fgphys.errors import InputError
 from fgphys.video.motion import principal_radii
+from fgphys.video.outline import outline_centre
 
 H_RANGE = (0, 180)  # OpenCV's 8-bit hue
 S_RANGE = (0, 256)
@@ -71,6 +72,10 @@ class Candidates:
 
     uv_px: np.ndarray  # (k, 2) float
     score: np.ndarray  # (k,) in (0, 1]: 1 - Bhattacharyya distance to the model
+    # (k, 2) where the colour model proposed each (NaN: a moving blob did), and whether
+    # its outline moved it (fgphys.video.outline)
+    colour_uv_px: np.ndarray | None = None
+    outlined: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.score)
@@ -240,11 +245,14 @@ def _backproject(hsv: np.ndarray, lut: np.ndarray) -> np.ndarray:
 
 
 def detect(frame_bgr: np.ndarray, model: BallModel, moving: np.ndarray | None = None,
-           static_floor: float = 0.5, extra_uv_px: np.ndarray | None = None) -> Candidates:
+           static_floor: float = 0.5, extra_uv_px: np.ndarray | None = None,
+           background: np.ndarray | None = None) -> Candidates:
     """Candidate ball positions in one frame, best score first. With `moving`, the frame's
     foreground mask (fgphys.video.motion), each match's score is scaled by static_floor +
-    (1 - static_floor) times the fraction of its disc that moves. `extra_uv_px` (k, 2) are
-    more places to propose (the moving ball-sized blobs), scored as the others."""
+    (1 - static_floor) times the fraction of its disc that moves, and, with `background`
+    (the background subtractor's image) too, each proposal moves to the centre of the
+    moving silhouette under it (motion.outline_centre). `extra_uv_px` (k, 2) are more
+    places to propose (the moving ball-sized blobs), scored as the others."""
     s = model.settings
     hsv = _hs(frame_bgr)
     bp = _backproject(hsv, model.backprojection)
@@ -253,20 +261,25 @@ def detect(frame_bgr: np.ndarray, model: BallModel, moving: np.ndarray | None = 
     peaks = _peaks(density, model.radius_px, s.proposals, s.min_mass * model.mass)
     r = model.radius_px
     disc = _disc(r)
-    uv, scores = [], []
-    proposals = [_blob_centroid(bp, *_centroid(bp, float(u0), float(v0), r,
-                                               s.centroid_iterations), r)
-                 for u0, v0 in peaks]
+    uv, scores, origins, outlined = [], [], [], []
+    colour = [_blob_centroid(bp, *_centroid(bp, float(u0), float(v0), r,
+                                            s.centroid_iterations), r)
+              for u0, v0 in peaks]
     # a moving blob is proposed at its own centroid: a blur streak's whole extent
-    proposals += [(float(u), float(v)) for u, v in
-                  (() if extra_uv_px is None else np.asarray(extra_uv_px).reshape(-1, 2))]
-    for u, v in proposals:
+    blob = [(float(u), float(v)) for u, v in
+            (() if extra_uv_px is None else np.asarray(extra_uv_px).reshape(-1, 2))]
+    for k, (u0, v0) in enumerate(colour + blob):
+        u, v = u0, v0
+        if moving is not None and background is not None:  # a moving ball's outline places it
+            u, v = outline_centre(moving, frame_bgr, background, u0, v0, r) or (u0, v0)
         if any((u - a) ** 2 + (v - b) ** 2 < r ** 2 for a, b in uv):
             continue  # two proposals on one blob: the colour model's stays
         score = _match(hsv, disc, u, v, model)
         if score is not None:
             uv.append((u, v))
             scores.append(score)
+            origins.append((u0, v0) if k < len(colour) else (np.nan, np.nan))
+            outlined.append((u, v) != (u0, v0))
     # The density proposes, the match decides: a big ball-coloured blob has the densest
     # windows of all, but a window on the ball itself matches the model best.
     scores = np.asarray(scores, dtype=float)
@@ -277,7 +290,9 @@ def detect(frame_bgr: np.ndarray, model: BallModel, moving: np.ndarray | None = 
     if len(order):
         floor = max(s.min_score, s.relative_score * scores[order[0]])
         order = order[scores[order] >= floor][:s.max_candidates]
-    return Candidates(np.asarray(uv, dtype=float).reshape(-1, 2)[order], scores[order])
+    return Candidates(np.asarray(uv, dtype=float).reshape(-1, 2)[order], scores[order],
+                      np.asarray(origins, dtype=float).reshape(-1, 2)[order],
+                      np.asarray(outlined, dtype=bool)[order])
 
 
 def _match(hsv: np.ndarray, disc: np.ndarray, u: float, v: float, model: BallModel

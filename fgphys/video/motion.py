@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 
+
 @dataclass(frozen=True)
 class MotionSettings:
     history: int = 120  # frames MOG2 averages its background over (4 s at 30 fps)
@@ -28,6 +29,9 @@ class MotionSettings:
     sure_radius_px: float = 4.0
     # a candidate's colour score is scaled by floor + (1 - floor) * its moving fraction
     static_floor: float = 0.5
+    # MOG2's background image, for the outline's contrast, is redrawn this often (frames):
+    # it changes over `history` frames, and drawing it costs as much as a frame's apply
+    background_every: int = 10
 
 
 @dataclass(frozen=True)
@@ -50,10 +54,32 @@ class MotionDetector:
         self._subtractor = cv2.createBackgroundSubtractorMOG2(
             history=settings.history, varThreshold=settings.var_threshold, detectShadows=False)
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+        self._seen = 0
+        # MOG2 starts from the first frame, ball and all: where the ball was, the first
+        # frame's colour stays background until its weight, 1/frames, falls below
+        # 1 - backgroundRatio; until then the mask holds a ghost of the ball's first place
+        self._learning_frames = math.ceil(1.0 / (1.0 - self._subtractor.getBackgroundRatio()))
+
+        self._background, self._drawn_at = None, -1
+
+    @property
+    def learnt(self) -> bool:
+        """Whether the masks now show what moves, free of the first frame's ghosts."""
+        return self._seen > self._learning_frames
+
+    def background(self) -> np.ndarray | None:
+        """The background learnt so far (BGR uint8), redrawn every `background_every`
+        frames; None until `learnt`."""
+        if not self.learnt:
+            return None
+        if self._background is None or self._seen - self._drawn_at >= self.settings.background_every:
+            self._background, self._drawn_at = self._subtractor.getBackgroundImage(), self._seen
+        return self._background
 
     def mask(self, frame_bgr: np.ndarray) -> np.ndarray:
         """uint8 0/255: what differs from the background learnt so far. Opened by 3 px:
         sensor noise and compression speckle are single pixels, a ball is not."""
+        self._seen += 1
         raw = self._subtractor.apply(frame_bgr)
         return cv2.morphologyEx(raw, cv2.MORPH_OPEN, self._kernel)
 

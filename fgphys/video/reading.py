@@ -18,6 +18,7 @@ from factors.native import native_stderr_silenced
 from fgphys.errors import InputError
 from fgphys.video.detect import BallModel, DetectorSettings, detect, learn_ball
 from fgphys.video.motion import MotionDetector, MotionSettings, blobs
+from fgphys.video.outline import aligned
 
 Progress = Callable[[int, int], None]  # (frames done, frames expected; 0 if unknown)
 
@@ -90,18 +91,31 @@ class _Rows:
 
     def __init__(self):
         self.frame, self.uv, self.score, self.radius = [], [], [], []
+        self.colour, self.outlined = [], []  # a colour pass's (fgphys.video.outline)
 
-    def add(self, k: int, uv_px, score, radius_px=None) -> None:
+    def add(self, k: int, uv_px, score, radius_px=None, colour_uv_px=None,
+            outlined=None) -> None:
         if len(score):
             self.frame.extend([k] * len(score))
             self.uv.extend(uv_px)
             self.score.extend(score)
             self.radius.extend(np.full(len(score), np.nan) if radius_px is None else radius_px)
+            self.colour.extend(np.full((len(score), 2), np.nan) if colour_uv_px is None
+                               else colour_uv_px)
+            self.outlined.extend(np.zeros(len(score), bool) if outlined is None else outlined)
         else:
             self.frame.append(k)
             self.uv.append((np.nan, np.nan))
             self.score.append(1.0)
             self.radius.append(np.nan)
+            self.colour.append((np.nan, np.nan))
+            self.outlined.append(False)
+
+    def align(self) -> None:
+        """The colour centroids no outline moved, moved by the outlines' median offset."""
+        self.uv = list(aligned(np.asarray(self.uv, dtype=float).reshape(-1, 2),
+                               np.asarray(self.colour, dtype=float).reshape(-1, 2),
+                               np.asarray(self.outlined, dtype=bool)))
 
     def detections(self, count, size, video_fps, radius_px, model, with_radii=False):
         return Detections(np.asarray(self.frame, dtype=np.int64),
@@ -131,10 +145,12 @@ def detect_video(path: str | Path, first_bbox, bbox_frame: int = 0,
         else:
             mask = mover.mask(frame)
             found = detect(frame, model, mask, motion.static_floor,
-                           blobs(mask, motion, model.radius_px).uv_px)
-        rows.add(k, found.uv_px, found.score)
+                           blobs(mask, motion, model.radius_px).uv_px, mover.background())
+        rows.add(k, found.uv_px, found.score, colour_uv_px=found.colour_uv_px,
+                 outlined=found.outlined)
         if progress is not None:
             progress(count, expected)
+    rows.align()
     return rows.detections(count, size, video_fps, model.radius_px, model)
 
 

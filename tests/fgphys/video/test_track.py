@@ -3,6 +3,7 @@ every frame gets an estimate; the best physics model within 4 px of the labels w
 ball bounces; on the tilted roll, better than a constant-velocity RTS smoother tuned to its
 best by an oracle; the real flight a parabola with its apex near frame 26."""
 
+import csv
 import dataclasses
 from pathlib import Path
 
@@ -162,13 +163,45 @@ def test_real_throw_is_a_parabola_with_its_apex_near_frame_26():
     assert a > 0  # image v grows downwards: the ball decelerates up, accelerates down
 
 
-@pytest.mark.xfail(strict=True, reason="issue 22: with the moving blobs proposed too, frames "
-                   "18-36 are detected and the drag-free parabola through them (the phone's "
-                   "rolling shutter, or drag) rejects frame 28 and 32")
+@pytest.mark.xfail(strict=True, reason="issue 22: the outlines make frames 28 and 32 inliers, "
+                   "but frame 31 is 2.4 px off the estimate where the fit's sigma is 0.55 px: "
+                   "the phone's frame times are uneven (the second differences of the labels "
+                   "alternate 9-18 px/frame^2 in the descent), which no model of uniform "
+                   "frame times follows")
 def test_real_throw_every_free_flight_frame_an_inlier():
     scene = load_scene(ROOT / "examples" / "green-ball.toml")
     result = track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
     assert np.all(result.estimate.inlier[22:33] == 1.0)  # the README's free flight
+
+
+def _green_ball_without_its_box():
+    scene = load_scene(ROOT / "examples" / "green-ball.toml")
+    scene = dataclasses.replace(scene, track=dataclasses.replace(scene.track, first_bbox=None,
+                                                                 bbox_frame=0))
+    return track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
+
+
+def _rms_against(result, labels: Path) -> float:
+    rows = list(csv.DictReader(open(labels)))
+    frame = np.array([int(r["frame"]) for r in rows])
+    uv = np.array([[float(r["u"]), float(r["v"])] for r in rows])
+    return float(np.sqrt(np.mean(np.sum((result.uv_px[frame] - uv) ** 2, axis=1))))
+
+
+def test_real_throw_found_without_its_box_every_free_flight_frame_an_inlier():
+    result = _green_ball_without_its_box()
+    assert any("found moving" in note for note in result.notes)
+    assert np.all(result.estimate.inlier[22:33] == 1.0)
+    # issue 22's goal against the outline labels (scripts/label_green_ball.py)
+    assert _rms_against(result, ROOT / "examples" / "green-ball.labels.csv") < 1.5
+
+
+@pytest.mark.xfail(strict=True, reason="issue 22: against the motion-blur model's labels the "
+                   "estimate is 2.0 px RMS off, 1.5 px of it across the flight: the two label "
+                   "sets differ by 1.4 px where the ball's lit side meets the wall")
+def test_real_throw_within_1_5_px_of_the_blur_model_labels_too():
+    result = _green_ball_without_its_box()
+    assert _rms_against(result, ROOT / "examples" / "green-ball.labels-blurfit.csv") < 1.5
 
 
 def test_video_scene_thresholds_in_ball_radii_and_the_papers_weights_from_the_camera():

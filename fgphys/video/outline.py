@@ -43,6 +43,10 @@ def outline_centre(mask: np.ndarray, frame_bgr: np.ndarray, background_bgr: np.n
     x1, y1 = min(cu + reach + 1, width), min(cv_ + reach + 1, height)
     if not (x0 <= cu < x1 and y0 <= cv_ < y1):
         return None
+    reach_disc = int(math.ceil(r))  # most proposals (a logo, the wall) do not move: cheaply
+    if not mask[max(cv_ - reach_disc, 0):cv_ + reach_disc + 1,
+                max(cu - reach_disc, 0):cu + reach_disc + 1].any():
+        return None
     contrast = np.abs(frame_bgr[y0:y1, x0:x1].astype(np.int16)
                       - background_bgr[y0:y1, x0:x1].astype(np.int16)).sum(axis=2)
     disc = _disc_mask(contrast.shape, u - x0, v - y0, r)

@@ -65,7 +65,10 @@ def test_a_stop_ends_a_recordings_pieces_with_no_output(tmp_path, signum, code, 
     command = [sys.executable, "-m", "fgphys", "smooth", str(real_recording("mocap-hand-throws.csv")),
                "--config", str(ROOT / "examples" / "mocap-hand-throws.toml"), "--model",
                "bounce-local", "--out", str(out), "--jobs", "2"]
-    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    # as from a terminal: a shell without job control starts its background jobs (a CI
+    # runner's, `make test &`) with SIGINT ignored, and the child would inherit that
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     waited = 0.0
     while len(_children(process.pid)) < 2 and waited < 120.0 and process.poll() is None:
         time.sleep(0.2)

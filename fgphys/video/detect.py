@@ -7,7 +7,8 @@ window, and the densest windows (non-maximum suppression over a ball's radius) p
 each proposal moves to the centroid of the back-projection under it (mean shift) and is
 scored by the Bhattacharyya distance between the histogram of the ball-sized disc there
 and the model, score = 1 - distance, and, given the frame's foreground mask, by how much of
-it moves; the best-scored proposals are the candidates."""
+it moves; the best-scored proposals are the candidates. Given MOG2's background too, a
+moving proposal is first placed at the centre of its outline (fgphys.video.outline)."""
 
 from __future__ import annotations
 
@@ -251,7 +252,7 @@ def detect(frame_bgr: np.ndarray, model: BallModel, moving: np.ndarray | None = 
     foreground mask (fgphys.video.motion), each match's score is scaled by static_floor +
     (1 - static_floor) times the fraction of its disc that moves, and, with `background`
     (the background subtractor's image) too, each proposal moves to the centre of the
-    moving silhouette under it (motion.outline_centre). `extra_uv_px` (k, 2) are more
+    moving silhouette under it (fgphys.video.outline). `extra_uv_px` (k, 2) are more
     places to propose (the moving ball-sized blobs), scored as the others."""
     s = model.settings
     hsv = _hs(frame_bgr)

@@ -3,7 +3,8 @@ mask, and its ball-sized blobs are candidate balls (`blobs`), found without any 
 ball's colour. Where a colour model exists (fgphys.video.detect), the mask also weighs its
 candidates by how much of each moves: a static ball-coloured shape (a logo, a painted
 ball) is background within a few frames and loses to the ball that moves. A ball at rest
-joins the background too, after MOG2's history; its colour match then carries it alone."""
+joins the background too, after MOG2's history; its colour match then carries it alone.
+The mask and MOG2's background image also outline a moving ball (fgphys.video.outline)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
 
 
 @dataclass(frozen=True)
@@ -55,11 +55,11 @@ class MotionDetector:
             history=settings.history, varThreshold=settings.var_threshold, detectShadows=False)
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         self._seen = 0
-        # MOG2 starts from the first frame, ball and all: where the ball was, the first
-        # frame's colour stays background until its weight, 1/frames, falls below
-        # 1 - backgroundRatio; until then the mask holds a ghost of the ball's first place
+        # MOG2 starts from the first frame, ball and all: until the wall's weight where the
+        # ball first was passes backgroundRatio, the mask holds a ghost of the ball there,
+        # joined to the ball while it is near (5-6 frames on the rendered clips). The
+        # masks are trusted after 1 / (1 - backgroundRatio) frames, 10 by default
         self._learning_frames = math.ceil(1.0 / (1.0 - self._subtractor.getBackgroundRatio()))
-
         self._background, self._drawn_at = None, -1
 
     @property

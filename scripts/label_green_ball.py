@@ -52,7 +52,7 @@ def difference_images(video: Path) -> tuple[list[np.ndarray], float]:
 
 
 def _regions(binary: np.ndarray):
-    count, labels, stats, centroids = cv2.connectedComponentsWithStats(binary.astype(np.uint8))
+    _, labels, stats, centroids = cv2.connectedComponentsWithStats(binary.astype(np.uint8))
     return labels, stats[1:], centroids[1:]
 
 

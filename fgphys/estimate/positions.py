@@ -193,7 +193,7 @@ def with_found(scene: Scene, found: dict) -> Scene:
 
 
 def _misfits_a_held_restitution(obs: Observations, scene: Scene, model: ModelChoice,
-                        result: SmootherResult) -> bool:
+                                result: SmootherResult) -> bool:
     """Whether a local model's result from points (a pixel's sigma gives no band to the
     floor) bounced with the scene's restitution held and tested for (`[estimator]
     detect`), and its steps on the floor misfit (fgphys.estimate.contact_steps.

@@ -295,7 +295,7 @@ class RunLog:
         a subsample of its frames with every frame's candidates and the estimate drawn."""
         from fgphys.video.reading import frames
 
-        obs, estimate, camera = result.observations, result.estimate, result.camera
+        obs, estimate = result.observations, result.estimate
         self.video = True
         self.log_observations(obs)
         self.log_estimate(obs, estimate)
@@ -312,7 +312,7 @@ class RunLog:
                 ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
                 self.rec.log("video/frame", rr.EncodedImage(contents=jpeg.tobytes(),
                                                             media_type="image/jpeg"))
-        uv_obs = (obs.uv_px if camera is None else camera.to_px(obs.p_world)) + half
+        uv_obs = result.detections.uv_px + half  # as seen (a rolling shutter undone in obs)
         _, row_time = obs.times()
         radius = result.detections.radius_px
         for k in range(n_frames):

@@ -4,10 +4,11 @@ checked here."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 from fgphys.errors import InputError
-from fgphys.io.toml_values import no_unknown, pair, positive, table, vector
+from fgphys.io.toml_values import is_number, no_unknown, pair, positive, table, vector
 
 
 @dataclass(frozen=True)
@@ -30,15 +31,19 @@ class CameraSettings:
     rvec: tuple[float, float, float] | None = None
     tvec: tuple[float, float, float] | None = None
     distortion: tuple[float, ...] = ()  # OpenCV's k1, k2, p1, p2[, k3]
+    # a rolling shutter's time from its top row to its bottom one, s (0: a global shutter);
+    # `track` estimates it where readout_estimated (fgphys.video.rolling_shutter)
+    readout_s: float = 0.0
+    readout_estimated: bool = False
 
     @property
     def pinhole(self) -> bool:
         return self.kind == "pinhole"
 
 
-_CAMERA_KEYS = {"planar": {"kind", "px_per_m", "origin_px", "fps", "name"},
+_CAMERA_KEYS = {"planar": {"kind", "px_per_m", "origin_px", "fps", "name", "readout_s"},
                 "pinhole": {"kind", "image_size", "f_px", "fx_px", "fy_px", "principal_px",
-                            "rvec", "tvec", "distortion", "fps", "name"}}
+                            "rvec", "tvec", "distortion", "fps", "name", "readout_s"}}
 _CAMERA_KINDS = tuple(_CAMERA_KEYS)
 
 
@@ -82,8 +87,22 @@ def _camera_table(table: dict, dim: int, key: str, source: str) -> CameraSetting
     if kind == "planar":
         origin = table.get("origin_px")
         origin = None if origin is None else pair(origin, f"{key}.origin_px", source)
-        return CameraSettings(kind, positive(table, "px_per_m", key, source), origin, fps, name)
-    return _pinhole(table, dim, key, name, fps, source)
+        camera = CameraSettings(kind, positive(table, "px_per_m", key, source), origin, fps,
+                                name)
+    else:
+        camera = _pinhole(table, dim, key, name, fps, source)
+    return replace(camera, **_readout(table, key, source))
+
+
+def _readout(table: dict, key: str, source: str) -> dict:
+    """`readout_s`: a number of seconds (0 or more), or "estimate"."""
+    value = table.get("readout_s", 0.0)
+    if value == "estimate":
+        return {"readout_s": 0.0, "readout_estimated": True}
+    if not is_number(value) or not math.isfinite(value) or value < 0:
+        raise InputError(f"{key}.readout_s: expected the rolling shutter's readout time in "
+                         f"seconds (0 or more) or \"estimate\", got {value!r}", source)
+    return {"readout_s": float(value)}
 
 
 def _pinhole(table: dict, dim: int, key: str, name, fps, source: str) -> CameraSettings:

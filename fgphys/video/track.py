@@ -23,6 +23,7 @@ from fgphys.video.camera import PlanarCamera, scale_from_ball
 from fgphys.video.detect import BallModel, DetectorSettings, learn_ball_in, match_weights
 from fgphys.video.motion import MotionSettings
 from fgphys.video.reading import Detections, Progress, detect_video, frames, motion_video
+from fgphys.video.rolling_shutter import Readout, corrected, estimate_readout
 
 # The paper's Table I(g) threshold was 40 px; in ball radii it holds at any resolution.
 RANSAC_THRESHOLD_RADII = 2.0
@@ -41,6 +42,9 @@ class TrackResult:
     uv_px: np.ndarray  # (n_frames, 2): the estimate in pixels
     notes: tuple[str, ...] = ()  # what was derived rather than given (e.g. the scale)
     pinhole: PinholeCamera | None = None  # a calibrated perspective camera's
+    # a rolling shutter's readout, where the scene has one: `uv_px` is then where each
+    # frame shows the ball, the estimate where it is at the frame's (middle row's) time
+    readout: Readout | None = None
 
     def pixel_covariance(self, k: int) -> np.ndarray:
         """Frame k's position covariance in pixels (2, 2): through the planar camera's scale
@@ -145,14 +149,35 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     by motion and physics), its candidates in every frame, camera, observations,
     smoothing, pixels back."""
     check_track_scene(scene, source)
+    shutter = scene.camera
+    scene = replace(scene, camera=replace(shutter, readout_s=0.0, readout_estimated=False))
     model, found = None, ()
     if scene.track.first_bbox is None:
         model, found = find_ball(video, scene, progress, source, motion or MotionSettings(),
                                  settings)
     detections = detect_video(video, scene.track.first_bbox, scene.track.bbox_frame, settings,
                               progress, source, motion, model)
-    result = tracked(video, scene, detections, model_name, covariances, seed_model, source)
+
+    def run(moved: Detections, asked: bool = covariances) -> TrackResult:
+        return tracked(video, scene, moved, model_name, asked, seed_model, source)
+
+    result = run(detections)
+    if shutter.readout_s or shutter.readout_estimated:
+        result = _rolling_shutter_undone(run, detections, result, shutter)
     return replace(result, notes=found + result.notes)
+
+
+def _rolling_shutter_undone(run, detections: Detections, first: TrackResult,
+                            shutter: CameraSettings) -> TrackResult:
+    """The track again with each candidate moved to its frame's time (its readout searched
+    for first, on runs without covariances, where the scene asks)."""
+    readout = Readout(shutter.readout_s)
+    if shutter.readout_estimated:
+        frame_s = float(np.median(np.diff(first.estimate.t_s)))
+        readout = estimate_readout(lambda moved: run(moved, False), detections, first,
+                                   frame_s)[0]
+    result = corrected(run, detections, first, readout.s)
+    return replace(result, readout=readout, notes=result.notes + (readout.note(),))
 
 
 def find_ball(video, scene: Scene, progress: Progress | None, source: str,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
 
 from fgphys.study.baselines import first_candidate, tuned_cv_rts
 from fgphys.errors import InputError
@@ -143,9 +144,23 @@ def test_the_model_box_may_be_on_a_later_frame(rendered):
         detect_video(seq.video, box, bbox_frame=99)
 
 
-def test_real_throw_is_a_parabola_with_its_apex_near_frame_26():
+@pytest.fixture(scope="module")
+def real_throw():
+    """The shipped scene's track of the real throw (its rolling shutter estimated)."""
     scene = load_scene(ROOT / "examples" / "green-ball.toml")
-    result = track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
+    return track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
+
+
+@pytest.fixture(scope="module")
+def real_throw_without_its_box():
+    scene = load_scene(ROOT / "examples" / "green-ball.toml")
+    scene = dataclasses.replace(scene, track=dataclasses.replace(scene.track, first_bbox=None,
+                                                                 bbox_frame=0))
+    return track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
+
+
+def test_real_throw_is_a_parabola_with_its_apex_near_frame_26(real_throw):
+    result = real_throw
     v = result.uv_px[:, 1]
     flight = np.arange(22, 32)  # free flight (the README of shared/data/real)
     detected = result.estimate.chosen_row[flight]
@@ -163,22 +178,10 @@ def test_real_throw_is_a_parabola_with_its_apex_near_frame_26():
     assert a > 0  # image v grows downwards: the ball decelerates up, accelerates down
 
 
-@pytest.mark.xfail(strict=True, reason="issue 22: the outlines make frames 28 and 32 inliers, "
-                   "but frame 31 is 2.4 px off the estimate where the fit's sigma is 0.55 px: "
-                   "the phone's frame times are uneven (the second differences of the labels "
-                   "alternate 9-18 px/frame^2 in the descent), which no model of uniform "
-                   "frame times follows")
-def test_real_throw_every_free_flight_frame_an_inlier():
-    scene = load_scene(ROOT / "examples" / "green-ball.toml")
-    result = track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
-    assert np.all(result.estimate.inlier[22:33] == 1.0)  # the README's free flight
-
-
-def _green_ball_without_its_box():
-    scene = load_scene(ROOT / "examples" / "green-ball.toml")
-    scene = dataclasses.replace(scene, track=dataclasses.replace(scene.track, first_bbox=None,
-                                                                 bbox_frame=0))
-    return track(real_recording("thrown-green-ball.mp4"), scene, "ballistic")
+# Free flight: the README's frames 22-32, and what the frames show: the hand is still in view
+# below the ball at 18, and at 36 it reaches it (the detection there 14 px above free fall,
+# where every other frame's is within 2 px)
+FREE_FLIGHT = slice(18, 36)
 
 
 def _rms_against(result, labels: Path) -> float:
@@ -188,20 +191,47 @@ def _rms_against(result, labels: Path) -> float:
     return float(np.sqrt(np.mean(np.sum((result.uv_px[frame] - uv) ** 2, axis=1))))
 
 
-def test_real_throw_found_without_its_box_every_free_flight_frame_an_inlier():
-    result = _green_ball_without_its_box()
-    assert any("found moving" in note for note in result.notes)
-    assert np.all(result.estimate.inlier[22:33] == 1.0)
+def _labels_readout_s(labels: Path, height_px: int = 720) -> tuple[float, float]:
+    """The rolling shutter's readout that makes the labels' v a parabola in time, and its
+    sd (least squares, from the residuals): a measure that shares nothing with the track."""
+    rows = list(csv.DictReader(open(labels)))
+    t = np.array([float(r["t"]) for r in rows])
+    v = np.array([float(r["v"]) for r in rows])
+    t = t - t.mean()
+    fit = least_squares(lambda p: np.polyval(p[:3], t + p[3] * (v / height_px - 0.5)) - v,
+                        [*np.polyfit(t, v, 2), 0.0])
+    variance = np.sum(fit.fun ** 2) / (len(v) - 4)
+    return float(fit.x[3]), float(np.sqrt(variance * np.linalg.inv(fit.jac.T @ fit.jac)[3, 3]))
+
+
+@pytest.mark.parametrize("which", ["shipped", "without its box"])
+def test_real_throw_every_free_flight_frame_an_inlier_within_1_5_px_of_the_labels(
+        real_throw, real_throw_without_its_box, which):
+    result = real_throw if which == "shipped" else real_throw_without_its_box
+    if which != "shipped":
+        assert any("found moving" in note for note in result.notes)
+    assert np.all(result.estimate.inlier[FREE_FLIGHT] == 1.0)
     # issue 22's goal against the outline labels (scripts/label_green_ball.py)
     assert _rms_against(result, ROOT / "examples" / "green-ball.labels.csv") < 1.5
+
+
+@pytest.mark.parametrize("labels", ["green-ball.labels.csv", "green-ball.labels-blurfit.csv"])
+def test_real_throw_readout_agrees_with_the_labels_own(real_throw, labels):
+    """The phone's rolling shutter, found from the track's likelihood, against the one that
+    makes each label set a parabola: within two sd of the two together."""
+    truth, truth_sd = _labels_readout_s(ROOT / "examples" / labels)
+    readout = real_throw.readout
+    assert readout.estimated and 0.0 < readout.sd_s < 0.003
+    assert abs(readout.s - truth) < 2.0 * np.hypot(readout.sd_s, truth_sd)
+    assert any("rolling shutter" in note for note in real_throw.notes)
 
 
 @pytest.mark.xfail(strict=True, reason="issue 22: against the motion-blur model's labels the "
                    "estimate is 2.0 px RMS off, 1.5 px of it across the flight: the two label "
                    "sets differ by 1.4 px where the ball's lit side meets the wall")
-def test_real_throw_within_1_5_px_of_the_blur_model_labels_too():
-    result = _green_ball_without_its_box()
-    assert _rms_against(result, ROOT / "examples" / "green-ball.labels-blurfit.csv") < 1.5
+def test_real_throw_within_1_5_px_of_the_blur_model_labels_too(real_throw_without_its_box):
+    assert _rms_against(real_throw_without_its_box,
+                        ROOT / "examples" / "green-ball.labels-blurfit.csv") < 1.5
 
 
 def test_video_scene_thresholds_in_ball_radii_and_the_papers_weights_from_the_camera():

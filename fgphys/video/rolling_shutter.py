@@ -1,0 +1,131 @@
+"""A rolling shutter: a phone's (or any CMOS) camera reads its rows one after another, the
+bottom row `readout_s` after the top one, so a frame shows a fast ball where it was when its
+rows were read, not where it was at the frame's time. Vertical motion is stretched or
+squeezed (a falling ball is read later the lower it is), which no dynamics model has: on
+`thrown-green-ball.mp4` the image acceleration grows by half from the rise to the fall.
+
+Here a frame's time `t = frame / fps` is when its middle row is read; a row v px down is
+read `readout_s * (v / height - 1/2)` later. The candidates are moved to the frame's time
+along the estimate's own image motion and smoothed again (twice: the motion comes from the
+estimate before); the estimate's pixels are put back where each frame shows the ball. An
+unknown readout (`[camera] readout_s = "estimate"`) is the one that maximises the
+smoothing's profile likelihood over 0 to one frame's time."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from fgphys.video.reading import Detections
+
+CORRECTIONS = 2  # smoothings after the first; the second moves candidates by < 0.01 px
+SEEN_ITERATIONS = 8  # where a frame shows a moving point: each cuts the error by |v| readout / height
+SEARCH_TOLERANCE_S = 2e-4  # the search's bracket, far under a readout's uncertainty
+# of one frame's time: the chord the profile's curvature (so the sd) is taken over. Narrower
+# chords meet the kink where the process noise reaches its floor: at 0.03 the synthetic
+# throw's errors were 2.9 of their sd RMS over 10 seeds, at 0.2 1.04
+CURVATURE_STEP = 0.2
+
+
+@dataclass(frozen=True)
+class Readout:
+    """A rolling shutter's readout time and, where estimated, its sd (from the profile
+    likelihood's curvature; NaN where the profile is flat or the readout is given)."""
+
+    s: float
+    sd_s: float = float("nan")
+    estimated: bool = False
+
+    def note(self) -> str:
+        if not self.estimated:
+            return f"camera.readout_s = {self.s:.4g} s: the rows moved to the frame's time"
+        return (f"camera.readout_s = {self.s:.4g} +- {self.sd_s:.2g} s (rolling shutter, the "
+                "smoothing's most likely): the rows moved to the frame's time")
+
+
+def row_delay_s(v_px: np.ndarray, readout_s: float, height_px: int) -> np.ndarray:
+    """When a row is read, after the frame's (middle row's) time."""
+    return readout_s * (np.asarray(v_px, dtype=float) / height_px - 0.5)
+
+
+def image_motion(uv_px: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 2) velocity and acceleration of a per-frame image track, px/s and px/s^2: second
+    order differences, exact for a parabola, so for free flight in a planar view."""
+    if len(t_s) < 3:
+        return np.zeros_like(uv_px), np.zeros_like(uv_px)
+    velocity = np.gradient(uv_px, t_s, axis=0, edge_order=2)
+    return velocity, np.gradient(velocity, t_s, axis=0, edge_order=2)
+
+
+def seen_px(uv_px: np.ndarray, t_s: np.ndarray, readout_s: float,
+            height_px: int) -> np.ndarray:
+    """Where each frame shows a track that is at `uv_px` at the frames' times: at the row
+    it has reached when that row is read."""
+    velocity, acceleration = image_motion(uv_px, t_s)
+    seen = uv_px.copy()
+    for _ in range(SEEN_ITERATIONS):
+        dt = row_delay_s(seen[:, 1], readout_s, height_px)[:, None]
+        seen = uv_px + velocity * dt + 0.5 * acceleration * dt * dt
+    return seen
+
+
+def at_frame_time(detections: Detections, uv_est_px: np.ndarray, t_s: np.ndarray,
+                  readout_s: float) -> Detections:
+    """The candidates moved to their frame's time along the estimate's image motion there
+    (each by its own row's delay: a frame's candidates are read at different times)."""
+    velocity, acceleration = image_motion(uv_est_px, t_s)
+    k = detections.frame
+    dt = row_delay_s(detections.uv_px[:, 1], readout_s, detections.frame_size[1])[:, None]
+    moved = detections.uv_px - velocity[k] * dt - 0.5 * acceleration[k] * dt * dt
+    return replace(detections, uv_px=moved)  # NaN rows stay NaN
+
+
+def corrected(run: Callable[[Detections], object], detections: Detections, first,
+              readout_s: float):
+    """`run` (detections to a TrackResult) on the candidates moved to their frames' times,
+    starting from `first` (the run on them as they are); the result's pixels where each
+    frame shows the ball, its detections the ones given."""
+    result = first
+    height = detections.frame_size[1]
+    for _ in range(CORRECTIONS):
+        result = run(at_frame_time(detections, result.uv_px, result.estimate.t_s, readout_s))
+    return replace(result, detections=detections,
+                   uv_px=seen_px(result.uv_px, result.estimate.t_s, readout_s, height))
+
+
+def negative_log_likelihood(result) -> float:
+    """The smoothing's profile negative log-likelihood at its noise levels: the graph's
+    final cost plus the log-determinants of its observation noise (sigma per inlier
+    coordinate) and, for a local model, its process noise (q per axis and step), both in
+    pixels so that an estimated scale does not move them."""
+    estimate, camera = result.estimate, result.camera
+    px = 1.0 if camera is None else camera.px_per_m
+    dim = estimate.p_world.shape[1]
+    inliers = int(np.nansum(estimate.inlier == 1.0))
+    value = estimate.costs[-1] + inliers * dim * np.log(estimate.obs_sigma * px)
+    if estimate.process_noise:
+        value += (len(estimate.t_s) - 1) * dim * 0.5 * np.log(estimate.process_noise * px * px)
+    return float(value)
+
+
+def estimate_readout(run: Callable[[Detections], object], detections: Detections, first,
+                     frame_s: float):
+    """The readout between 0 and one frame's time that makes the smoothing most likely
+    (bounded golden-section search), its sd from the profile's curvature there; and the
+    result at it."""
+    results = {}
+
+    def cost(readout_s: float) -> float:
+        results[readout_s] = corrected(run, detections, first, readout_s)
+        return negative_log_likelihood(results[readout_s])
+
+    found = minimize_scalar(cost, bounds=(0.0, frame_s), method="bounded",
+                            options={"xatol": SEARCH_TOLERANCE_S})
+    best = float(found.x)
+    h = CURVATURE_STEP * frame_s
+    curvature = (cost(best + h) - 2.0 * cost(best) + cost(best - h)) / (h * h)
+    sd = 1.0 / np.sqrt(curvature) if curvature > 0 else float("nan")
+    return Readout(best, float(sd), estimated=True), results[best]

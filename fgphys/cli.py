@@ -436,7 +436,8 @@ def _write_params(args, result, scene) -> None:
         write_text_atomic(args.params_out, text)
     for p in result.parameters:
         sigma = "" if p.sigma is None else " +- " + ", ".join(f"{s:.3g}" for s in p.sigma)
-        found = ("" if p.name in scene.estimator.estimate
-                 else "  (detected: the scene leaves it out; see [estimator] detect)")
+        found = ("  (detected: the scene leaves it out; see [estimator] detect)"
+                 if p.name in scene.estimator.detect and p.name not in scene.estimator.estimate
+                 else "")
         print(f"{p.name} = {', '.join(f'{v:.4g}' for v in p.value)}{sigma} {p.unit}".rstrip()
               + found, file=sys.stderr)

@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from fgphys.estimate.physical import ParameterEstimate
 from fgphys.video.reading import Detections
 
 CORRECTIONS = 2  # smoothings after the first; the second moves candidates by < 0.01 px
@@ -42,8 +43,11 @@ class Readout:
     def note(self) -> str:
         if not self.estimated:
             return f"camera.readout_s = {self.s:.4g} s: the rows moved to the frame's time"
-        return (f"camera.readout_s = {self.s:.4g} +- {self.sd_s:.2g} s (rolling shutter, the "
-                "smoothing's most likely): the rows moved to the frame's time")
+        return ("camera.readout_s estimated (the smoothing's most likely, readout_s above): a "
+                "rolling shutter, the rows moved to the frame's time")
+
+    def parameter(self) -> ParameterEstimate:
+        return ParameterEstimate("readout_s", (self.s,), (self.sd_s,), "s")
 
 
 def row_delay_s(v_px: np.ndarray, readout_s: float, height_px: int) -> np.ndarray:

@@ -177,6 +177,10 @@ def _rolling_shutter_undone(run, detections: Detections, first: TrackResult,
         readout = estimate_readout(lambda moved: run(moved, False), detections, first,
                                    frame_s)[0]
     result = corrected(run, detections, first, readout.s)
+    if readout.estimated:  # with the scene's parameters: printed, and in --params-out
+        estimate = result.estimate
+        result = replace(result, estimate=replace(
+            estimate, parameters=estimate.parameters + (readout.parameter(),)))
     return replace(result, readout=readout, notes=result.notes + (readout.note(),))
 
 

@@ -121,6 +121,7 @@ def test_bad_observations_exit_2_with_one_line(tmp_path, name, text, message):
     (SCENE + "drag = -0.1\n", "bounce-global", "ball.drag: -0.1 is negative"),
     (SCENE.replace("radius = 0.5", "radius = -0.5"), "cv", "ball.radius"),
     (SCENE + "mass = -1.0\n", "cv", "ball.mass"),
+    (SCENE + "[camera]\nreadout_s = 0.02\n", "cv", "a rolling shutter is undone by fgphys track"),
     (SCENE.replace("restitution = 1.0", "restitution = 1.2"), "cv", "outside [0, 1]"),
     ("[world]\ngravity = [0.0, 0.0, -9.81]\n[estimator]\nkernel = 'bisquare'\n", "cv",
      "estimator.kernel"),
@@ -341,6 +342,7 @@ px_per_m = 200.0
      "camera.px_per_m is missing and so is ball.radius"),  # no box either: found, not scaled
     (None, ("--model", "kalman"), "unknown model 'kalman'"),
     (None, ("--params-out", "p.json"), "--params-out"),
+    (TRACK_SCENE + "readout_s = -0.02\n", (), "camera.readout_s: expected the rolling shutter's"),
 ])
 def test_track_bad_input_exits_2_with_one_line(rendered, tmp_path, scene_text, args, message):
     seq, scene = _track_files(rendered, tmp_path, scene_text)

@@ -6,10 +6,11 @@ squeezed (a falling ball is read later the lower it is), which no dynamics model
 
 Here a frame's time `t = frame / fps` is when its middle row is read; a row v px down is
 read `readout_s * (v / height - 1/2)` later. The candidates are moved to the frame's time
-along the estimate's own image motion and smoothed again (twice: the motion comes from the
-estimate before); the estimate's pixels are put back where each frame shows the ball. An
-unknown readout (`[camera] readout_s = "estimate"`) is the one that maximises the
-smoothing's profile likelihood over 0 to one frame's time."""
+along the estimate's own motion (its state's velocity and gravity over the row's delay,
+projected) and smoothed again (twice: the motion comes from the estimate before); the
+estimate's pixels are put back where each frame shows the ball. An unknown readout
+(`[camera] readout_s = "estimate"`) is the one that maximises the smoothing's profile
+likelihood over 0 to one frame's time."""
 
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ from fgphys.estimate.physical import ParameterEstimate
 from fgphys.video.reading import Detections
 
 CORRECTIONS = 2  # smoothings after the first; the second moves candidates by < 0.01 px
-SEEN_ITERATIONS = 8  # where a frame shows a moving point: each cuts the error by |v| readout / height
+SEEN_ITERATIONS = 8  # where a frame shows a moving point: each cuts the error by
+# |v| readout / height (under 0.1 for a ball crossing the frame in a third of a second)
 SEARCH_TOLERANCE_S = 2e-4  # the search's bracket, far under a readout's uncertainty
 # of one frame's time: the chord the profile's curvature (so the sd) is taken over. Narrower
 # chords meet the kink where the process noise reaches its floor: at 0.03 the synthetic
@@ -55,49 +57,59 @@ def row_delay_s(v_px: np.ndarray, readout_s: float, height_px: int) -> np.ndarra
     return readout_s * (np.asarray(v_px, dtype=float) / height_px - 0.5)
 
 
-def image_motion(uv_px: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 2) velocity and acceleration of a per-frame image track, px/s and px/s^2: second
-    order differences, exact for a parabola, so for free flight in a planar view."""
-    if len(t_s) < 3:
-        return np.zeros_like(uv_px), np.zeros_like(uv_px)
-    velocity = np.gradient(uv_px, t_s, axis=0, edge_order=2)
-    return velocity, np.gradient(velocity, t_s, axis=0, edge_order=2)
+@dataclass(frozen=True)
+class Motion:
+    """A track's state at each frame's time and its camera: where it is a little before or
+    after, in pixels (the state moved by its velocity and gravity, then projected: exact for
+    free flight, a bounce's own velocity after it, the projection's perspective kept)."""
+
+    p_world: np.ndarray  # (frames, dim)
+    v_world: np.ndarray
+    gravity: np.ndarray  # (dim,) m/s^2
+    to_px: Callable[[np.ndarray], np.ndarray]  # world (n, dim) to pixels (n, 2)
+
+    @classmethod
+    def of(cls, result, gravity) -> "Motion":
+        """A TrackResult's: its planar camera's map, or its pinhole camera's projection."""
+        to_px = result.camera.to_px if result.pinhole is None else result.pinhole.project
+        return cls(result.estimate.p_world, result.estimate.v_world,
+                   np.asarray(gravity, dtype=float), to_px)
+
+    def px(self, k: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+        dt = np.asarray(dt_s, dtype=float)[:, None]
+        return self.to_px(self.p_world[k] + self.v_world[k] * dt + 0.5 * self.gravity * dt * dt)
 
 
-def seen_px(uv_px: np.ndarray, t_s: np.ndarray, readout_s: float,
-            height_px: int) -> np.ndarray:
-    """Where each frame shows a track that is at `uv_px` at the frames' times: at the row
-    it has reached when that row is read."""
-    velocity, acceleration = image_motion(uv_px, t_s)
-    seen = uv_px.copy()
+def seen_px(motion: Motion, readout_s: float, height_px: int) -> np.ndarray:
+    """Where each frame shows the track: at the row it has reached when that row is read."""
+    k = np.arange(len(motion.p_world))
+    seen = motion.px(k, np.zeros(len(k)))
     for _ in range(SEEN_ITERATIONS):
-        dt = row_delay_s(seen[:, 1], readout_s, height_px)[:, None]
-        seen = uv_px + velocity * dt + 0.5 * acceleration * dt * dt
+        seen = motion.px(k, row_delay_s(seen[:, 1], readout_s, height_px))
     return seen
 
 
-def at_frame_time(detections: Detections, uv_est_px: np.ndarray, t_s: np.ndarray,
-                  readout_s: float) -> Detections:
-    """The candidates moved to their frame's time along the estimate's image motion there
-    (each by its own row's delay: a frame's candidates are read at different times)."""
-    velocity, acceleration = image_motion(uv_est_px, t_s)
-    k = detections.frame
-    dt = row_delay_s(detections.uv_px[:, 1], readout_s, detections.frame_size[1])[:, None]
-    moved = detections.uv_px - velocity[k] * dt - 0.5 * acceleration[k] * dt * dt
-    return replace(detections, uv_px=moved)  # NaN rows stay NaN
+def at_frame_time(detections: Detections, motion: Motion, readout_s: float) -> Detections:
+    """The candidates moved to their frame's time by the track's motion there (each by its
+    own row's delay: a frame's candidates are read at different times)."""
+    moved = detections.uv_px.copy()
+    found = np.flatnonzero(np.isfinite(moved[:, 0]))
+    k = detections.frame[found]
+    dt = row_delay_s(moved[found, 1], readout_s, detections.frame_size[1])
+    moved[found] -= motion.px(k, dt) - motion.px(k, np.zeros(len(k)))
+    return replace(detections, uv_px=moved)
 
 
 def corrected(run: Callable[[Detections], object], detections: Detections, first,
-              readout_s: float):
+              readout_s: float, gravity):
     """`run` (detections to a TrackResult) on the candidates moved to their frames' times,
     starting from `first` (the run on them as they are); the result's pixels where each
     frame shows the ball, its detections the ones given."""
     result = first
-    height = detections.frame_size[1]
     for _ in range(CORRECTIONS):
-        result = run(at_frame_time(detections, result.uv_px, result.estimate.t_s, readout_s))
-    return replace(result, detections=detections,
-                   uv_px=seen_px(result.uv_px, result.estimate.t_s, readout_s, height))
+        result = run(at_frame_time(detections, Motion.of(result, gravity), readout_s))
+    seen = seen_px(Motion.of(result, gravity), readout_s, detections.frame_size[1])
+    return replace(result, detections=detections, uv_px=seen)
 
 
 def negative_log_likelihood(result) -> float:
@@ -116,14 +128,14 @@ def negative_log_likelihood(result) -> float:
 
 
 def estimate_readout(run: Callable[[Detections], object], detections: Detections, first,
-                     frame_s: float):
+                     frame_s: float, gravity):
     """The readout between 0 and one frame's time that makes the smoothing most likely
     (bounded golden-section search), its sd from the profile's curvature there; and the
     result at it."""
     results = {}
 
     def cost(readout_s: float) -> float:
-        results[readout_s] = corrected(run, detections, first, readout_s)
+        results[readout_s] = corrected(run, detections, first, readout_s, gravity)
         return negative_log_likelihood(results[readout_s])
 
     found = minimize_scalar(cost, bounds=(0.0, frame_s), method="bounded",

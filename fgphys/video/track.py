@@ -163,20 +163,20 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
 
     result = run(detections)
     if shutter.readout_s or shutter.readout_estimated:
-        result = _rolling_shutter_undone(run, detections, result, shutter)
+        result = _rolling_shutter_undone(run, detections, result, shutter, scene.gravity)
     return replace(result, notes=found + result.notes)
 
 
 def _rolling_shutter_undone(run, detections: Detections, first: TrackResult,
-                            shutter: CameraSettings) -> TrackResult:
+                            shutter: CameraSettings, gravity) -> TrackResult:
     """The track again with each candidate moved to its frame's time (its readout searched
     for first, on runs without covariances, where the scene asks)."""
     readout = Readout(shutter.readout_s)
     if shutter.readout_estimated:
         frame_s = float(np.median(np.diff(first.estimate.t_s)))
         readout = estimate_readout(lambda moved: run(moved, False), detections, first,
-                                   frame_s)[0]
-    result = corrected(run, detections, first, readout.s)
+                                   frame_s, gravity)[0]
+    result = corrected(run, detections, first, readout.s, gravity)
     if readout.estimated:  # with the scene's parameters: printed, and in --params-out
         estimate = result.estimate
         result = replace(result, estimate=replace(

@@ -12,7 +12,8 @@ from fgphys.estimate.smoother import smooth
 from fgphys.io.observations import Observations
 from fgphys.io.scene import parse_scene
 from fgphys.video.reading import Detections
-from fgphys.video.rolling_shutter import at_frame_time, estimate_readout, seen_px
+from fgphys.video.camera import PlanarCamera
+from fgphys.video.rolling_shutter import Motion, at_frame_time, estimate_readout, seen_px
 from fgphys.video.track import tracked
 
 FPS, HEIGHT, PX_PER_M, READOUT_S = 30.0, 720, 1000.0, 0.02
@@ -22,11 +23,19 @@ SCENE = {"world": {"gravity": [0.0, -9.81]}, "ball": {"radius": 0.01},
                     "fps": FPS}}
 
 
-def _true_px(t_s):
+def _true_world(t_s):
     """A throw up and down through the frame: 100 px a frame at its ends."""
-    x = 0.6 + 0.3 * t_s
-    y = 0.05 + 3.0 * t_s - 0.5 * 9.81 * t_s ** 2
-    return np.column_stack([PX_PER_M * x, HEIGHT - PX_PER_M * y])
+    t_s = np.asarray(t_s, dtype=float)
+    p = np.column_stack([0.6 + 0.3 * t_s, 0.05 + 3.0 * t_s - 0.5 * 9.81 * t_s ** 2])
+    v = np.column_stack([np.full_like(t_s, 0.3), 3.0 - 9.81 * t_s])
+    return p, v
+
+
+CAMERA = PlanarCamera(PX_PER_M, (0.0, 720.0), FPS)
+
+
+def _true_px(t_s):
+    return CAMERA.to_px(_true_world(t_s)[0])
 
 
 def _seen_exactly(t_s):
@@ -45,13 +54,14 @@ def _detections(uv_px):
 T_S = np.arange(18) / FPS
 
 
-def test_where_a_frame_shows_a_parabola_and_back_are_exact():
-    frame_time_px = _true_px(T_S)
+def test_where_a_frame_shows_a_throw_and_back_are_exact():
+    p_world, v_world = _true_world(T_S)
+    motion = Motion(p_world, v_world, np.array([0.0, -9.81]), CAMERA.to_px)
     seen = _seen_exactly(T_S)
-    assert np.max(np.abs(seen - frame_time_px)) > 20.0  # a shutter worth undoing
-    assert np.allclose(seen_px(frame_time_px, T_S, READOUT_S, HEIGHT), seen, atol=1e-6)
-    moved = at_frame_time(_detections(seen), frame_time_px, T_S, READOUT_S)
-    assert np.allclose(moved.uv_px, frame_time_px, atol=1e-6)
+    assert np.max(np.abs(seen - _true_px(T_S))) > 20.0  # a shutter worth undoing
+    assert np.allclose(seen_px(motion, READOUT_S, HEIGHT), seen, atol=1e-6)
+    moved = at_frame_time(_detections(seen), motion, READOUT_S)
+    assert np.allclose(moved.uv_px, _true_px(T_S), atol=1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +74,7 @@ def noisy_throw():
         return tracked("synthetic", scene, moved, "ballistic", False, None, "scene")
 
     first = run(detections)
-    readout, result = estimate_readout(run, detections, first, 1.0 / FPS)
+    readout, result = estimate_readout(run, detections, first, 1.0 / FPS, scene.gravity)
     return first, readout, result
 
 

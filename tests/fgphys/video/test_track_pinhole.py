@@ -3,6 +3,7 @@ floor and bouncing, seen in perspective (its apparent size changing with depth);
 trajectory comes out of monocular video, the estimate reprojected first in each row."""
 
 import csv
+import json
 
 import cv2
 import numpy as np
@@ -22,18 +23,34 @@ RADIUS_M = 0.04
 ROUNDING_PX = 1.0 / np.sqrt(12.0)
 
 
-def _render(tmp_path):
+def _render(tmp_path, readout_s: float = 0.0):
+    """The clip, its scene, the truth at the frames' times and the camera. With `readout_s`
+    the camera reads its rows over that time, the middle one at the frame's time: each
+    frame draws the ball where it is when the row it is seen on is read."""
     camera = PinholeCamera(F_PX, F_PX, 320.0, 240.0, RVEC, TVEC, (), (640, 480))
     scene = Scene(gravity=(0.0, 0.0, -9.81), floor_height=0.0, radius=RADIUS_M, restitution=0.8)
+    p0, v0 = np.array([0.0, 1.2, 0.6]), np.array([0.2, -2.5, 2.0])
     t_s = np.arange(45) / 30.0
-    truth = simulate(scene, [0.0, 1.2, 0.6], [0.2, -2.5, 2.0], t_s)
+    truth = simulate(scene, p0, v0, t_s)
     uv = camera.project(truth.p_world)
+    for _ in range(10 if readout_s else 0):
+        seen_s = t_s + readout_s * (uv[:, 1] / 480.0 - 0.5)
+        p = simulate(scene, p0, v0, np.r_[0.0, np.maximum(seen_s, 0.0)]).p_world[1:]
+        before = seen_s < 0.0  # rows read before the throw's start: its free flight
+        p[before] = p0 + np.outer(seen_s[before], v0) + 0.5 * np.outer(seen_s[before] ** 2,
+                                                                        scene.gravity)
+        uv = camera.project(p)
     video = cv2.VideoWriter(str(tmp_path / "clip.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0,
                             (640, 480))
     for k, (u, v) in enumerate(uv):
         frame = np.full((480, 640, 3), 200, np.uint8)
         r_px = max(3, int(round(F_PX * RADIUS_M / camera.depth(truth.p_world[k]))))
-        cv2.circle(frame, (int(round(u)), int(round(v))), r_px, (40, 200, 40), -1, cv2.LINE_AA)
+        if readout_s:  # drawn to a sixteenth of a pixel (cv2's shift): see the test below
+            cv2.circle(frame, (int(round(16 * u)), int(round(16 * v))), 16 * r_px, (40, 200, 40),
+                       -1, cv2.LINE_AA, shift=4)
+        else:
+            cv2.circle(frame, (int(round(u)), int(round(v))), r_px, (40, 200, 40), -1,
+                       cv2.LINE_AA)
         video.write(frame)
     video.release()
     u0, v0 = uv[0]
@@ -95,3 +112,33 @@ def test_monocular_video_gives_the_3d_trajectory(tmp_path):
     # within 1.5x the bound, as for pixels given (the detector adds the codec's blur and
     # its colour model to the rounding; measured: 1.77 mm against a bound of 1.80 mm)
     assert error < 1.5 * bound, (error, bound)
+
+
+def _track_error(tmp_path, truth, *extra) -> float:
+    done = run("track", tmp_path / "clip.mp4", "--config", tmp_path / "scene.toml", "--model",
+               "bounce-global", "--out", tmp_path / "est.csv", *extra)
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(tmp_path / "est.csv")))
+    p = np.array([[float(r[a]) for a in "xyz"] for r in rows])
+    return float(np.sqrt(np.mean(np.sum((p - truth.p_world) ** 2, axis=1))))
+
+
+READOUT_S = 0.02
+
+
+def test_a_rolling_shutter_is_found_and_undone_in_perspective(tmp_path):
+    """Rows read over 20 ms, the ball bouncing: with the readout estimated, the 3D estimate
+    at the frames' times is within the bound of the global shutter's clip (a loose one
+    here: this clip is drawn to a sixteenth of a pixel); with the shutter ignored, it is
+    further. Drawn at whole pixels, the readout came out 16.3 +- 1.1 ms: near the apex the
+    ball moves under a pixel a frame, so its rounding errors are alike from frame to frame,
+    no noise; from the exact pixels with 0.3 px of noise added, 20.2 +- 0.9."""
+    scene, truth, camera = _render(tmp_path, READOUT_S)
+    bound = _bound(scene, truth, camera)
+    ignored = _track_error(tmp_path, truth)
+    text = (tmp_path / "scene.toml").read_text()
+    (tmp_path / "scene.toml").write_text(text.replace("[track]", 'readout_s = "estimate"\n[track]'))
+    undone = _track_error(tmp_path, truth, "--params-out", tmp_path / "p.json")
+    readout = json.loads((tmp_path / "p.json").read_text())["readout_s"]
+    assert abs(readout["value"] - READOUT_S) < 3.0 * readout["sigma"]
+    assert undone < 1.5 * bound < ignored, (undone, bound, ignored)

@@ -27,10 +27,12 @@ CORRECTIONS = 2  # smoothings after the first; the second moves candidates by < 
 SEEN_ITERATIONS = 8  # where a frame shows a moving point: each cuts the error by
 # |v| readout / height (under 0.1 for a ball crossing the frame in a third of a second)
 SEARCH_TOLERANCE_S = 2e-4  # the search's bracket, far under a readout's uncertainty
-# of one frame's time: the chord the profile's curvature (so the sd) is taken over. Narrower
-# chords meet the kink where the process noise reaches its floor: at 0.03 the synthetic
-# throw's errors were 2.9 of their sd RMS over 10 seeds, at 0.2 1.04
-CURVATURE_STEP = 0.2
+# of one frame's time: the chord the profile's curvature (so the sd) is taken over. The
+# profile is sharper at its minimum than its spread says (the noise levels are estimated
+# at every point of it): the synthetic throw's readout errors, over seeds 20-39 of
+# tests/fgphys/video/test_rolling_shutter.py, were 1.29 of their sd RMS with a chord of
+# 0.2, 0.93 with 0.3, 0.66 with 0.45 (over seeds 7-16, 1.07 with 0.3)
+CURVATURE_STEP = 0.3
 
 
 @dataclass(frozen=True)
@@ -114,16 +116,19 @@ def corrected(run: Callable[[Detections], object], detections: Detections, first
 
 def negative_log_likelihood(result) -> float:
     """The smoothing's profile negative log-likelihood at its noise levels: the graph's
-    final cost plus the log-determinants of its observation noise (sigma per inlier
-    coordinate) and, for a local model, its process noise (q per axis and step), both in
-    pixels so that an estimated scale does not move them."""
+    final cost plus half the log-determinants of its noise covariances: sigma^2 per
+    observed coordinate of each inlier, and for a local model a step's white-noise
+    acceleration, whose (position, velocity) covariance on each axis is q times a fixed
+    matrix (the contact steps' own intensity, where there is one, taken as q). A planar
+    camera's in pixels, so that an estimated scale does not move them."""
     estimate, camera = result.estimate, result.camera
     px = 1.0 if camera is None else camera.px_per_m
-    dim = estimate.p_world.shape[1]
+    axes = estimate.p_world.shape[1]
+    observed = 2 if result.pinhole is not None else axes  # a pixel, or a planar position
     inliers = int(np.nansum(estimate.inlier == 1.0))
-    value = estimate.costs[-1] + inliers * dim * np.log(estimate.obs_sigma * px)
+    value = estimate.costs[-1] + inliers * observed * np.log(estimate.obs_sigma * px)
     if estimate.process_noise:
-        value += (len(estimate.t_s) - 1) * dim * 0.5 * np.log(estimate.process_noise * px * px)
+        value += (len(estimate.t_s) - 1) * axes * np.log(estimate.process_noise * px * px)
     return float(value)
 
 
@@ -132,11 +137,13 @@ def estimate_readout(run: Callable[[Detections], object], detections: Detections
     """The readout between 0 and one frame's time that makes the smoothing most likely
     (bounded golden-section search), its sd from the profile's curvature there; and the
     result at it."""
-    results = {}
+    results, costs = {}, {}
 
     def cost(readout_s: float) -> float:
-        results[readout_s] = corrected(run, detections, first, readout_s, gravity)
-        return negative_log_likelihood(results[readout_s])
+        if readout_s not in costs:
+            results[readout_s] = corrected(run, detections, first, readout_s, gravity)
+            costs[readout_s] = negative_log_likelihood(results[readout_s])
+        return costs[readout_s]
 
     found = minimize_scalar(cost, bounds=(0.0, frame_s), method="bounded",
                             options={"xatol": SEARCH_TOLERANCE_S})

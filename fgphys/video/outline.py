@@ -70,7 +70,7 @@ def outline_centre(mask: np.ndarray, frame_bgr: np.ndarray, background_bgr: np.n
         return None
     r_small, r_large = principal_radii(moments)
     if not r / settings.radius_factor <= r_small <= r * settings.radius_factor \
-            or r_large > 4.0 * r_small + r_small:
+            or r_large > 5.0 * r_small:
         return None
     return x0 + moments["m10"] / moments["m00"], y0 + moments["m01"] / moments["m00"]
 

@@ -125,7 +125,7 @@ def negative_log_likelihood(result) -> float:
     px = 1.0 if camera is None else camera.px_per_m
     axes = estimate.p_world.shape[1]
     observed = 2 if result.pinhole is not None else axes  # a pixel, or a planar position
-    inliers = int(np.nansum(estimate.inlier == 1.0))
+    inliers = int(np.count_nonzero(estimate.inlier == 1.0))
     value = estimate.costs[-1] + inliers * observed * np.log(estimate.obs_sigma * px)
     if estimate.process_noise:
         value += (len(estimate.t_s) - 1) * axes * np.log(estimate.process_noise * px * px)

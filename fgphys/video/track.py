@@ -161,22 +161,26 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     def run(moved: Detections, asked: bool = covariances) -> TrackResult:
         return tracked(video, scene, moved, model_name, asked, seed_model, source)
 
-    result = run(detections)
-    if shutter.readout_s or shutter.readout_estimated:
-        result = _rolling_shutter_undone(run, detections, result, shutter, scene.gravity)
+    shuttered = bool(shutter.readout_s or shutter.readout_estimated)
+    result = run(detections, covariances and not shuttered)  # a start only, if shuttered
+    if shuttered:
+        result = _rolling_shutter_undone(run, detections, result, shutter, scene.gravity,
+                                         covariances)
     return replace(result, notes=found + result.notes)
 
 
 def _rolling_shutter_undone(run, detections: Detections, first: TrackResult,
-                            shutter: CameraSettings, gravity) -> TrackResult:
+                            shutter: CameraSettings, gravity, covariances: bool) -> TrackResult:
     """The track again with each candidate moved to its frame's time (its readout searched
-    for first, on runs without covariances, where the scene asks)."""
-    readout = Readout(shutter.readout_s)
+    for first, on runs without covariances, where the scene asks; the search's result kept
+    where no covariances are asked for)."""
+    readout, result = Readout(shutter.readout_s), None
     if shutter.readout_estimated:
         frame_s = float(np.median(np.diff(first.estimate.t_s)))
-        readout = estimate_readout(lambda moved: run(moved, False), detections, first,
-                                   frame_s, gravity)[0]
-    result = corrected(run, detections, first, readout.s, gravity)
+        readout, result = estimate_readout(lambda moved: run(moved, False), detections, first,
+                                           frame_s, gravity)
+    if result is None or covariances:
+        result = corrected(run, detections, first, readout.s, gravity)
     if readout.estimated:  # with the scene's parameters: printed, and in --params-out
         estimate = result.estimate
         result = replace(result, estimate=replace(

@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fgphys.errors import EstimationError
+from fgphys.estimate.evidence import neg_log_evidence
 from fgphys.estimate.gate import CHI_GATE, covariances, gate, marginals, theta_covariance
 from fgphys.estimate.noise import variance_components
 from fgphys.estimate.problem import Problem, Start
@@ -112,5 +113,12 @@ def _result(problem, states, chosen, rows, noise, fit, passes, seed, cov) -> Smo
         simulations_per_linearization=(None if fit.rollout is None
                                        else fit.rollout.simulations_per_linearization),
         breaks=tuple((float(times[k]), float(times[k + 1])) for k in fit.breaks),
-        w_world=spin,
+        w_world=spin, neg_log_evidence=_evidence(fit),
     )
+
+
+def _evidence(fit) -> float | None:
+    try:
+        return neg_log_evidence(fit.graph, fit.values)
+    except RuntimeError:  # GTSAM cannot eliminate an indeterminate system
+        return None

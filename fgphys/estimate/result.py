@@ -55,6 +55,9 @@ class SmootherResult:
     # with `[estimator] held_model`: the recording's flight, floor and held segments, each
     # a fgphys.estimate.recording.SegmentEstimate; empty otherwise
     segments: tuple[SegmentEstimate, ...] = ()
+    # -log p(observations) under the final solve's noise levels, the states integrated out
+    # (fgphys.estimate.evidence), in its observations' units; None where not solved as one
+    neg_log_evidence: float | None = None
 
     @property
     def sd_world(self) -> np.ndarray:

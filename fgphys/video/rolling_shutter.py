@@ -9,8 +9,8 @@ read `readout_s * (v / height - 1/2)` later. The candidates are moved to the fra
 along the estimate's own motion (its state's velocity and gravity over the row's delay,
 projected) and smoothed again (twice: the motion comes from the estimate before); the
 estimate's pixels are put back where each frame shows the ball. An unknown readout
-(`[camera] readout_s = "estimate"`) is the one that maximises the smoothing's profile
-likelihood over 0 to one frame's time."""
+(`[camera] readout_s = "estimate"`) is the one, from 0 to one frame's time, under which the
+candidates are most likely (the smoothing's evidence, its states integrated out)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,8 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from fgphys.errors import EstimationError
+from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.physical import ParameterEstimate
 from fgphys.video.reading import Detections
 
@@ -27,18 +29,23 @@ CORRECTIONS = 2  # smoothings after the first; the second moves candidates by < 
 SEEN_ITERATIONS = 8  # where a frame shows a moving point: each cuts the error by
 # |v| readout / height (under 0.1 for a ball crossing the frame in a third of a second)
 SEARCH_TOLERANCE_S = 2e-4  # the search's bracket, far under a readout's uncertainty
-# of one frame's time: the chord the profile's curvature (so the sd) is taken over. The
-# profile is sharper at its minimum than its spread says (the noise levels are estimated
-# at every point of it): the synthetic throw's readout errors, over seeds 20-39 of
-# tests/fgphys/video/test_rolling_shutter.py, were 1.29 of their sd RMS with a chord of
-# 0.2, 0.93 with 0.3, 0.66 with 0.45 (over seeds 7-16, 1.07 with 0.3)
-CURVATURE_STEP = 0.3
+# The readouts first tried, evenly from 0 to one frame's time, the ends included: a wrong
+# readout bends the track until observations leave the gate, so the evidence has dips away
+# from its minimum (a synthetic throw with a global shutter: 24 ms found from inside, where
+# 0 was 33 nats better). The search then refines about the best of them.
+GRID_POINTS = 5
+# of one frame's time: the spacing of the five points the evidence's curvature (so the
+# sd) is fitted over. On the synthetic throw of tests/fgphys/video/test_rolling_shutter.py
+# the readout's errors were 0.71 of their sd RMS over seeds 20-39 (20 ms), 1.10 over seeds
+# 7-16, 0.77 over 20-29 at 10 ms; with twice the spacing about 0.5: the evidence flattens
+# away from its minimum, where q grows to take up a wrong readout.
+CURVATURE_STEP = 0.025
 
 
 @dataclass(frozen=True)
 class Readout:
-    """A rolling shutter's readout time and, where estimated, its sd (from the profile
-    likelihood's curvature; NaN where the profile is flat or the readout is given)."""
+    """A rolling shutter's readout time and, where estimated, its sd (from the evidence's
+    curvature; NaN where it is flat or not convex there, or the readout is given)."""
 
     s: float
     sd_s: float = float("nan")
@@ -47,6 +54,10 @@ class Readout:
     def note(self) -> str:
         if not self.estimated:
             return f"camera.readout_s = {self.s:.4g} s: the rows moved to the frame's time"
+        if self.s == 0.0:
+            return ("camera.readout_s estimated at 0, the least it can be: the candidates are "
+                    "most likely as a global shutter's (its sd NaN where the evidence still "
+                    "falls below 0)")
         return ("camera.readout_s estimated (the smoothing's most likely, readout_s above): a "
                 "rolling shutter, the rows moved to the frame's time")
 
@@ -114,41 +125,51 @@ def corrected(run: Callable[[Detections], object], detections: Detections, first
     return replace(result, detections=detections, uv_px=seen)
 
 
-def negative_log_likelihood(result) -> float:
-    """The smoothing's profile negative log-likelihood at its noise levels: the graph's
-    final cost plus half the log-determinants of its noise covariances: sigma^2 per
-    observed coordinate of each inlier, and for a local model a step's white-noise
-    acceleration, whose (position, velocity) covariance on each axis is q times a fixed
-    matrix (the contact steps' own intensity, where there is one, taken as q). A planar
-    camera's in pixels, so that an estimated scale does not move them."""
+def negative_log_likelihood(result, gate_sigmas: float) -> float:
+    """How unlikely the frames' chosen candidates are under the smoothing: the evidence of
+    its inliers (fgphys.estimate.evidence: the states integrated out, so that a process
+    noise left a little unsettled moves it little), and each rejected candidate as unlikely
+    as one on the gate (so that a candidate crossing the gate as the readout changes moves
+    it little, where a clutter density would reward the readouts that keep more of them: the
+    hand reaching the real throw's ball at frame 36 was kept at 16.8 ms). In pixels: a
+    planar camera's metres scaled by its px_per_m, so that an estimated scale does not move
+    it."""
     estimate, camera = result.estimate, result.camera
-    px = 1.0 if camera is None else camera.px_per_m
-    axes = estimate.p_world.shape[1]
-    observed = 2 if result.pinhole is not None else axes  # a pixel, or a planar position
-    inliers = int(np.count_nonzero(estimate.inlier == 1.0))
-    value = estimate.costs[-1] + inliers * observed * np.log(estimate.obs_sigma * px)
-    if estimate.process_noise:
-        value += (len(estimate.t_s) - 1) * axes * np.log(estimate.process_noise * px * px)
+    if estimate.neg_log_evidence is None:
+        raise EstimationError("camera.readout_s: the smoothing's evidence could not be "
+                              "computed (an indeterminate system); give the readout")
+    observed = 2  # a pixel, or a planar camera's position
+    seen = int(np.count_nonzero(np.isfinite(estimate.inlier)))
+    rejected = int(np.count_nonzero(estimate.inlier == 0.0))
+    on_gate = 0.5 * gate_sigmas ** 2 + 0.5 * observed * np.log(2.0 * np.pi
+                                                               * estimate.obs_sigma ** 2)
+    value = estimate.neg_log_evidence + rejected * on_gate
+    if result.pinhole is None:  # planar positions, in metres
+        value += seen * observed * np.log(camera.px_per_m)
     return float(value)
 
 
 def estimate_readout(run: Callable[[Detections], object], detections: Detections, first,
-                     frame_s: float, gravity):
-    """The readout between 0 and one frame's time that makes the smoothing most likely
-    (bounded golden-section search), its sd from the profile's curvature there; and the
-    result at it."""
+                     frame_s: float, gravity, gate_sigmas: float = CHI_GATE[2]):
+    """The readout between 0 and one frame's time under which the candidates are most likely
+    (the best of a grid, refined by a bounded search about it), its sd from the evidence's
+    curvature there; and the result at it."""
     results, costs = {}, {}
 
     def cost(readout_s: float) -> float:
         if readout_s not in costs:
             results[readout_s] = corrected(run, detections, first, readout_s, gravity)
-            costs[readout_s] = negative_log_likelihood(results[readout_s])
+            costs[readout_s] = negative_log_likelihood(results[readout_s], gate_sigmas)
         return costs[readout_s]
 
-    found = minimize_scalar(cost, bounds=(0.0, frame_s), method="bounded",
+    grid = np.linspace(0.0, frame_s, GRID_POINTS)
+    start = int(np.argmin([cost(float(s)) for s in grid]))
+    low, high = grid[max(start - 1, 0)], grid[min(start + 1, GRID_POINTS - 1)]
+    found = minimize_scalar(cost, bounds=(float(low), float(high)), method="bounded",
                             options={"xatol": SEARCH_TOLERANCE_S})
-    best = float(found.x)
-    h = CURVATURE_STEP * frame_s
-    curvature = (cost(best + h) - 2.0 * cost(best) + cost(best - h)) / (h * h)
+    best = min((float(found.x), float(grid[start])), key=cost)
+    # a parabola through five points: one of three can sit on a noise level's jitter
+    offsets = CURVATURE_STEP * frame_s * np.arange(-2.0, 3.0)
+    curvature = 2.0 * np.polyfit(offsets, [cost(best + h) for h in offsets], 2)[0]
     sd = 1.0 / np.sqrt(curvature) if curvature > 0 else float("nan")
     return Readout(best, float(sd), estimated=True), results[best]

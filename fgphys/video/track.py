@@ -13,6 +13,7 @@ import numpy as np
 
 from factors.projection import PinholeCamera
 from fgphys.errors import EstimationError, InputError
+from fgphys.estimate.gate import CHI_GATE
 from fgphys.estimate.measurement import pinhole_camera
 from fgphys.estimate.models import MODELS
 from fgphys.estimate.result import SmootherResult
@@ -165,12 +166,13 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     result = run(detections, covariances and not shuttered)  # a start only, if shuttered
     if shuttered:
         result = _rolling_shutter_undone(run, detections, result, shutter, scene.gravity,
-                                         covariances)
+                                         covariances, scene.estimator.gate_sigmas or CHI_GATE[2])
     return replace(result, notes=found + result.notes)
 
 
 def _rolling_shutter_undone(run, detections: Detections, first: TrackResult,
-                            shutter: CameraSettings, gravity, covariances: bool) -> TrackResult:
+                            shutter: CameraSettings, gravity, covariances: bool,
+                            gate_sigmas: float) -> TrackResult:
     """The track again with each candidate moved to its frame's time (its readout searched
     for first, on runs without covariances, where the scene asks; the search's result kept
     where no covariances are asked for)."""
@@ -178,7 +180,7 @@ def _rolling_shutter_undone(run, detections: Detections, first: TrackResult,
     if shutter.readout_estimated:
         frame_s = float(np.median(np.diff(first.estimate.t_s)))
         readout, result = estimate_readout(lambda moved: run(moved, False), detections, first,
-                                           frame_s, gravity)
+                                           frame_s, gravity, gate_sigmas)
     if result is None or covariances:
         result = corrected(run, detections, first, readout.s, gravity)
     if readout.estimated:  # with the scene's parameters: printed, and in --params-out

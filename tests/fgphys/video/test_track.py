@@ -234,6 +234,21 @@ def test_real_throw_within_1_5_px_of_the_blur_model_labels_too(real_throw_withou
                         ROOT / "examples" / "green-ball.labels-blurfit.csv") < 1.5
 
 
+def test_a_global_shutter_clip_is_found_to_read_its_rows_at_once():
+    """examples/bounce2d.mp4 is rendered: every row of a frame at its time. Its readout
+    estimated is 0 (the profile of cost and noise log-determinants found 5.2 +- 0.5 ms here,
+    its process noise jumping between readouts), and the track the one without it."""
+    scene = load_scene(ROOT / "examples" / "bounce2d.toml")
+    video = ROOT / "examples" / "bounce2d.mp4"
+    shuttered = dataclasses.replace(scene, camera=dataclasses.replace(
+        scene.camera, readout_estimated=True))
+    result = track(video, shuttered, "bounce-local")
+    readout = result.readout
+    assert readout.estimated and readout.s < (3.0 * readout.sd_s if readout.s > 0 else 1e-12)
+    without = track(video, scene, "bounce-local")
+    assert np.max(np.abs(result.uv_px - without.uv_px)) < 0.05
+
+
 def test_video_scene_thresholds_in_ball_radii_and_the_papers_weights_from_the_camera():
     from fgphys.video.camera import PlanarCamera
     from fgphys.io.scene import parse_scene

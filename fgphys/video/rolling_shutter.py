@@ -31,14 +31,15 @@ SEEN_ITERATIONS = 8  # where a frame shows a moving point: each cuts the error b
 SEARCH_TOLERANCE_S = 2e-4  # the search's bracket, far under a readout's uncertainty
 # The readouts first tried, evenly from 0 to one frame's time, the ends included: a wrong
 # readout bends the track until observations leave the gate, so the evidence has dips away
-# from its minimum (a synthetic throw with a global shutter: 24 ms found from inside, where
-# 0 was 33 nats better). The search then refines about the best of them.
+# from its minimum (a synthetic throw with a global shutter: a search from inside found 24
+# ms, where 0 was 33 nats more likely). The search then refines about the best of them.
 GRID_POINTS = 5
 # of one frame's time: the spacing of the five points the evidence's curvature (so the
 # sd) is fitted over. On the synthetic throw of tests/fgphys/video/test_rolling_shutter.py
 # the readout's errors were 0.71 of their sd RMS over seeds 20-39 (20 ms), 1.10 over seeds
-# 7-16, 0.77 over 20-29 at 10 ms; with twice the spacing about 0.5: the evidence flattens
-# away from its minimum, where q grows to take up a wrong readout.
+# 7-16, 0.77 over 20-29 at 10 ms; with twice the spacing 0.49 (before the rejected
+# candidates were counted): the evidence flattens away from its minimum, where q grows to
+# take up a wrong readout.
 CURVATURE_STEP = 0.025
 
 
@@ -55,9 +56,9 @@ class Readout:
         if not self.estimated:
             return f"camera.readout_s = {self.s:.4g} s: the rows moved to the frame's time"
         if self.s == 0.0:
+            flat = "" if np.isfinite(self.sd_s) else " (no sd: the evidence still falls below 0)"
             return ("camera.readout_s estimated at 0, the least it can be: the candidates are "
-                    "most likely as a global shutter's (its sd NaN where the evidence still "
-                    "falls below 0)")
+                    f"most likely as a global shutter's{flat}")
         return ("camera.readout_s estimated (the smoothing's most likely, readout_s above): a "
                 "rolling shutter, the rows moved to the frame's time")
 

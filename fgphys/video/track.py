@@ -165,8 +165,9 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     shuttered = bool(shutter.readout_s or shutter.readout_estimated)
     result = run(detections, covariances and not shuttered)  # a start only, if shuttered
     if shuttered:
+        gate_sigmas = scene.estimator.gate_sigmas or CHI_GATE[2]
         result = _rolling_shutter_undone(run, detections, result, shutter, scene.gravity,
-                                         covariances, scene.estimator.gate_sigmas or CHI_GATE[2])
+                                         covariances, gate_sigmas)
     return replace(result, notes=found + result.notes)
 
 

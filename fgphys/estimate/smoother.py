@@ -26,7 +26,7 @@ def smooth(obs: Observations, scene: Scene, model_name: str, covariances: bool =
     best-scored observation at each time as it is. `jobs`: the processes a recording's
     segments are solved on (`[estimator] held_model`; fgphys.estimate.recording)."""
     cameras = ((scene.camera,) if scene.camera is not None else ()) + scene.cameras
-    if any(c.readout_s or c.readout_estimated for c in cameras):
+    if any(c.rolling_shutter for c in cameras):
         # a video's rows are moved to their frame's time by `track`; a file of
         # observations can say each one's own time
         raise InputError("camera.readout_s: a rolling shutter is undone by fgphys track; "

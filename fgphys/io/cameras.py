@@ -40,6 +40,11 @@ class CameraSettings:
     def pinhole(self) -> bool:
         return self.kind == "pinhole"
 
+    @property
+    def rolling_shutter(self) -> bool:
+        """Whether its rows are read one after another: a readout given, or to estimate."""
+        return bool(self.readout_s or self.readout_estimated)
+
 
 _CAMERA_KEYS = {"planar": {"kind", "px_per_m", "origin_px", "fps", "name", "readout_s"},
                 "pinhole": {"kind", "image_size", "f_px", "fx_px", "fy_px", "principal_px",

@@ -162,7 +162,7 @@ def track(video: str | Path, scene: Scene, model_name: str, progress: Progress |
     def run(moved: Detections, asked: bool = covariances) -> TrackResult:
         return tracked(video, scene, moved, model_name, asked, seed_model, source)
 
-    shuttered = bool(shutter.readout_s or shutter.readout_estimated)
+    shuttered = shutter.rolling_shutter
     result = run(detections, covariances and not shuttered)  # a start only, if shuttered
     if shuttered:
         gate_sigmas = scene.estimator.gate_sigmas or CHI_GATE[2]
